@@ -1,0 +1,1 @@
+"""Geometry core: SE(3), camera models, PnP, visibility, metrics (numpy); torch_ops for the network."""

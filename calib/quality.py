@@ -1,0 +1,202 @@
+"""Judge the result: covariance over frames, held-out reprojection, and a PASS / WARN / FAIL verdict.
+
+The covariance is 6x6 in the tangent space of ``calib.geometry.se3.perturb`` (left, decoupled): rotation
+(rad) first, then translation (m). The default estimate is a bootstrap over frames of the joint PnP: the
+frames, not the individual matches, are the independent samples (matches within one frame share that
+frame's network errors and timing), so resampling frames gives an honest spread. The Hessian of the joint
+PnP (FusionResult.information) is the fallback for fewer than 3 frames and is usually optimistic.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from calib.errors import PipelineError
+from calib.fuse import JOINT_INLIER_PX, FrameEstimate, FusionResult, pool_correspondences, reprojection_residuals, joint_pnp
+from calib.geometry.se3 import delta_between
+
+# Verdict thresholds, each with why. "sigma" is the 1-sigma from the covariance.
+MIN_FRAMES_FAIL = 2  # one frame cannot reveal its own failure: no consensus, no spread
+MIN_FRAMES_WARN = 5  # below ~5 frames the median and the bootstrap are themselves unreliable
+SIGMA_ROT_WARN_DEG = 0.3  # 0.3 deg ~ 5 px at 1000 px focal: visible in overlays, marginal for fusion
+SIGMA_ROT_FAIL_DEG = 1.0  # frames disagree by degrees: the estimate is not determined
+SIGMA_TRANS_WARN_M = 0.05  # 5 cm: the usual tolerance of downstream LiDAR-camera fusion
+SIGMA_TRANS_FAIL_M = 0.20  # 20 cm: as large as the typical LiDAR-camera lever arm itself
+INLIER_RATIO_WARN = 0.3  # pooled matches consistent with the fused pose; CrossI2P runs ~0.5-0.8 when right
+INLIER_RATIO_FAIL = 0.1  # below this the joint pose is carried by a few lucky matches
+REJECTED_FRACTION_WARN = 0.5  # more than half the frames disagree: the consensus may be the wrong mode
+HELDOUT_RMSE_WARN_PX = 4.0  # a held-out frame's matches should land within a few px of the joint pose
+HELDOUT_RMSE_FAIL_PX = 10.0  # held-out frames do not agree: the pose overfits the frames it saw
+PRIOR_ROT_WARN_DEG = 10.0  # a CAD/URDF prior is good to a few degrees; more means the prior or the result is off
+PRIOR_TRANS_WARN_M = 0.3  # same for translation: mounts are measured to ~ten centimetres
+
+
+@dataclass
+class Verdict:
+    """PASS / WARN / FAIL with one reason per threshold crossed (empty reasons means PASS)."""
+
+    verdict: str
+    reasons: list[str]
+    frames_total: int = 0
+    frames_used: int = 0
+    inlier_ratio: float = 0.0
+    reprojection_rmse_px: float = 0.0
+    heldout_rmse_px: float = float("nan")
+    sigma_rot_deg: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    sigma_trans_m: np.ndarray = field(default_factory=lambda: np.zeros(3))
+
+
+def _subset(estimates: list[FrameEstimate], used: list[int]) -> list[FrameEstimate]:
+    by_index = {e.index: e for e in estimates}
+    missing = [i for i in used if i not in by_index]
+    if missing:
+        raise PipelineError(f"fusion used frames {missing} that are not among the estimates passed to quality")
+    return [by_index[i] for i in used]
+
+
+def bootstrap_covariance(
+    estimates: list[FrameEstimate], fusion: FusionResult, n_boot: int = 40, seed: int = 0, max_per_frame: int = 400
+) -> np.ndarray:
+    """(6, 6) covariance of the joint PnP under resampling the used frames with replacement.
+
+    Each replicate re-solves the joint PnP from fusion.T_cam_lidar on a bootstrap sample of frames; the
+    deltas ``delta_between(T_fused, T_b)`` give the covariance. ``max_per_frame`` subsamples each frame's
+    matches (fixed per frame) to keep 40 solves at ~a second. With fewer than 3 used frames the spread is
+    meaningless and the inverse Hessian of the joint solve is returned instead.
+    """
+    frames = _subset(estimates, fusion.used)
+    if len(frames) < 3:
+        return hessian_covariance(fusion)
+    rng = np.random.default_rng(seed)
+    xyz, uv, w, cams = pool_correspondences(frames)
+    for k in range(len(xyz)):
+        if len(xyz[k]) > max_per_frame:
+            sel = rng.choice(len(xyz[k]), max_per_frame, replace=False)
+            xyz[k], uv[k], w[k] = xyz[k][sel], uv[k][sel], w[k][sel]
+    deltas = []
+    for _ in range(n_boot):
+        pick = rng.integers(0, len(frames), len(frames))
+        T_b, _ = joint_pnp([xyz[i] for i in pick], [uv[i] for i in pick], [w[i] for i in pick],
+                           [cams[i] for i in pick], fusion.T_cam_lidar, max_nfev=30)
+        deltas.append(delta_between(fusion.T_cam_lidar, T_b))
+    d = np.asarray(deltas)
+    return np.cov(d.T, ddof=1)
+
+
+def hessian_covariance(fusion: FusionResult) -> np.ndarray:
+    """(6, 6) inverse of the joint PnP information; assumes independent matches, so it is optimistic."""
+    info = np.asarray(fusion.information, dtype=np.float64)
+    if not np.all(np.isfinite(info)) or np.linalg.matrix_rank(info) < 6:
+        return np.full((6, 6), np.inf)
+    return np.linalg.inv(info)
+
+
+def heldout_rmse_px(estimates: list[FrameEstimate], fusion: FusionResult, folds: int = 5) -> float:
+    """RMSE (px) of each used frame's matches under a joint PnP solved WITHOUT that frame's fold.
+
+    Only matches within JOINT_INLIER_PX of the held-out pose count (the network's outlier matches are
+    not the calibration's error); the fraction kept enters the verdict through the inlier ratio. NaN with
+    fewer than 2 used frames.
+    """
+    frames = _subset(estimates, fusion.used)
+    if len(frames) < 2:
+        return float("nan")
+    k = min(folds, len(frames))
+    xyz, uv, w, cams = pool_correspondences(frames)
+    sq, cnt = 0.0, 0
+    for f in range(k):
+        test = [i for i in range(len(frames)) if i % k == f]
+        train = [i for i in range(len(frames)) if i % k != f]
+        T, _ = joint_pnp([xyz[i] for i in train], [uv[i] for i in train], [w[i] for i in train],
+                         [cams[i] for i in train], fusion.T_cam_lidar, max_nfev=30)
+        r = reprojection_residuals(T, [xyz[i] for i in test], [uv[i] for i in test], [np.ones(len(xyz[i])) for i in test],
+                       [cams[i] for i in test])
+        rn = np.linalg.norm(r.reshape(-1, 2), axis=1)
+        rn = rn[rn < JOINT_INLIER_PX]
+        sq += float((rn**2).sum())
+        cnt += len(rn)
+    return float(np.sqrt(sq / cnt)) if cnt else float("inf")
+
+
+def judge(
+    fusion: FusionResult,
+    refine: object | None,
+    covariance: np.ndarray,
+    prior_T: np.ndarray | None = None,
+    heldout_rmse: float = float("nan"),
+    frames_total: int | None = None,
+    min_frames_fail: int = MIN_FRAMES_FAIL,
+    min_frames_warn: int = MIN_FRAMES_WARN,
+    sigma_rot_warn_deg: float = SIGMA_ROT_WARN_DEG,
+    sigma_rot_fail_deg: float = SIGMA_ROT_FAIL_DEG,
+    sigma_trans_warn_m: float = SIGMA_TRANS_WARN_M,
+    sigma_trans_fail_m: float = SIGMA_TRANS_FAIL_M,
+    inlier_ratio_warn: float = INLIER_RATIO_WARN,
+    inlier_ratio_fail: float = INLIER_RATIO_FAIL,
+    heldout_warn_px: float = HELDOUT_RMSE_WARN_PX,
+    heldout_fail_px: float = HELDOUT_RMSE_FAIL_PX,
+    prior_rot_warn_deg: float = PRIOR_ROT_WARN_DEG,
+    prior_trans_warn_m: float = PRIOR_TRANS_WARN_M,
+) -> Verdict:
+    """Verdict on the final extrinsic.
+
+    fusion: the FusionResult; refine: the RefineResult or None (its T_cam_lidar is the final answer when
+    accepted); covariance: (6, 6) as bootstrap_covariance; prior_T: the user's prior (4, 4) or None;
+    heldout_rmse: heldout_rmse_px(...); frames_total: frames that went into fusion (default used +
+    rejected). Each threshold crossed adds a reason; any FAIL reason makes the verdict FAIL.
+    """
+    fails: list[str] = []
+    warns: list[str] = []
+    n_used = len(fusion.used)
+    n_total = frames_total if frames_total is not None else n_used + len(fusion.rejected)
+    T_final = fusion.T_cam_lidar
+    if refine is not None and getattr(refine, "accepted", False):
+        T_final = refine.T_cam_lidar
+
+    if n_used < min_frames_fail:
+        fails.append(f"too few frames: {n_used} used (need at least {min_frames_fail}; {min_frames_warn}+ advised)")
+    elif n_used < min_frames_warn:
+        warns.append(f"few frames: {n_used} used ({min_frames_warn}+ advised): record a longer drive")
+    if n_total and (n_total - n_used) / n_total > REJECTED_FRACTION_WARN:
+        warns.append(f"{n_total - n_used} of {n_total} frames disagree with the consensus")
+
+    cov = np.asarray(covariance, dtype=np.float64).reshape(6, 6)
+    var = np.diag(cov)
+    sig_r = np.rad2deg(np.sqrt(np.clip(var[:3], 0, None))) if np.all(np.isfinite(var[:3])) else np.full(3, np.inf)
+    sig_t = np.sqrt(np.clip(var[3:], 0, None)) if np.all(np.isfinite(var[3:])) else np.full(3, np.inf)
+    r_max, t_max = float(np.max(sig_r)), float(np.max(sig_t))
+    if r_max > sigma_rot_fail_deg:
+        fails.append(f"high rotation spread over frames: 1-sigma {r_max:.2f} deg (limit {sigma_rot_fail_deg:g})")
+    elif r_max > sigma_rot_warn_deg:
+        warns.append(f"rotation spread over frames: 1-sigma {r_max:.2f} deg (advised < {sigma_rot_warn_deg:g})")
+    if t_max > sigma_trans_fail_m:
+        fails.append(f"high translation spread over frames: 1-sigma {t_max:.3f} m (limit {sigma_trans_fail_m:g})")
+    elif t_max > sigma_trans_warn_m:
+        warns.append(f"translation spread over frames: 1-sigma {t_max:.3f} m (advised < {sigma_trans_warn_m:g})")
+
+    ratio = fusion.joint_inliers / fusion.pooled_count if fusion.pooled_count else 0.0
+    if ratio < inlier_ratio_fail:
+        fails.append(f"low inlier ratio: {ratio:.2f} of pooled matches fit (limit {inlier_ratio_fail:g})")
+    elif ratio < inlier_ratio_warn:
+        warns.append(f"low inlier ratio: {ratio:.2f} of pooled matches fit (advised > {inlier_ratio_warn:g})")
+
+    if np.isfinite(heldout_rmse) or np.isinf(heldout_rmse):
+        if heldout_rmse > heldout_fail_px:
+            fails.append(f"held-out frames reproject at {heldout_rmse:.1f} px RMSE (limit {heldout_fail_px:g})")
+        elif heldout_rmse > heldout_warn_px:
+            warns.append(f"held-out frames reproject at {heldout_rmse:.1f} px RMSE (advised < {heldout_warn_px:g})")
+
+    if prior_T is not None:
+        d = delta_between(np.asarray(prior_T, dtype=np.float64), T_final)
+        dr, dt = float(np.rad2deg(np.linalg.norm(d[:3]))), float(np.linalg.norm(d[3:]))
+        if dr > prior_rot_warn_deg or dt > prior_trans_warn_m:
+            warns.append(f"far from the prior: {dr:.1f} deg, {dt:.2f} m (check the prior or the result)")
+
+    verdict = "FAIL" if fails else ("WARN" if warns else "PASS")
+    return Verdict(
+        verdict=verdict, reasons=fails + warns, frames_total=int(n_total), frames_used=n_used,
+        inlier_ratio=float(ratio), reprojection_rmse_px=float(fusion.joint_rmse_px),
+        heldout_rmse_px=float(heldout_rmse), sigma_rot_deg=sig_r, sigma_trans_m=sig_t,
+    )
