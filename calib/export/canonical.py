@@ -34,7 +34,7 @@ _CONSISTENCY_TOL = 1e-6
 
 def utc_now_iso() -> str:
     """Current UTC time as ``2026-12-14T12:00:00Z`` (the ``created`` field's format)."""
-    return _dt.datetime.now(_dt.timezone.utc).replace(microsecond=0).strftime("%Y-%m-%dT%H:%M:%SZ")
+    return _dt.datetime.now(_dt.UTC).replace(microsecond=0).strftime("%Y-%m-%dT%H:%M:%SZ")
 
 
 @dataclass
@@ -162,15 +162,20 @@ def _nan_to_none(value: Any) -> Any:
 def dump_calibration_json(result: CalibrationResult) -> str:
     """The canonical mapping as JSON text (NaN written as null)."""
     import json
+    import re
 
-    return json.dumps(_nan_to_none(calibration_to_dict(result)), indent=2, allow_nan=False) + "\n"
+    text = json.dumps(_nan_to_none(calibration_to_dict(result)), indent=2, allow_nan=False)
+    # indent=2 puts every number on its own line; keep each list of numbers (a matrix row) on one line.
+    text = re.sub(r"\[\s+([-+0-9.eE,\s]+?|null)\s+\]",
+                  lambda m: "[" + ", ".join(v.strip() for v in m.group(1).split(",")) + "]", text)
+    return text + "\n"
 
 
 def dump_calibration_yaml(result: CalibrationResult) -> str:
     """calibration.yaml text. Lists of numbers are written in flow style, floats with full precision."""
     header = "# calib calibration result (calib_version 1). T_a_b maps points from frame b into frame a;\n"
     header += "# the camera frame is the optical frame (x right, y down, z forward).\n"
-    body = yaml.safe_dump(calibration_to_dict(result), sort_keys=False, default_flow_style=None, width=120)
+    body = yaml.safe_dump(calibration_to_dict(result), sort_keys=False, default_flow_style=None, width=10**6)
     return header + body
 
 
@@ -247,7 +252,7 @@ class _Reader:
         if isinstance(v, _dt.datetime):
             # An unquoted ISO timestamp is parsed by YAML as a datetime: give back the text form.
             if v.tzinfo is not None:
-                v = v.astimezone(_dt.timezone.utc).replace(tzinfo=None)
+                v = v.astimezone(_dt.UTC).replace(tzinfo=None)
             return v.strftime("%Y-%m-%dT%H:%M:%SZ")
         return str(v)
 

@@ -1,7 +1,7 @@
 """sensor_msgs/Image and CompressedImage -> calib.types.Image (RGB uint8, (H, W, 3)).
 
 Raw encodings: rgb8, bgr8, rgba8, bgra8, mono8/8UC1, mono16/16UC1, 8UC3 (taken as bgr8, as cv_bridge
-does), bayer_{rggb,bggr,gbrg,grbg}8, yuv422/uyvy (U Y0 V Y1) and yuyv/yuv422_yuy2 (Y0 U Y1 V). ``step``
+does), bayer_{rggb,bggr,gbrg,grbg}8, yuv422/uyvy (U Y0 V Y1) and yuyv/yuv422_yuy2 (Y0 U Y1 V), BT.601 video range as OpenCV converts it. ``step``
 (bytes per row, with padding) is respected. Compressed: anything cv2.imdecode reads (jpeg, png).
 """
 

@@ -40,6 +40,15 @@ def normalize_msgtype(name: str) -> str:
     return name
 
 
+def camera_info_topic(image_topic: str) -> str:
+    """Where CameraInfo lives for an image topic: ``/cam/image_raw[/compressed]`` -> ``/cam/camera_info``."""
+    base = image_topic.rstrip("/")
+    if base.endswith("/compressed"):
+        base = base[: -len("/compressed")]
+    ns = base.rsplit("/", 1)[0]
+    return f"{ns}/camera_info"
+
+
 @dataclass(frozen=True)
 class TopicInfo:
     """One topic of a log. ``count`` is the number of messages; ``serialization`` is ``ros1`` or ``cdr``."""
@@ -112,11 +121,26 @@ class Log:
             if self.topics[topic].serialization == "ros1":
                 secs, nsecs = struct.unpack_from("<II", buf, 4)
             else:
-                endian = "<" if buf[1] == 1 else ">"
+                endian = "<" if buf[1] & 1 else ">"  # CDR_LE = 0x0001, PL_CDR_LE = 0x0003
                 secs, nsecs = struct.unpack_from(endian + "iI", buf, 4)
         except struct.error as err:
             raise LogError(f"message on {topic} is truncated ({len(raw)} bytes): the log is corrupt") from err
         return int(secs) * 1_000_000_000 + int(nsecs)
+
+
+    def header_frame_id(self, topic: str, raw: bytes | memoryview) -> str:
+        """Header frame_id read from the raw bytes (uint32 length + chars right after the stamp, both
+        serializations; CDR counts the terminating NUL). Empty string when the bytes are too short."""
+        ros1 = self.topics[topic].serialization == "ros1"
+        head = bytes(raw[:16])
+        if len(head) < 16:
+            return ""
+        endian = "<" if ros1 or head[1] & 1 else ">"
+        (n,) = struct.unpack_from(endian + "I", head, 12)
+        if n > 4096:
+            return ""
+        text = bytes(raw[16 : 16 + n]).decode("utf-8", errors="replace")
+        return text if ros1 else text.rstrip("\x00")
 
 
 class _RosbagsLog(Log):
@@ -141,8 +165,7 @@ class _RosbagsLog(Log):
         if kind == "bag":
             self.fmt = "ros1-bag"
         elif kind == "dir":
-            storage = getattr(reader.readers[0], "metadata", {}).get("storage_identifier", "")
-            self.fmt = "ros2-mcap" if storage == "mcap" else "ros2-db3"
+            self.fmt = "ros2-mcap" if any(self.path.glob("*.mcap")) else "ros2-db3"
         else:
             self.fmt = "mcap-ros2" if kind == "mcap" else "ros2-db3"
         ser = "cdr" if reader.is2 else "ros1"
@@ -164,11 +187,9 @@ class _RosbagsLog(Log):
             yield conn.topic, log_time, raw
 
     def decode(self, topic: str, raw: bytes | memoryview) -> Any:
-        from rosbags.highlevel import AnyReaderError
-
         try:
             return self._reader.deserialize(raw, self.topics[topic].msgtype)
-        except (AnyReaderError, Exception) as err:
+        except Exception as err:  # rosbags raises AnyReaderError, but also struct/index errors on bad bytes
             raise LogError(f"cannot decode a message on {topic} ({err}): the log is corrupt") from err
 
     def close(self) -> None:
@@ -265,4 +286,5 @@ def open_log(path: str | Path) -> Log:
             return _McapLog(path)
         if isinstance(err, LogError):
             raise
-        raise LogError(f"cannot open {path} ({err}): the log is corrupt or unsupported") from err
+        fix = "run `rosbag reindex` on it" if kind == "bag" else "re-record or repair it"
+        raise LogError(f"cannot open {path} ({err}): the log is corrupt or truncated; {fix}") from err

@@ -49,15 +49,20 @@ def chain_transforms(edges: dict[tuple[str, str], np.ndarray]) -> dict[tuple[str
     return out
 
 
-def read_static_transforms(log: Log) -> dict[tuple[str, str], np.ndarray]:
-    """``{(parent, child): T_parent_child (4, 4)}`` from every TFMessage topic named ``*tf_static``, chained.
-
-    Later messages override earlier ones for the same edge. Empty when the log has no tf_static.
-    """
+def read_static_edges(log: Log) -> dict[tuple[str, str], np.ndarray]:
+    """The transforms exactly as published on ``*tf_static`` TFMessage topics (later ones override)."""
     topics = [t for t in log.topics_of_type(TF_MESSAGE) if t.rstrip("/").endswith("tf_static")]
     edges: dict[tuple[str, str], np.ndarray] = {}
     for topic, _log_ns, raw in log.raw_messages(topics):
         msg = log.decode(topic, raw)
         for ts in msg.transforms:
             edges[(_frame(ts.header.frame_id), _frame(ts.child_frame_id))] = transform_to_T(ts.transform)
-    return chain_transforms(edges)
+    return edges
+
+
+def read_static_transforms(log: Log) -> dict[tuple[str, str], np.ndarray]:
+    """``{(parent, child): T_parent_child (4, 4)}`` from tf_static, chained: every connected pair, both ways.
+
+    Empty when the log has no tf_static.
+    """
+    return chain_transforms(read_static_edges(log))

@@ -1,9 +1,9 @@
 """Materials of the synthetic world: procedural albedo textures and LiDAR reflectivity.
 
 Every triangle carries a material id (index into ``MATERIALS``), an RGB tint and a reflectivity factor.
-Textures are evaluated at the 3D hit point (triplanar: the pattern is chosen from the two world axes most
-parallel to the surface), so meshes need no UVs. ``albedo(mat, p, n)`` returns a (N,) luminance modulation
-in [0, 1.2]; the final albedo is ``modulation * tint``. LiDAR intensity is ``reflectivity * falloff(incidence)``
+Textures are evaluated at the 3D hit point (triplanar: walls use (along-wall, up), floors use (x, y);
+see plane_coords), so meshes need no UVs. A pattern returns a (N,) luminance modulation in about
+[0, 1.25]; ``albedo`` multiplies it by the tint. LiDAR intensity is ``reflectivity * falloff(incidence)``
 (see calib.sim.lidar), with reflectivity in [0, 1] like KITTI's calibrated intensity.
 """
 
@@ -23,64 +23,65 @@ def _hash3(ix: np.ndarray, iy: np.ndarray, iz: np.ndarray) -> np.ndarray:
     return (h & 0xFFFF).astype(np.float64) / 65536.0
 
 
-def value_noise(p: np.ndarray, scale: float) -> np.ndarray:
-    """Trilinear value noise in [0, 1) at points p (N, 3) in metres, feature size ``1/scale`` m."""
-    q = p * scale
-    i = np.floor(q).astype(np.int64)
-    f = q - i
-    f = f * f * (3 - 2 * f)  # smoothstep keeps the noise C1 so it does not show the lattice
-    out = np.zeros(len(p))
-    for dx in (0, 1):
-        wx = f[:, 0] if dx else 1 - f[:, 0]
-        for dy in (0, 1):
-            wy = f[:, 1] if dy else 1 - f[:, 1]
-            for dz in (0, 1):
-                wz = f[:, 2] if dz else 1 - f[:, 2]
-                out += wx * wy * wz * _hash3(i[:, 0] + dx, i[:, 1] + dy, i[:, 2] + dz)
-    return out
+_TABLE_N = 256
+_TABLE = np.random.default_rng(20261214).random((_TABLE_N, _TABLE_N)).astype(np.float32)  # fixed: textures never change
 
 
-def fbm(p: np.ndarray, scale: float, octaves: int = 2) -> np.ndarray:
-    """Fractal noise in about [0, 1): ``octaves`` octaves of value noise, each twice as fine."""
-    out, amp, tot = np.zeros(len(p)), 1.0, 0.0
+def noise2(s: np.ndarray, t: np.ndarray, scale: float) -> np.ndarray:
+    """Bilinear value noise in [0, 1) over surface coordinates (s, t) in metres, feature size 1/scale m.
+
+    A periodic 256x256 lattice table (period 256/scale m) instead of a hash: four gathers per point."""
+    qs, qt = s * scale, t * scale
+    i0, j0 = np.floor(qs), np.floor(qt)
+    fs, ft = qs - i0, qt - j0
+    fs, ft = fs * fs * (3 - 2 * fs), ft * ft * (3 - 2 * ft)  # smoothstep hides the lattice
+    i0 = i0.astype(np.int64) & (_TABLE_N - 1)
+    j0 = j0.astype(np.int64) & (_TABLE_N - 1)
+    i1, j1 = (i0 + 1) & (_TABLE_N - 1), (j0 + 1) & (_TABLE_N - 1)
+    a = _TABLE[i0, j0] + fs * (_TABLE[i1, j0] - _TABLE[i0, j0])
+    b = _TABLE[i0, j1] + fs * (_TABLE[i1, j1] - _TABLE[i0, j1])
+    return a + ft * (b - a)
+
+
+def fbm2(s: np.ndarray, t: np.ndarray, scale: float, octaves: int = 2) -> np.ndarray:
+    """Fractal noise in about [0, 1): ``octaves`` octaves of noise2, each twice as fine."""
+    out, amp, tot = np.zeros(len(s), np.float32), 1.0, 0.0
     for o in range(octaves):
-        out += amp * value_noise(p + 17.3 * o, scale * 2**o)
+        out += amp * noise2(s + 17.3 * o, t - 9.1 * o, scale * 2**o)
         tot += amp
         amp *= 0.5
     return out / tot
 
 
-def _plane_coords(p: np.ndarray, n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def plane_coords(p: np.ndarray, n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Triplanar (s, t) coordinates: horizontal along the surface and up (z) for walls, (x, y) for floors."""
     vertical = np.abs(n[:, 2]) < 0.7
     # along-wall coordinate: project onto the horizontal tangent (-n_y, n_x)
-    nh = np.linalg.norm(n[:, :2], axis=1) + 1e-9
+    nh = np.sqrt(n[:, 0] ** 2 + n[:, 1] ** 2) + 1e-9
     s_wall = (-p[:, 0] * n[:, 1] + p[:, 1] * n[:, 0]) / nh
     s = np.where(vertical, s_wall, p[:, 0])
     t = np.where(vertical, p[:, 2], p[:, 1])
     return s, t
 
 
-def _asphalt(p, n):
-    return 0.75 + 0.35 * fbm(p, 6.0) + 0.15 * (value_noise(p, 40.0) - 0.5)
+def _asphalt(s, t):
+    return 0.75 + 0.35 * fbm2(s, t, 6.0) + 0.15 * (noise2(s, t, 40.0) - 0.5)
 
 
-def _paint(p, n):
-    return 0.95 + 0.1 * value_noise(p, 20.0)
+def _paint(s, t):
+    return 0.95 + 0.1 * noise2(s, t, 20.0)
 
 
-def _concrete(p, n):
-    return 0.85 + 0.25 * fbm(p, 3.0)
+def _concrete(s, t):
+    return 0.85 + 0.25 * fbm2(s, t, 3.0)
 
 
-def _paving(p, n):
-    s, t = _plane_coords(p, n)
+def _paving(s, t):
     grout = (np.abs(np.mod(s, 0.4) - 0.2) > 0.19) | (np.abs(np.mod(t, 0.4) - 0.2) > 0.19)
-    return np.where(grout, 0.55, 0.85 + 0.2 * value_noise(p, 2.5))
+    return np.where(grout, 0.55, 0.85 + 0.2 * noise2(s, t, 2.5))
 
 
-def _brick(p, n):
-    s, t = _plane_coords(p, n)
+def _brick(s, t):
     row = np.floor(t / 0.075)
     s = s + 0.12 * (row % 2)  # running bond: every other course shifted by half a brick
     mortar = (np.mod(t, 0.075) < 0.012) | (np.mod(s, 0.24) < 0.012)
@@ -88,52 +89,50 @@ def _brick(p, n):
     return np.where(mortar, 1.25, brick)
 
 
-def _plaster(p, n):
-    return 0.9 + 0.15 * fbm(p, 1.5) + 0.05 * value_noise(p, 30.0)
+def _plaster(s, t):
+    return 0.9 + 0.15 * fbm2(s, t, 1.5) + 0.05 * noise2(s, t, 30.0)
 
 
-def _glass(p, n):
-    return 0.6 + 0.5 * fbm(p, 0.7)  # reflections of the street, faked as slow noise
+def _glass(s, t):
+    return 0.6 + 0.5 * noise2(s, t, 0.7)  # reflections of the street, faked as slow noise
 
 
-def _wood(p, n):
-    s, t = _plane_coords(p, n)
-    return 0.8 + 0.25 * np.sin(40.0 * s + 6.0 * value_noise(p, 3.0)) ** 2
+def _wood(s, t):
+    return 0.8 + 0.25 * np.sin(40.0 * s + 6.0 * noise2(s, t, 3.0)) ** 2
 
 
-def _metal(p, n):
-    return 0.9 + 0.1 * value_noise(p, 5.0)
+def _metal(s, t):
+    return 0.9 + 0.1 * noise2(s, t, 5.0)
 
 
-def _sign(p, n):
-    s, t = _plane_coords(p, n)
+def _sign(s, t):
     return np.where((np.mod(s, 0.5) < 0.25) ^ (np.mod(t, 0.5) < 0.25), 1.0, 0.7)
 
 
-def _bark(p, n):
-    return 0.7 + 0.4 * value_noise(p * np.array([8.0, 8.0, 1.0]), 3.0)
+def _bark(s, t):
+    return 0.7 + 0.4 * noise2(s * 8.0, t, 3.0)
 
 
-def _foliage(p, n):
-    return 0.55 + 0.6 * fbm(p, 4.0, 3)
+def _foliage(s, t):
+    return 0.55 + 0.6 * fbm2(s, t, 4.0, 3)
 
 
-def _grass(p, n):
-    return 0.7 + 0.4 * fbm(p, 2.0, 3)
+def _grass(s, t):
+    return 0.7 + 0.4 * fbm2(s, t, 2.0, 3)
 
 
-def _flat(p, n):
-    return np.ones(len(p))
+def _flat(s, t):
+    return np.ones(len(s), np.float32)
 
 
-def _roof(p, n):
-    s, t = _plane_coords(p, n)
-    return 0.8 + 0.2 * (np.mod(t, 0.3) < 0.03) + 0.1 * value_noise(p, 4.0)
+def _roof(s, t):
+    return 0.8 + 0.2 * (np.mod(t, 0.3) < 0.03) + 0.1 * noise2(s, t, 4.0)
 
 
 @dataclass(frozen=True)
 class Material:
-    """A surface kind: ``pattern(p (N,3), n (N,3)) -> (N,)`` luminance, default RGB tint, LiDAR reflectivity."""
+    """A surface kind: ``pattern(s (N,), t (N,)) -> (N,)`` luminance over the surface coordinates (m, see
+    plane_coords), default RGB tint, LiDAR reflectivity."""
 
     name: str
     pattern: Callable[[np.ndarray, np.ndarray], np.ndarray]
@@ -166,10 +165,12 @@ MATERIAL_ID = {m.name: i for i, m in enumerate(MATERIALS)}
 
 def albedo(mat_id: np.ndarray, tint: np.ndarray, p: np.ndarray, n: np.ndarray) -> np.ndarray:
     """Albedo RGB (N, 3) in [0, 1] at hit points p (N, 3) with normals n (N, 3), per-hit material and tint."""
-    out = np.empty((len(p), 3))
-    lum = np.ones(len(p))
-    for m in np.unique(mat_id):
-        sel = mat_id == m
-        lum[sel] = MATERIALS[int(m)].pattern(p[sel], n[sel])
-    out[:] = tint * lum[:, None]
-    return np.clip(out, 0.0, 1.0)
+    s, t = plane_coords(p, n)
+    lum = np.ones(len(p), np.float32)
+    order = np.argsort(mat_id, kind="stable")
+    ids, starts = np.unique(mat_id[order], return_index=True)
+    bounds = list(starts[1:]) + [len(order)]
+    for m, a, b in zip(ids, starts, bounds):
+        sel = order[a:b]
+        lum[sel] = MATERIALS[int(m)].pattern(s[sel], t[sel])
+    return np.clip(tint * lum[:, None], 0.0, 1.0)

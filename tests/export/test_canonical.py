@@ -139,3 +139,15 @@ def test_missing_and_garbage_files(tmp_path):
     bad.write_text("- 1\n- 2\n")
     with pytest.raises(InputError, match="not a calibration file"):
         read_calibration(bad)
+
+
+def test_reads_a_hand_written_design_md_file():
+    from pathlib import Path
+
+    from .conftest import kitti_T_cam_lidar
+
+    r = read_calibration(Path(__file__).resolve().parents[1] / "data" / "export" / "calibration_v1.yaml")
+    assert r.created == "2026-12-14T12:00:00Z"  # unquoted YAML timestamp comes back as the same text
+    assert (r.camera_frame_id, r.lidar_frame_id, r.verdict, r.frames_used) == ("cam_optical", "velo_link", "WARN", 12)
+    np.testing.assert_allclose(r.T_cam_lidar, kitti_T_cam_lidar(), atol=1e-15)
+    assert r.camera.K[0, 0] == 721.5377 and r.heldout_rmse_px == 3.1

@@ -1,0 +1,310 @@
+"""Pair LiDAR scans with camera images by stamp, then decode only the chosen pairs.
+
+Two streaming passes. ``plan_sync`` reads stamps only (header stamps parsed from the first bytes of each
+raw message, no pixel or point decoding) and the first CameraInfo of the camera, and pairs every scan
+with the nearest image within a tolerance (default: half the LiDAR period, the median scan-stamp
+difference). ``iter_frames`` then decodes only the messages of the chosen pairs, holding raw bytes of at
+most the pairs in flight.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+
+from calib.errors import IntrinsicsError, LogError, SyncError
+from calib.io.camera_info import camera_from_info, load_intrinsics_file
+from calib.io.image import decode_compressed_image, decode_image
+from calib.io.log import CAMERA_INFO, COMPRESSED_IMAGE, IMAGE, POINTCLOUD2, Log, camera_info_topic, open_log
+from calib.io.pointcloud import decode_pointcloud2
+from calib.types import CameraModel, Frame
+
+DEFAULT_TOLERANCE_NS = 50_000_000  # used only when the log has a single scan (no period to measure)
+
+
+@dataclass(frozen=True)
+class SyncPair:
+    """One planned frame: the ``scan_seq``-th message of the LiDAR topic with the ``image_seq``-th image."""
+
+    index: int
+    scan_seq: int
+    image_seq: int
+    scan_stamp_ns: int
+    image_stamp_ns: int
+    gap_ns: int  # image stamp minus scan stamp (on the clock chosen for sync)
+
+
+@dataclass
+class SyncPlan:
+    """The pairs chosen from stamps alone, with the statistics the user is shown."""
+
+    camera_topic: str
+    lidar_topic: str
+    camera_info_topic: str | None
+    camera: CameraModel | None
+    intrinsics_source: str
+    pairs: list[SyncPair]
+    tolerance_ns: int
+    lidar_period_ns: int | None
+    camera_period_ns: int | None
+    num_scans: int
+    num_images: int
+    dropped: int  # scans with no image within tolerance (or whose nearest image went to a closer scan)
+    use_receive_time: bool
+    gap_stats_ms: dict[str, float] = field(default_factory=dict)  # |gap| of kept pairs: min, median, p90, max
+    camera_frame_id: str = ""  # header.frame_id of the first image / scan (to look up a tf_static prior)
+    lidar_frame_id: str = ""
+
+    def describe(self) -> str:
+        """One line for logs and the CLI."""
+        g = self.gap_stats_ms
+        stats = f"gap min/median/p90/max {g['min']:.1f}/{g['median']:.1f}/{g['p90']:.1f}/{g['max']:.1f} ms" if g else "no gaps"
+        return (f"{len(self.pairs)} pairs from {self.num_scans} scans on {self.lidar_topic} and {self.num_images} images on "
+                f"{self.camera_topic} (tolerance {self.tolerance_ns / 1e6:.1f} ms, {self.dropped} scans dropped, {stats})")
+
+
+def gap_stats_ms(gaps_ns: np.ndarray) -> dict[str, float]:
+    """min / median / p90 / max of |gap| in milliseconds; empty for no gaps."""
+    if gaps_ns.size == 0:
+        return {}
+    a = np.abs(gaps_ns.astype(np.float64)) / 1e6
+    return {"min": float(a.min()), "median": float(np.median(a)), "p90": float(np.percentile(a, 90)), "max": float(a.max())}
+
+
+def _median_period(stamps: np.ndarray) -> int | None:
+    d = np.diff(np.sort(stamps))
+    d = d[d > 0]
+    return int(np.median(d)) if d.size else None
+
+
+def choose_topics(log: Log, camera_topic: str | None, lidar_topic: str | None) -> tuple[str, str]:
+    """The camera and LiDAR topics, discovered by message type. Raises LogError when missing or ambiguous."""
+    lidars = log.topics_of_type(POINTCLOUD2)
+    raw = log.topics_of_type(IMAGE)
+    compressed = log.topics_of_type(COMPRESSED_IMAGE)
+    if lidar_topic is None:
+        if not lidars:
+            raise LogError(f"{log.path} has no sensor_msgs/PointCloud2 topic: record the LiDAR's point cloud topic")
+        if len(lidars) > 1:
+            raise LogError(f"several PointCloud2 topics ({', '.join(lidars)}): pass --lidar {lidars[0]}")
+        lidar_topic = lidars[0]
+    elif lidar_topic not in log.topics or log.topics[lidar_topic].msgtype != POINTCLOUD2:
+        raise LogError(f"{lidar_topic} is not a PointCloud2 topic of {log.path}: pass one of {', '.join(lidars) or '(none)'}")
+    cameras = raw + [c for c in compressed if c.rstrip("/").removesuffix("/compressed") not in raw]
+    if camera_topic is None:
+        if not cameras:
+            raise LogError(f"{log.path} has no sensor_msgs/Image or CompressedImage topic: record the camera's image topic")
+        if len(cameras) > 1:
+            raise LogError(f"several camera topics ({', '.join(cameras)}): pass --camera {cameras[0]}")
+        camera_topic = cameras[0]
+    elif camera_topic not in log.topics or log.topics[camera_topic].msgtype not in (IMAGE, COMPRESSED_IMAGE):
+        raise LogError(f"{camera_topic} is not an image topic of {log.path}: pass one of {', '.join(raw + compressed) or '(none)'}")
+    return camera_topic, lidar_topic
+
+
+def find_camera_info_topic(log: Log, camera_topic: str) -> str | None:
+    """CameraInfo topic of a camera: ``<ns>/camera_info`` first, else the only CameraInfo topic if there is one."""
+    infos = log.topics_of_type(CAMERA_INFO)
+    want = camera_info_topic(camera_topic)
+    if want in infos:
+        return want
+    return infos[0] if len(infos) == 1 else None
+
+
+def match_nearest(scan_ns: np.ndarray, image_ns: np.ndarray, tolerance_ns: int) -> tuple[np.ndarray, np.ndarray]:
+    """For each scan, the index of the nearest image, or -1 when beyond tolerance; plus the signed gaps.
+
+    One image serves at most one scan (the closest); the others are dropped rather than silently reusing it.
+    """
+    n = scan_ns.size
+    if image_ns.size == 0:
+        return np.full(n, -1), np.zeros(n, np.int64)
+    order = np.argsort(image_ns, kind="stable")
+    sorted_img = image_ns[order]
+    pos = np.searchsorted(sorted_img, scan_ns)
+    lo = np.clip(pos - 1, 0, sorted_img.size - 1)
+    hi = np.clip(pos, 0, sorted_img.size - 1)
+    pick = np.where(np.abs(sorted_img[lo] - scan_ns) <= np.abs(sorted_img[hi] - scan_ns), lo, hi)
+    gaps = sorted_img[pick] - scan_ns
+    match = np.where(np.abs(gaps) <= tolerance_ns, order[pick], -1)
+    best: dict[int, int] = {}  # image -> scan with the smallest |gap|
+    for s in np.flatnonzero(match >= 0):
+        img = int(match[s])
+        if img not in best or abs(gaps[s]) < abs(gaps[best[img]]):
+            best[img] = int(s)
+    keep = np.full(n, -1)
+    for img, s in best.items():
+        keep[s] = img
+    return keep, gaps
+
+
+def _resolve_intrinsics(intrinsics: CameraModel | str | Path | None) -> tuple[CameraModel | None, str]:
+    if intrinsics is None:
+        return None, ""
+    if isinstance(intrinsics, CameraModel):
+        return intrinsics, "given"
+    return load_intrinsics_file(intrinsics), str(intrinsics)
+
+
+def plan_sync(
+    log: Log | str | Path,
+    camera_topic: str | None = None,
+    lidar_topic: str | None = None,
+    intrinsics: CameraModel | str | Path | None = None,
+    use_receive_time: bool = False,
+    tolerance_ns: int | None = None,
+) -> SyncPlan:
+    """First pass over stamps only; see the module docstring. Raises LogError / SyncError.
+
+    ``camera`` in the plan is the given intrinsics, else the camera's first CameraInfo, else None (the
+    error is raised by ``iter_frames``, so ``calib topics`` can still report the log).
+    """
+    if not isinstance(log, Log):
+        with open_log(log) as opened:
+            return plan_sync(opened, camera_topic, lidar_topic, intrinsics, use_receive_time, tolerance_ns)
+    camera_topic, lidar_topic = choose_topics(log, camera_topic, lidar_topic)
+    info_topic = find_camera_info_topic(log, camera_topic)
+    camera, source = _resolve_intrinsics(intrinsics)
+    info_topics = [info_topic] if info_topic and camera is None else []
+    stamps, infos, frame_ids = collect_stamps(log, [camera_topic, lidar_topic], info_topics, use_receive_time)
+    if camera is None and info_topic:
+        info = infos.get(info_topic)
+        if isinstance(info, Exception):
+            raise info
+        camera, source = info, info_topic
+    plan = plan_from_stamps(stamps[camera_topic], stamps[lidar_topic], camera_topic, lidar_topic, info_topic, camera,
+                            source, use_receive_time, tolerance_ns)
+    plan.camera_frame_id, plan.lidar_frame_id = frame_ids.get(camera_topic, ""), frame_ids.get(lidar_topic, "")
+    return plan
+
+
+def collect_stamps(
+    log: Log, topics: list[str], info_topics: list[str], use_receive_time: bool = False
+) -> tuple[dict[str, np.ndarray], dict[str, CameraModel | IntrinsicsError], dict[str, str]]:
+    """One pass: stamps (ns, int64, in log order) of ``topics``, the first CameraInfo of each info topic and
+    the header frame_id of each topic's first message.
+
+    The messages of ``topics`` must start with a std_msgs/Header (Image, CompressedImage, PointCloud2,
+    CameraInfo).
+
+    Header stamps are parsed from the raw bytes (``Log.header_stamp_ns``); only CameraInfo is deserialized.
+    """
+    stamps: dict[str, list[int]] = {t: [] for t in topics}
+    infos: dict[str, CameraModel | IntrinsicsError] = {}
+    frame_ids: dict[str, str] = {}
+    for topic, log_ns, raw in log.raw_messages(sorted(set(topics) | set(info_topics))):
+        if topic in stamps:
+            if topic not in frame_ids:
+                frame_ids[topic] = log.header_frame_id(topic, raw).lstrip("/")
+            stamps[topic].append(int(log_ns) if use_receive_time else log.header_stamp_ns(topic, raw))
+        if topic in info_topics and topic not in infos:
+            try:
+                infos[topic] = camera_from_info(log.decode(topic, raw), topic)
+            except IntrinsicsError as err:
+                infos[topic] = err
+    return {t: np.asarray(v, dtype=np.int64) for t, v in stamps.items()}, infos, frame_ids
+
+
+def plan_from_stamps(
+    image_ns: np.ndarray, scan_ns: np.ndarray, camera_topic: str, lidar_topic: str, info_topic: str | None,
+    camera: CameraModel | None, source: str, use_receive_time: bool, tolerance_ns: int | None,
+) -> SyncPlan:
+    """Pair scans with images from stamps alone (see ``match_nearest``)."""
+    lidar_period = _median_period(scan_ns)
+    if tolerance_ns is None:
+        tolerance_ns = lidar_period // 2 if lidar_period else DEFAULT_TOLERANCE_NS
+    match, gaps = match_nearest(scan_ns, image_ns, int(tolerance_ns))
+    kept = np.flatnonzero(match >= 0)
+    pairs = [SyncPair(i, int(s), int(match[s]), int(scan_ns[s]), int(image_ns[match[s]]), int(gaps[s]))
+             for i, s in enumerate(kept)]
+    return SyncPlan(
+        camera_topic=camera_topic, lidar_topic=lidar_topic, camera_info_topic=info_topic, camera=camera,
+        intrinsics_source=source, pairs=pairs, tolerance_ns=int(tolerance_ns), lidar_period_ns=lidar_period,
+        camera_period_ns=_median_period(image_ns), num_scans=int(scan_ns.size), num_images=int(image_ns.size),
+        dropped=int(scan_ns.size - kept.size), use_receive_time=use_receive_time,
+        gap_stats_ms=gap_stats_ms(np.array([p.gap_ns for p in pairs], dtype=np.int64)),
+    )
+
+
+def _check_plan(plan: SyncPlan) -> None:
+    if plan.camera is None:
+        raise IntrinsicsError(f"no CameraInfo for {plan.camera_topic}: pass --intrinsics cam.yaml")
+    if not plan.pairs:
+        if plan.num_scans == 0 or plan.num_images == 0:
+            raise SyncError(f"{plan.lidar_topic} has {plan.num_scans} scans and {plan.camera_topic} {plan.num_images} "
+                            "images: record both sensors")
+        clock = "receive" if plan.use_receive_time else "header"
+        raise SyncError(f"no scan on {plan.lidar_topic} has an image on {plan.camera_topic} within "
+                        f"{plan.tolerance_ns / 1e6:.1f} ms ({clock} stamps): raise the sync tolerance or "
+                        f"{'drop' if plan.use_receive_time else 'pass'} --receive-time")
+
+
+def iter_frames(
+    log: Log | str | Path,
+    camera_topic: str | None = None,
+    lidar_topic: str | None = None,
+    intrinsics: CameraModel | str | Path | None = None,
+    use_receive_time: bool = False,
+    tolerance_ns: int | None = None,
+    frame_indices: list[int] | set[int] | None = None,
+    plan: SyncPlan | None = None,
+) -> Iterator[Frame]:
+    """Yield synchronized Frames (decoded cloud, RGB image, intrinsics), streaming.
+
+    ``plan`` (from ``plan_sync``) skips the first pass; ``frame_indices`` restricts decoding to those pair
+    indices (Frame.index is the pair index). Frames come in log order. Raises IntrinsicsError / SyncError.
+    """
+    if not isinstance(log, Log):
+        with open_log(log) as opened:
+            yield from iter_frames(opened, camera_topic, lidar_topic, intrinsics, use_receive_time, tolerance_ns,
+                                   frame_indices, plan)
+        return
+    if plan is None:
+        plan = plan_sync(log, camera_topic, lidar_topic, intrinsics, use_receive_time, tolerance_ns)
+    elif intrinsics is not None:
+        camera, source = _resolve_intrinsics(intrinsics)
+        plan = replace(plan, camera=camera, intrinsics_source=source)
+    _check_plan(plan)
+    wanted = None if frame_indices is None else {int(i) for i in frame_indices}
+    pairs = plan.pairs if wanted is None else [p for p in plan.pairs if p.index in wanted]
+    by_scan = {p.scan_seq: p for p in pairs}
+    by_image = {p.image_seq: p for p in pairs}
+    pending: dict[int, dict[str, tuple[int, bytes | memoryview]]] = {}  # pair index -> raw halves
+    seq = {plan.camera_topic: -1, plan.lidar_topic: -1}
+    remaining = len(pairs)
+    for topic, log_ns, raw in log.raw_messages([plan.camera_topic, plan.lidar_topic]):
+        if remaining == 0:
+            break
+        seq[topic] += 1
+        pair = (by_scan if topic == plan.lidar_topic else by_image).get(seq[topic])
+        if pair is None:
+            continue
+        halves = pending.setdefault(pair.index, {})
+        halves[topic] = (int(log_ns), bytes(raw))  # copy: readers may reuse their buffers
+        if len(halves) < 2:
+            continue
+        del pending[pair.index]
+        remaining -= 1
+        yield _decode_pair(log, plan, pair, halves)
+
+
+def _decode_pair(log: Log, plan: SyncPlan, pair: SyncPair, halves: dict[str, tuple[int, bytes | memoryview]]) -> Frame:
+    scan_log_ns, scan_raw = halves[plan.lidar_topic]
+    image_log_ns, image_raw = halves[plan.camera_topic]
+    cloud = decode_pointcloud2(log.decode(plan.lidar_topic, scan_raw))
+    msg = log.decode(plan.camera_topic, image_raw)
+    image = decode_compressed_image(msg) if log.topics[plan.camera_topic].msgtype == COMPRESSED_IMAGE else decode_image(msg)
+    camera = plan.camera
+    assert camera is not None
+    if camera.width and camera.height and (camera.width, camera.height) != (image.width, image.height):
+        raise IntrinsicsError(f"intrinsics from {plan.intrinsics_source} are for {camera.width}x{camera.height} but "
+                              f"{plan.camera_topic} images are {image.width}x{image.height}: pass matching --intrinsics")
+    return Frame(
+        index=pair.index, cloud=cloud, image=image, camera=camera, gap_ns=pair.gap_ns, camera_topic=plan.camera_topic,
+        lidar_topic=plan.lidar_topic,
+        meta={"scan_log_time_ns": scan_log_ns, "image_log_time_ns": image_log_ns, "scan_seq": pair.scan_seq,
+              "image_seq": pair.image_seq},
+    )

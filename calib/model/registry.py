@@ -1,0 +1,25 @@
+"""Weights registry: name -> file (in calib/model/weights/), version, sha256, config.
+
+Loading checks the sha256 and loads ``strict=True`` on CPU first (style.md 11). A local path overrides.
+"""
+
+from __future__ import annotations
+
+import hashlib
+from pathlib import Path
+
+WEIGHTS_DIR = Path(__file__).parent / "weights"
+DEFAULT_WEIGHTS = "crossi2p-cpu-v1"
+
+REGISTRY: dict[str, dict] = {
+    # trained by the command in docs/network.md; sha256 of the shipped file
+    "crossi2p-cpu-v1": {"file": "crossi2p-cpu-v1.pt", "version": 1, "config": "cpu", "sha256": "PENDING"},
+}
+
+
+def sha256_of(path: str | Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()

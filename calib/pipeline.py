@@ -1,0 +1,331 @@
+"""`calib run`: log -> calibrated extrinsic with an honest verdict.
+
+The run, per camera, is the list in design.md:
+select -> per-frame network + RANSAC PnP -> fuse -> refine -> judge -> write.
+Every stage is a function over arrays in its own module; this file owns the loop, the progress display and
+the hand-over between stages.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from calib.errors import InputError, PipelineError
+from calib.fuse import FrameEstimate, FusionResult, fuse_estimates
+from calib.geometry.pnp import solve_pnp_ransac
+from calib.geometry.se3 import T_CAM_LIDAR_FORWARD, delta_between, invert, make_T, so3_exp, transform_points
+from calib.quality import Verdict, bootstrap_covariance, heldout_rmse_px, judge
+from calib.select import frame_quality, is_near_duplicate, select_from_stamps
+from calib.types import Frame
+
+
+@dataclass
+class RunConfig:
+    """Pipeline settings; every default is what `calib run` uses with no --config."""
+
+    max_frames: int = 50  # frames estimated, spread over the drive
+    candidate_factor: float = 1.6  # decode up to this many x max_frames: selection rejects some
+    max_points: int = 60000  # random subset of each scan handed to the network (bounds time and memory)
+    ransac_px: float = 8.0  # RANSAC threshold, CoFiI2P's setting (anchors.md trap 5)
+    ransac_iterations: int = 3000
+    yaw_hypotheses: int = 8  # no prior: starts tried at 45 deg steps of yaw about the LiDAR's up axis
+    sweep_frames: int = 3  # frames used to pick the yaw hypothesis
+    refine: bool = True  # stage 4 on/off
+    refine_max_rot_deg: float = 3.0  # refinement bounds around the fused answer
+    refine_max_trans_m: float = 0.2
+    refine_points: int = 30000  # points kept per frame for the refinement
+    bootstrap: int = 40  # bootstrap replicates of the joint solve for the covariance
+    seed: int = 0
+
+    @classmethod
+    def from_dict(cls, values: dict) -> RunConfig:
+        unknown = sorted(set(values) - set(cls.__dataclass_fields__))
+        if unknown:
+            raise InputError(f"unknown pipeline setting(s) {', '.join(unknown)}; known: {', '.join(cls.__dataclass_fields__)}")
+        return cls(**values)
+
+
+@dataclass
+class FrameRecord:
+    """One row of frames.csv."""
+
+    index: int
+    stamp_ns: int
+    status: str  # used | rejected | skipped
+    reason: str = ""
+    T_cam_lidar: np.ndarray | None = None
+    num_matches: int = 0
+    num_inliers: int = 0
+    rmse_px: float = float("nan")
+    points_in_view: int = 0
+    texture: float = 0.0
+    seconds: float = 0.0
+
+
+@dataclass
+class CameraRun:
+    """Everything one camera's run produced, for the writers."""
+
+    camera_topic: str
+    lidar_topic: str
+    T_init: np.ndarray
+    prior_given: bool
+    records: list[FrameRecord]
+    estimates: list[FrameEstimate]
+    fusion: FusionResult | None
+    refine: object | None
+    T_final: np.ndarray
+    covariance: np.ndarray
+    verdict: Verdict
+    sync_stats: dict
+    review_frames: list[Frame] = field(default_factory=list)
+    all_frames: list[Frame] = field(default_factory=list)
+    notes: list[str] = field(default_factory=list)
+    timings: dict = field(default_factory=dict)
+
+
+# ------------------------------------------------------------------------------------------ stage 2
+
+
+def estimate_frame(frame: Frame, T_init: np.ndarray, estimator, config: RunConfig, rng: np.random.Generator):
+    """Network -> correspondences -> RANSAC PnP for one frame.
+
+    Returns (FrameEstimate | None, reason, num_matches, correspondences_in_pixels).
+    """
+    xyz = frame.cloud.xyz
+    intensity = frame.cloud.intensity
+    if len(xyz) > config.max_points:
+        keep = rng.choice(len(xyz), config.max_points, replace=False)
+        xyz = xyz[keep]
+        intensity = intensity[keep] if intensity is not None else None
+    xyz_prior = transform_points(T_init, xyz)
+    corr = estimator.correspondences(frame.image.pixels, frame.camera, xyz_prior, intensity)
+    n = int(len(corr.uv))
+    if n == 0:
+        return None, "the network found no correspondences", 0, None
+    pnp = solve_pnp_ransac(
+        corr.xyz, corr.uv, frame.camera, weights=corr.weight, reproj_px=config.ransac_px,
+        iterations=config.ransac_iterations,
+    )
+    if not pnp.success:
+        return None, f"PnP failed: {pnp.message}", n, corr
+    T_cam_lidar = pnp.T_cam_lidar @ T_init
+    inl = pnp.inliers
+    est = FrameEstimate(
+        index=frame.index,
+        T_cam_lidar=T_cam_lidar,
+        xyz_lidar=transform_points(invert(T_init), corr.xyz[inl]),
+        uv=np.asarray(corr.uv[inl], dtype=np.float64),
+        weights=np.asarray(corr.weight[inl], dtype=np.float64),
+        num_inliers=pnp.num_inliers,
+        rmse_px=pnp.rmse_px,
+        camera=frame.camera,
+    )
+    return est, "", n, corr
+
+
+def yaw_hypotheses(count: int) -> list[np.ndarray]:
+    """Starts for a run with no prior: the forward camera turned about the LiDAR's up axis (z)."""
+    return [T_CAM_LIDAR_FORWARD @ make_T(so3_exp([0.0, 0.0, 2 * np.pi * k / count]), np.zeros(3)) for k in range(count)]
+
+
+def choose_start(frames: list[Frame], estimator, config: RunConfig, rng) -> tuple[np.ndarray, list[str]]:
+    """No prior: try each yaw hypothesis on a few frames, keep the one whose PnP gathers most inliers."""
+    best, best_score, notes = T_CAM_LIDAR_FORWARD, -1, []
+    for T0 in yaw_hypotheses(config.yaw_hypotheses):
+        score = 0
+        for frame in frames:
+            est, _, _, _ = estimate_frame(frame, T0, estimator, config, rng)
+            if est is not None:
+                score += est.num_inliers
+        if score > best_score:
+            best, best_score = T0, score
+    notes.append(f"no prior: picked the start with {best_score} PnP inliers over {len(frames)} frames "
+                 f"among {config.yaw_hypotheses} yaw hypotheses")
+    return best, notes
+
+
+# ------------------------------------------------------------------------------------------ the run
+
+
+@dataclass
+class _Collected:
+    records: list[FrameRecord]
+    estimates: list[FrameEstimate]
+    frames: list[Frame]
+    T_init: np.ndarray
+    notes: list[str]
+
+
+def collect_estimates(frames, prior_T, estimator, config: RunConfig, progress, rng) -> _Collected:
+    """Stages 1-2 over a stream of frames: gate on content, then network + PnP per accepted frame.
+
+    With no prior the first ``sweep_frames`` accepted frames pick the start among yaw hypotheses.
+    """
+    out = _Collected([], [], [], prior_T, [])
+    prev_score, pending = None, []
+
+    def estimate(batch: list[Frame]) -> None:
+        for fr in batch:
+            t = time.perf_counter()
+            est, reason, n_matches, _ = estimate_frame(fr, out.T_init, estimator, config, rng)
+            rec = FrameRecord(fr.index, fr.cloud.stamp_ns, "used" if est else "rejected", reason, num_matches=n_matches)
+            if est is not None:
+                rec.T_cam_lidar, rec.num_inliers, rec.rmse_px = est.T_cam_lidar, est.num_inliers, est.rmse_px
+                out.estimates.append(est)
+            rec.seconds = time.perf_counter() - t
+            out.records.append(rec)
+            out.frames.append(_thin_frame(fr, config.refine_points, rng))
+            progress(len(out.frames), config.max_frames, f"frame {fr.index}: " + (reason or f"{rec.num_inliers} inliers"))
+
+    for frame in frames:
+        if len(out.frames) + len(pending) >= config.max_frames:
+            break
+        start = out.T_init if out.T_init is not None else T_CAM_LIDAR_FORWARD
+        score = frame_quality(frame.image.pixels, transform_points(start, frame.cloud.xyz), frame.camera,
+                              prior_trusted=out.T_init is not None)
+        reason = score.reason
+        if reason is None and is_near_duplicate(prev_score, score):
+            reason = "near duplicate of the previous frame (vehicle stationary)"
+        if reason is not None:
+            out.records.append(FrameRecord(frame.index, frame.cloud.stamp_ns, "skipped", reason,
+                                           points_in_view=score.points_in_view, texture=score.texture))
+            continue
+        prev_score = score
+        if out.T_init is None:
+            pending.append(frame)
+            if len(pending) >= config.sweep_frames:
+                out.T_init, notes = choose_start(pending, estimator, config, rng)
+                out.notes += notes
+                estimate(pending)
+                pending = []
+            continue
+        estimate([frame])
+    if pending:  # fewer accepted frames than the sweep wanted
+        out.T_init, notes = choose_start(pending, estimator, config, rng)
+        out.notes += notes
+        estimate(pending)
+    return out
+
+
+def run_camera(
+    log_path: str,
+    camera_topic: str | None,
+    lidar_topic: str | None,
+    intrinsics,
+    prior_T: np.ndarray | None,
+    estimator,
+    config: RunConfig,
+    progress,
+    use_receive_time: bool = False,
+) -> CameraRun:
+    """Calibrate one camera against the LiDAR. ``progress(done, total, note)`` is called per frame."""
+    from calib.io import iter_frames, open_log, plan_sync
+    from calib.refine import refine_extrinsic
+
+    rng = np.random.default_rng(config.seed)
+    t0 = time.perf_counter()
+    with open_log(log_path) as log:
+        # 1. Select candidates from stamps alone, spread over the drive; content gates come per frame.
+        plan = plan_sync(log, camera_topic=camera_topic, lidar_topic=lidar_topic, intrinsics=intrinsics,
+                         use_receive_time=use_receive_time)
+        n_candidates = max(config.max_frames, int(np.ceil(config.max_frames * config.candidate_factor)))
+        stamps = [p.scan_stamp_ns for p in plan.pairs]
+        candidates = [int(i) for i in select_from_stamps(stamps, n_candidates)] if stamps else []
+        # 2. Per frame: network -> correspondences -> RANSAC PnP.
+        got = collect_estimates(iter_frames(log, plan=plan, frame_indices=candidates), prior_T, estimator,
+                                config, progress, rng)
+    if not got.frames:
+        reasons = sorted({r.reason for r in got.records if r.reason})
+        raise PipelineError(f"no frames left after selection ({len(got.records)} looked at): "
+                            + ("; ".join(reasons[:3]) or "the log has no synchronized frames"))
+    if not got.estimates:
+        raise PipelineError(f"PnP failed on every one of {len(got.frames)} frames; check the camera topic, "
+                            "the intrinsics and the --init prior")
+    t_net = time.perf_counter()
+
+    # 3. Fuse: consensus over frames, then one joint PnP over the pooled inliers.
+    fusion = fuse_estimates(got.estimates, seed=config.seed)
+    for rec in got.records:
+        if rec.index in fusion.rejected:
+            rec.status, rec.reason = "rejected", fusion.rejected[rec.index]
+    t_fuse = time.perf_counter()
+
+    # 4. Refine over all selected frames, bounded, kept only if held-out frames agree better.
+    refine, T_final = None, fusion.T_cam_lidar
+    if config.refine:
+        refine = refine_extrinsic(
+            [(f.image.pixels, f.camera, f.cloud.xyz, f.cloud.intensity) for f in got.frames],
+            fusion.T_cam_lidar, max_rot_deg=config.refine_max_rot_deg, max_trans_m=config.refine_max_trans_m,
+        )
+        if refine.accepted:
+            T_final = refine.T_cam_lidar
+    t_refine = time.perf_counter()
+
+    # 5. Judge: spread over frames, held-out reprojection, verdict with reasons.
+    covariance = bootstrap_covariance(got.estimates, fusion, n_boot=config.bootstrap, seed=config.seed)
+    heldout = heldout_rmse_px(got.estimates, fusion)
+    verdict = judge(fusion, refine, covariance, prior_T=prior_T, heldout_rmse=heldout,
+                    frames_total=len(got.frames))
+    verdict.reasons += [n for n in got.notes if n.startswith("!")]
+    t_judge = time.perf_counter()
+    return CameraRun(
+        camera_topic=plan.camera_topic,
+        lidar_topic=plan.lidar_topic,
+        T_init=got.T_init,
+        prior_given=prior_T is not None,
+        records=got.records,
+        estimates=got.estimates,
+        fusion=fusion,
+        refine=refine,
+        T_final=T_final,
+        covariance=covariance,
+        verdict=verdict,
+        sync_stats={"summary": plan.describe(), "gap_ms": plan.gap_stats_ms, "dropped": plan.dropped,
+                    "pairs": len(plan.pairs), "intrinsics": plan.intrinsics_source},
+        review_frames=_pick_review_frames(got.frames, 3),
+        all_frames=got.frames,
+        notes=got.notes,
+        timings={"network_s": t_net - t0, "fuse_s": t_fuse - t_net, "refine_s": t_refine - t_fuse,
+                 "judge_s": t_judge - t_refine, "total_s": t_judge - t0, "frames": len(got.frames)},
+    )
+
+
+def _thin_frame(frame: Frame, max_points: int, rng) -> Frame:
+    """A copy of the frame with at most max_points points (what refinement and review need)."""
+    cloud = frame.cloud
+    if len(cloud) > max_points:
+        keep = np.sort(rng.choice(len(cloud), max_points, replace=False))
+        cloud = type(cloud)(
+            xyz=cloud.xyz[keep],
+            intensity=None if cloud.intensity is None else cloud.intensity[keep],
+            time_s=None if cloud.time_s is None else cloud.time_s[keep],
+            stamp_ns=cloud.stamp_ns,
+            frame_id=cloud.frame_id,
+        )
+    return Frame(frame.index, cloud, frame.image, frame.camera, frame.gap_ns, frame.camera_topic,
+                 frame.lidar_topic, frame.T_cam_lidar_gt, frame.meta)
+
+
+def _pick_review_frames(frames: list[Frame], count: int) -> list[Frame]:
+    if len(frames) <= count:
+        return list(frames)
+    idx = np.linspace(0, len(frames) - 1, count).round().astype(int)
+    return [frames[i] for i in idx]
+
+
+def deviation(T_ref: np.ndarray, T: np.ndarray) -> tuple[float, float]:
+    """(degrees, metres) between two extrinsics in the decoupled tangent space."""
+    d = delta_between(T_ref, T)
+    return float(np.degrees(np.linalg.norm(d[:3]))), float(np.linalg.norm(d[3:]))
+
+
+def config_dict(config: RunConfig) -> dict:
+    return asdict(config)
+
+
+__all__ = ["RunConfig", "CameraRun", "FrameRecord", "run_camera", "estimate_frame", "deviation", "Path"]

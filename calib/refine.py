@@ -1,0 +1,501 @@
+"""Multi-frame targetless refinement of T_cam_lidar: image edges against LiDAR depth edges, plus NID.
+
+Starting from the fused estimate, the extrinsic is nudged (bounded: a few degrees, ~0.2 m) to make the
+LiDAR's depth discontinuities land on image edges in every selected frame at once, optionally helped by
+the normalised information distance (NID) between LiDAR intensity and image grey.
+
+Why this objective and not a naive one (image gradient magnitude vs LiDAR range jumps): that score drifts
+~0.8 deg / 9 cm from the truth on real drives even when started on it, because (a) the background side of a
+range jump sits next to, not on, the silhouette the camera sees, and (b) gradient magnitude rewards
+moving points onto strong texture. So here:
+
+- LiDAR edges are found along each scan line (ring) from neighbour range jumps and ONLY the foreground
+  point of a jump is kept: it lies on the occluding contour, which is exactly where the image edge is.
+- The image term is a truncated distance transform of Canny edges (Levinson & Thrun, RSS 2013 use an
+  inverse distance transform for the same reason): every edge pulls equally, whatever its contrast.
+- Points hidden from the camera (the LiDAR sees around the corner the camera cannot) are culled with a
+  z-buffer at the start pose; bounded moves do not change occlusion materially.
+- Coarse-to-fine: a wide, blurred distance map first (capture range), then a sharp one (accuracy).
+- The result is kept only if frames held out of the refinement score better (k-fold cross-validation).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+from scipy.optimize import minimize
+
+from calib.errors import GeometryError, InputError
+from calib.geometry.camera import project_points
+from calib.geometry.se3 import check_rigid, delta_between, perturb, transform_points
+from calib.geometry.visibility import zbuffer_visible
+from calib.types import CameraModel
+
+# Defaults, each with why (tuned on synthetic drives only; never on the real validation frames).
+REF_WIDTH = 1242.0  # pixel constants below are for a KITTI-width image and scale with the image width
+SCALES = ((30.0, 3.0), (10.0, 1.0))  # (truncation px, blur sigma px): capture ~3 deg, then sharpen
+JUMP_MIN_M = 0.3  # a range jump smaller than this is surface relief or noise, not an occlusion
+JUMP_REL = 0.1  # ... or smaller than 10 % of the near range (grazing surfaces step by r * dtheta / tan)
+GAP_STEPS = 3.0  # neighbours more than 3 azimuth steps apart are not adjacent (a dropout between them)
+MAX_EDGE_POINTS = 1500  # per frame: enough to pin 6 DoF, small enough for ~50 frames in seconds
+MAX_NID_POINTS = 3000  # per frame, for the intensity histogram
+NID_BINS = 16  # joint histogram bins; more bins are noisier at a few thousand points per frame
+NID_WEIGHT = 0.5  # the NID term is weaker evidence than edges (intensity and grey are loosely related)
+MARGIN_PX = 10.0  # edge points must project this far inside the image at the start
+FOLDS_SMALL, FOLDS_LARGE = 2, 3  # cross-validation folds below / from 6 frames
+MIN_IMPROVEMENT = 1e-4  # held-out score must drop by at least this (relative) to accept the refinement
+
+
+@dataclass
+class RefineResult:
+    """Outcome of refine_extrinsic. Scores are the objective (lower is better) on all frames / held-out folds.
+
+    T_cam_lidar: (4, 4) the refined answer when accepted, else the start. delta: (6,) perturb() tangent
+    [w rad, v m] from the start to the refined pose (also set when rejected, for the report).
+    per_frame: one dict per frame {"before", "after", "edge_points"}.
+    """
+
+    T_cam_lidar: np.ndarray
+    accepted: bool
+    reason: str
+    score_before: float
+    score_after: float
+    heldout_before: float
+    heldout_after: float
+    delta: np.ndarray = field(default_factory=lambda: np.zeros(6))
+    per_frame: list[dict] = field(default_factory=list)
+
+
+# ---------------------------------------------------------------- LiDAR side
+
+def scan_lines(xyz: np.ndarray) -> np.ndarray:
+    """Ring id (N,) for each point of a spinning-LiDAR scan (-1: unassigned).
+
+    Clouds stored ring by ring (KITTI .bin, Ouster, most organised clouds) show a backwards jump of the
+    azimuth at each new ring; that split is used when it gives plausible rings (8-256 of them, each
+    narrow in elevation). Otherwise rings are recovered by clustering elevation angles (peaks of a fine
+    histogram), which works for sensors with well separated beams.
+    """
+    xyz = np.asarray(xyz, dtype=np.float64)
+    n = len(xyz)
+    if n < 10:
+        return np.full(n, -1)
+    az = np.arctan2(xyz[:, 1], xyz[:, 0])
+    elev = np.arctan2(xyz[:, 2], np.hypot(xyz[:, 0], xyz[:, 1]))
+    d = np.diff(az)
+    step = np.median(np.abs(d))
+    ring = np.r_[0, np.cumsum(d < -np.pi / 4)]
+    nr = int(ring[-1]) + 1
+    if 8 <= nr <= 256 and step < np.deg2rad(1.0):
+        spread = np.array([np.ptp(elev[ring == r]) if np.any(ring == r) else 0.0 for r in range(nr)])
+        if np.median(spread) < np.deg2rad(2.0):
+            return ring
+    # elevation clustering: histogram at 0.05 deg, peaks separated by empty-ish valleys
+    bins = np.arange(elev.min() - 1e-3, elev.max() + np.deg2rad(0.05), np.deg2rad(0.05))
+    h, e = np.histogram(elev, bins=bins)
+    hs = np.convolve(h, np.ones(3) / 3, mode="same")
+    peaks = np.flatnonzero((hs > np.r_[hs[1:], 0]) & (hs >= np.r_[0, hs[:-1]]) & (hs > 0.2 * np.median(hs[hs > 0])))
+    if len(peaks) < 2:
+        return np.zeros(n, dtype=np.int64)
+    centres = 0.5 * (e[peaks] + e[peaks + 1])
+    return np.argmin(np.abs(elev[:, None] - centres[None, :]), axis=1)
+
+
+def range_image(xyz: np.ndarray, ring: np.ndarray) -> tuple[np.ndarray, float]:
+    """(H, W) int64 grid of point indices (-1: empty): rows = rings by elevation, columns = azimuth bins.
+
+    The azimuth bin is the median azimuth step within rings, so each cell holds about one return; when
+    two land in one cell the nearer is kept (it is the one the camera can see). Returns (grid, step rad).
+    """
+    az = np.arctan2(xyz[:, 1], xyz[:, 0])
+    elev = np.arctan2(xyz[:, 2], np.hypot(xyz[:, 0], xyz[:, 1]))
+    ok = ring >= 0
+    ids = np.unique(ring[ok])
+    if len(ids) == 0:
+        return np.full((0, 0), -1, dtype=np.int64), 0.0
+    med = np.array([np.median(elev[ring == r]) for r in ids])
+    row_of = np.full(int(ids.max()) + 1, -1)
+    row_of[ids[np.argsort(-med)]] = np.arange(len(ids))  # row 0 = highest beam
+    order = np.lexsort((az, ring))
+    same = np.diff(ring[order]) == 0
+    daz = np.diff(az[order])[same]
+    daz = daz[daz > 1e-6]
+    step = float(np.median(daz)) if len(daz) else np.deg2rad(0.2)
+    w = max(int(round(2 * np.pi / step)), 1)
+    rows = row_of[ring[ok]]
+    cols = np.floor((az[ok] + np.pi) / (2 * np.pi) * w).astype(np.int64) % w
+    r = np.linalg.norm(xyz[ok], axis=1)
+    grid = np.full((len(ids), w), -1, dtype=np.int64)
+    pts = np.flatnonzero(ok)
+    far_first = np.argsort(-r)  # later writes win: the nearest return of a cell is written last
+    grid[rows[far_first], cols[far_first]] = pts[far_first]
+    return grid, 2 * np.pi / w
+
+
+def depth_edges(xyz: np.ndarray, ring: np.ndarray | None = None) -> np.ndarray:
+    """(E, 3) LiDAR-frame points on occluding contours, from range jumps in the range image.
+
+    A jump between neighbouring cells (along a ring, and between adjacent rings) is an occlusion when
+    r_far - r_near > max(JUMP_MIN_M, JUMP_REL * r_near) AND the near surface does not simply continue:
+    on any plane the inverse range is linear in the ray direction, so 1/r of the far cell is predicted
+    from the near cell and the one behind it; ground seen by two rings, or a wall at grazing incidence,
+    follows the prediction and is not an edge. Only the foreground side is kept (the background side
+    sits beside the silhouette the camera sees, not on it), and the point is placed on the ray midway
+    between the two cells at the foreground range: the true contour lies anywhere between the two rays,
+    so the midpoint is unbiased where the last foreground ray alone sits half a step inside the object
+    (for the ~0.4 deg ring spacing that is a systematic pitch bias, since object tops dominate).
+    """
+    xyz = np.asarray(xyz, dtype=np.float64)
+    if ring is None:
+        ring = scan_lines(xyz)
+    if len(xyz) < 3:
+        return np.zeros((0, 3))
+    grid, _ = range_image(xyz, ring)
+    if grid.size == 0:
+        return np.zeros((0, 3))
+    rng = np.linalg.norm(xyz, axis=1)
+    R = np.where(grid >= 0, rng[np.maximum(grid, 0)], np.nan)
+    unit = xyz / np.maximum(rng, 1e-9)[:, None]
+    out = []
+    for axis in (1, 0):  # along rings, then across rings
+        Rp = np.moveaxis(R, axis, 0)
+        G = np.moveaxis(grid, axis, 0)
+        wrap = axis == 1  # azimuth wraps around; elevation does not
+        for sgn in (1, -1):  # the near cell is before / after the far one
+            near = Rp[:-1] if sgn == 1 else Rp[1:]
+            far = Rp[1:] if sgn == 1 else Rp[:-1]
+            # the cell behind the near one (continuing away from the far cell)
+            behind = np.full_like(near, np.nan)
+            if sgn == 1:
+                behind[1:] = Rp[:-2]
+                if wrap:
+                    behind[0] = Rp[-1]
+            else:
+                behind[:-1] = Rp[2:]
+                if wrap:
+                    behind[-1] = Rp[0]
+            with np.errstate(invalid="ignore", divide="ignore"):
+                jump = (far - near) > np.maximum(JUMP_MIN_M, JUMP_REL * near)
+                pred = 2.0 / near - 1.0 / behind  # planar continuation of the near surface, in 1/r
+                cont = np.abs(1.0 / far - pred) < JUMP_REL * (1.0 / near)
+                edge = jump & ~(np.isfinite(behind) & cont)
+            gi_near = G[:-1] if sgn == 1 else G[1:]
+            gi_far = G[1:] if sgn == 1 else G[:-1]
+            i, j = np.nonzero(edge)
+            a, b = gi_near[i, j], gi_far[i, j]
+            mid = unit[a] + unit[b]
+            mid /= np.linalg.norm(mid, axis=1, keepdims=True)
+            out.append(mid * rng[a][:, None])
+    return np.concatenate(out) if out else np.zeros((0, 3))
+
+
+# ---------------------------------------------------------------- image side
+
+def edge_cost_maps(image_rgb: np.ndarray, scales: tuple = SCALES) -> list[np.ndarray]:
+    """One (H, W) float32 map in [0, 1] per scale: truncated, blurred distance to the nearest Canny edge.
+
+    Canny's hysteresis thresholds come from the image's own gradient distribution (80th percentile and
+    0.4 of it), so dim and bright frames give comparable edge densities.
+    """
+    img = np.asarray(image_rgb)
+    if img.ndim != 3 or img.shape[2] != 3:
+        raise InputError(f"refinement needs (H, W, 3) RGB images, got shape {img.shape}")
+    s = img.shape[1] / REF_WIDTH
+    grey = cv2.cvtColor(img.astype(np.uint8), cv2.COLOR_RGB2GRAY)
+    grey = cv2.GaussianBlur(grey, (0, 0), max(1.0 * s, 0.5))
+    gx = cv2.Sobel(grey, cv2.CV_32F, 1, 0)
+    gy = cv2.Sobel(grey, cv2.CV_32F, 0, 1)
+    mag = np.hypot(gx, gy)
+    hi = float(np.percentile(mag, 80)) + 1e-3
+    edges = cv2.Canny(np.ascontiguousarray(gx).astype(np.int16), np.ascontiguousarray(gy).astype(np.int16),
+                      0.4 * hi, hi, L2gradient=True)
+    dist = cv2.distanceTransform((edges == 0).astype(np.uint8), cv2.DIST_L2, 5)
+    maps = []
+    for trunc, sigma in scales:
+        t = trunc * s
+        m = np.minimum(dist, t) / t
+        m = cv2.GaussianBlur(m, (0, 0), max(sigma * s, 0.3)) if sigma > 0 else m
+        maps.append(m.astype(np.float32))
+    return maps
+
+
+# ---------------------------------------------------------------- objective
+
+@dataclass
+class _Prepared:
+    camera: CameraModel
+    cost_maps: list[np.ndarray]
+    grey: np.ndarray  # (H, W) float32 [0, 1]
+    edge_xyz: np.ndarray  # (E, 3) LiDAR frame
+    nid_xyz: np.ndarray  # (P, 3)
+    nid_int: np.ndarray  # (P,) in [0, 1]
+
+
+def _visible(uv: np.ndarray, depth: np.ndarray, camera: CameraModel) -> tuple[np.ndarray, np.ndarray]:
+    """(visible, inside-with-margin) bools for projected points; visibility from the z-buffer of all of them."""
+    m = MARGIN_PX * camera.width / REF_WIDTH
+    with np.errstate(invalid="ignore"):
+        inside = (uv[:, 0] > m) & (uv[:, 0] < camera.width - 1 - m) & (uv[:, 1] > m) & (uv[:, 1] < camera.height - 1 - m)
+    return zbuffer_visible(uv, depth, camera.width, camera.height), inside & (depth > 0.5)
+
+
+def _prepare(frame: tuple, T_init: np.ndarray, rng: np.random.Generator, want_nid: bool,
+             max_edge: int = MAX_EDGE_POINTS, max_nid: int = MAX_NID_POINTS) -> _Prepared:
+    image, camera, xyz, intensity = frame
+    xyz = np.asarray(xyz, dtype=np.float64).reshape(-1, 3)
+    ok = np.all(np.isfinite(xyz), axis=1) & (np.linalg.norm(xyz, axis=1) > 1.0)
+    ring = scan_lines(xyz[ok])
+    edge_xyz = depth_edges(xyz[ok], ring)
+    idx_ok = np.flatnonzero(ok)
+    # occlusion culling at the start pose: z-buffer of the whole cloud, then the edge points against it
+    uv, depth = project_points(transform_points(T_init, xyz[ok]), camera)
+    vis, inside = _visible(uv, depth, camera)
+    uv_e, depth_e = project_points(transform_points(T_init, edge_xyz), camera)
+    vis_e, inside_e = _visible(np.r_[uv_e, uv], np.r_[depth_e, depth], camera)
+    keep = np.flatnonzero((vis_e & inside_e)[: len(edge_xyz)])
+    if len(keep) > max_edge:
+        keep = rng.choice(keep, max_edge, replace=False)
+    edge_xyz = edge_xyz[keep]
+    grey = cv2.cvtColor(np.asarray(image).astype(np.uint8), cv2.COLOR_RGB2GRAY).astype(np.float32) / 255.0
+    nid_xyz = np.zeros((0, 3))
+    nid_int = np.zeros(0)
+    if want_nid and intensity is not None:
+        inten = np.asarray(intensity, dtype=np.float64).reshape(-1)
+        p_idx = idx_ok[vis & inside]
+        if len(p_idx) > max_nid:
+            p_idx = rng.choice(p_idx, max_nid, replace=False)
+        if len(p_idx):
+            lo, hi = np.percentile(inten[p_idx], [1, 99])
+            nid_xyz = xyz[p_idx]
+            nid_int = np.clip((inten[p_idx] - lo) / max(hi - lo, 1e-9), 0, 1)
+    return _Prepared(camera, edge_cost_maps(image), grey, edge_xyz, nid_xyz, nid_int)
+
+
+def _soft_hist(a: np.ndarray, b: np.ndarray, bins: int) -> np.ndarray:
+    """Joint histogram (bins, bins) of a, b in [0, 1] with linear (Parzen triangle) binning: smooth in a, b."""
+    x = np.clip(a, 0, 1) * (bins - 1)
+    y = np.clip(b, 0, 1) * (bins - 1)
+    x0 = np.minimum(np.floor(x).astype(np.int64), bins - 2)
+    y0 = np.minimum(np.floor(y).astype(np.int64), bins - 2)
+    fx, fy = x - x0, y - y0
+    h = np.zeros(bins * bins)
+    for dx, wx in ((0, 1 - fx), (1, fx)):
+        for dy, wy in ((0, 1 - fy), (1, fy)):
+            np.add.at(h, (x0 + dx) * bins + (y0 + dy), wx * wy)
+    return h.reshape(bins, bins)
+
+
+def nid(a: np.ndarray, b: np.ndarray, bins: int = NID_BINS) -> float:
+    """Normalised information distance (H(A,B) - I(A;B)) / H(A,B) in [0, 1] of two samples in [0, 1]."""
+    if len(a) < 10:
+        return 1.0
+    p = _soft_hist(a, b, bins)
+    p /= p.sum()
+    px, py = p.sum(1), p.sum(0)
+
+    def ent(q: np.ndarray) -> float:
+        q = q[q > 0]
+        return float(-(q * np.log(q)).sum())
+
+    hxy = ent(p)
+    mi = ent(px) + ent(py) - hxy
+    return (hxy - mi) / hxy if hxy > 0 else 1.0
+
+
+@dataclass
+class _Group:
+    """Frames sharing one camera model, stacked so one projection scores them all (speed: ~50 frames)."""
+
+    camera: CameraModel
+    n_frames: int
+    maps: list[np.ndarray]  # per scale, (F * H * W,) float32: the frames' cost maps flattened
+    grey: np.ndarray  # (F * H * W,) float32
+    edge_xyz: np.ndarray  # (P, 3)
+    edge_fid: np.ndarray  # (P,) frame index within the group
+    nid_xyz: np.ndarray
+    nid_fid: np.ndarray
+    nid_int: np.ndarray
+    frame_ids: list[int] = field(default_factory=list)  # global frame index of each group frame
+
+    def subset(self, keep: set[int]) -> "_Group":
+        """The same maps with only the points of the frames in ``keep`` (global indices): no copy of maps."""
+        local = np.array([i in keep for i in self.frame_ids], dtype=bool)
+        e, q = local[self.edge_fid], local[self.nid_fid]
+        return _Group(self.camera, self.n_frames, self.maps, self.grey, self.edge_xyz[e], self.edge_fid[e],
+                      self.nid_xyz[q], self.nid_fid[q], self.nid_int[q], self.frame_ids)
+
+
+def _groups(frames: list[_Prepared]) -> list[_Group]:
+    keyed: dict[tuple, list[int]] = {}
+    for i, f in enumerate(frames):
+        c = f.camera
+        key = (c.K.tobytes(), c.D.tobytes(), c.width, c.height, c.distortion_model)
+        keyed.setdefault(key, []).append(i)
+    out = []
+    for ids in keyed.values():
+        fs = [frames[i] for i in ids]
+        cat = lambda arrs, shape: np.concatenate(arrs) if arrs else np.zeros(shape)  # noqa: E731
+        out.append(_Group(
+            camera=fs[0].camera, n_frames=len(fs),
+            maps=[np.concatenate([f.cost_maps[s].ravel() for f in fs]) for s in range(len(fs[0].cost_maps))],
+            grey=np.concatenate([f.grey.ravel() for f in fs]),
+            edge_xyz=cat([f.edge_xyz for f in fs], (0, 3)),
+            edge_fid=cat([np.full(len(f.edge_xyz), i) for i, f in enumerate(fs)], (0,)).astype(np.int64),
+            nid_xyz=cat([f.nid_xyz for f in fs], (0, 3)),
+            nid_fid=cat([np.full(len(f.nid_xyz), i) for i, f in enumerate(fs)], (0,)).astype(np.int64),
+            nid_int=cat([f.nid_int for f in fs], (0,)),
+            frame_ids=ids,
+        ))
+    return out
+
+
+def _sample_stack(flat: np.ndarray, fid: np.ndarray, uv: np.ndarray, w: int, h: int, fill: float) -> np.ndarray:
+    """Bilinear samples of stacked (F, H, W) maps (flattened) at (N, 2) pixels of frames fid (N,)."""
+    u = np.nan_to_num(uv[:, 0], nan=-10.0)
+    v = np.nan_to_num(uv[:, 1], nan=-10.0)
+    inside = (u >= 0) & (v >= 0) & (u <= w - 1) & (v <= h - 1)
+    u0 = np.clip(np.floor(u).astype(np.int64), 0, w - 2)
+    v0 = np.clip(np.floor(v).astype(np.int64), 0, h - 2)
+    fu = np.clip(u - u0, 0, 1)
+    fv = np.clip(v - v0, 0, 1)
+    i00 = fid * (h * w) + v0 * w + u0
+    val = (flat[i00] * (1 - fu) * (1 - fv) + flat[i00 + 1] * fu * (1 - fv)
+           + flat[i00 + w] * (1 - fu) * fv + flat[i00 + w + 1] * fu * fv)
+    return np.where(inside, val, fill)
+
+
+def _project(T: np.ndarray, xyz: np.ndarray, camera: CameraModel) -> np.ndarray:
+    return project_points(xyz @ T[:3, :3].T + T[:3, 3], camera)[0]
+
+
+def _objective(T: np.ndarray, groups: list[_Group], scale: int, nid_weight: float) -> float:
+    """Mean over frames of the edge cost, plus nid_weight * NID pooled over frames. Lower is better.
+
+    Points that leave the image score the truncation value 1, so moving points out is never a gain.
+    """
+    sums, counts = [], []
+    a, b = [], []
+    for g in groups:
+        c = g.camera
+        if len(g.edge_xyz):
+            cost = _sample_stack(g.maps[scale], g.edge_fid, _project(T, g.edge_xyz, c), c.width, c.height, 1.0)
+            sums.append(np.bincount(g.edge_fid, cost, minlength=g.n_frames))
+            counts.append(np.bincount(g.edge_fid, minlength=g.n_frames))
+        if nid_weight > 0 and len(g.nid_xyz):
+            a.append(g.nid_int)
+            b.append(_sample_stack(g.grey, g.nid_fid, _project(T, g.nid_xyz, c), c.width, c.height, np.nan))
+    score = 1.0
+    if sums:
+        s, n = np.concatenate(sums), np.concatenate(counts)
+        score = float(np.mean(s[n > 0] / n[n > 0])) if np.any(n > 0) else 1.0
+    if a:
+        av, bv = np.concatenate(a), np.concatenate(b)
+        k = np.isfinite(bv)
+        score += nid_weight * nid(av[k], bv[k])
+    return score
+
+
+def _optimise(frames: list[_Group], T0: np.ndarray, max_rot: float, max_trans: float, nid_weight: float
+              ) -> np.ndarray:
+    """Coarse-to-fine bounded Powell over the perturb() tangent at T0. Returns delta (6,) [rad, m]."""
+    # Optimise in units of 0.1 deg and 1 cm so Powell's line searches see comparable curvature.
+    unit = np.r_[[np.deg2rad(0.1)] * 3, [0.01] * 3]
+    lim = np.r_[[max_rot] * 3, [max_trans] * 3] / unit
+    x = np.zeros(6)
+    for scale in range(len(frames[0].maps)):
+        def fun(z: np.ndarray, scale: int = scale) -> float:
+            return _objective(perturb(T0, z * unit), frames, scale, nid_weight)
+        sol = minimize(fun, x, method="Powell", bounds=list(zip(-lim, lim)),
+                       options={"xtol": 1e-2, "ftol": 1e-7, "maxfev": 1500})
+        x = np.clip(sol.x, -lim, lim)
+    d = x * unit
+    # the box allows sqrt(3) x the limits on the diagonal: pull back onto the stated bounds
+    nr, nt = np.linalg.norm(d[:3]), np.linalg.norm(d[3:])
+    if nr > max_rot:
+        d[:3] *= max_rot / nr
+    if nt > max_trans:
+        d[3:] *= max_trans / nt
+    return d
+
+
+def refine_extrinsic(
+    frames: list[tuple[np.ndarray, CameraModel, np.ndarray, np.ndarray | None]],
+    T_init: np.ndarray,
+    max_rot_deg: float = 3.0,
+    max_trans_m: float = 0.2,
+    objective: str = "edges+nid",
+    seed: int = 0,
+) -> RefineResult:
+    """Refine T_cam_lidar over several frames; keep the result only if held-out frames agree better.
+
+    frames: list of (image_rgb (H, W, 3) uint8, camera, xyz_lidar (N, 3) m in the LiDAR frame,
+    intensity (N,) or None). T_init: (4, 4) start (the fused estimate). The answer stays within
+    max_rot_deg (geodesic) and max_trans_m of T_init. objective: "edges", "nid" or "edges+nid".
+    """
+    T_init = check_rigid(np.asarray(T_init, dtype=np.float64), "T_init")
+    if objective not in ("edges", "nid", "edges+nid"):
+        raise InputError(f"unknown refinement objective {objective!r}: use edges, nid or edges+nid")
+    if not frames:
+        raise InputError("refinement got no frames: select at least one frame")
+    if max_rot_deg < 0 or max_trans_m < 0:
+        raise InputError("refinement bounds must be non-negative")
+    rng = np.random.default_rng(seed)
+    want_nid = "nid" in objective
+    nid_weight = NID_WEIGHT if want_nid else 0.0
+    prep = [_prepare(f, T_init, rng, want_nid) for f in frames]
+    if objective == "nid":  # no edge term: zero the edge points so only NID is scored
+        prep = [_Prepared(p.camera, p.cost_maps, p.grey, np.zeros((0, 3)), p.nid_xyz, p.nid_int) for p in prep]
+        nid_weight = 1.0
+    n_pts = [len(p.edge_xyz) for p in prep]
+    n_edge = sum(n_pts)
+    if objective != "nid" and n_edge < 50:
+        raise GeometryError(
+            f"only {n_edge} LiDAR depth-edge points in view over {len(frames)} frames: "
+            "refinement needs scenes with objects in front of the camera (or use --no-refine)"
+        )
+    max_rot, fine = np.deg2rad(max_rot_deg), len(SCALES) - 1
+
+    groups = _groups(prep)
+    del prep  # the groups hold the stacked maps; keep one copy only (50 full-size frames are ~300 MB)
+
+    def sub(keep: list[int]) -> list[_Group]:
+        return [g.subset(set(keep)) for g in groups]
+
+    def score(T: np.ndarray, fs: list[_Group]) -> float:
+        return _objective(T, fs, fine, nid_weight)
+
+    n = len(frames)
+    d_all = _optimise(groups, T_init, max_rot, max_trans_m, nid_weight)
+    T_all = perturb(T_init, d_all)
+    per_frame = [{"before": score(T_init, sub([i])), "after": score(T_all, sub([i])), "edge_points": n_pts[i]}
+                 for i in range(n)]
+    before, after = score(T_init, groups), score(T_all, groups)
+
+    if n < 2:
+        return RefineResult(T_init, False, "needs at least 2 frames to cross-validate; kept the start",
+                            before, after, float("nan"), float("nan"), d_all, per_frame)
+    k = FOLDS_SMALL if n < 6 else FOLDS_LARGE
+    ho_before, ho_after, wins = 0.0, 0.0, 0
+    for f in range(k):
+        test = sub([i for i in range(n) if i % k == f])
+        train = sub([i for i in range(n) if i % k != f])
+        T_f = perturb(T_init, _optimise(train, T_init, max_rot, max_trans_m, nid_weight))
+        b, a = score(T_init, test), score(T_f, test)
+        ho_before += b / k
+        ho_after += a / k
+        wins += a < b
+    improved = ho_after < ho_before * (1 - MIN_IMPROVEMENT) and wins > k // 2
+    dr, dt = np.rad2deg(np.linalg.norm(d_all[:3])), np.linalg.norm(d_all[3:])
+    if improved:
+        reason = f"held-out score {ho_before:.4f} -> {ho_after:.4f} ({wins}/{k} folds better); moved {dr:.2f} deg, {dt:.3f} m"
+        return RefineResult(T_all, True, reason, before, after, ho_before, ho_after, d_all, per_frame)
+    reason = f"held-out frames did not agree better ({ho_before:.4f} -> {ho_after:.4f}, {wins}/{k} folds); kept the start"
+    return RefineResult(T_init, False, reason, before, after, ho_before, ho_after, d_all, per_frame)
+
+
+def refine_delta(T_start: np.ndarray, T_refined: np.ndarray) -> tuple[float, float]:
+    """(rotation deg, translation m) of the move from T_start to T_refined in the perturb() tangent."""
+    d = delta_between(T_start, T_refined)
+    return float(np.rad2deg(np.linalg.norm(d[:3]))), float(np.linalg.norm(d[3:]))

@@ -1,0 +1,190 @@
+"""The human-facing outputs of a run: frames.csv, report.md and its PNG plots (matplotlib, Agg).
+
+Every file goes through calib.export.atomic so a crash leaves no half-written output.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+
+import cv2
+import numpy as np
+
+from calib.export.atomic import atomic_write_bytes, atomic_write_text
+from calib.geometry.camera import project_lidar
+from calib.geometry.se3 import delta_between, quat_xyzw_from_R, rpy_from_R
+from calib.geometry.visibility import zbuffer_visible
+
+
+def _fig_png(fig) -> bytes:
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=110, bbox_inches="tight")
+    import matplotlib.pyplot as plt
+
+    plt.close(fig)
+    return buf.getvalue()
+
+
+def frames_csv(run) -> str:
+    """frames.csv: one row per frame looked at: pose, inliers, RMSE, status and why."""
+    out = io.StringIO()
+    w = csv.writer(out)
+    w.writerow(["frame", "stamp_ns", "status", "reason", "matches", "inliers", "rmse_px", "points_in_view",
+                "texture", "seconds", "x_m", "y_m", "z_m", "qx", "qy", "qz", "qw", "dev_rot_deg", "dev_trans_m"])
+    for r in run.records:
+        row = [r.index, r.stamp_ns, r.status, r.reason, r.num_matches, r.num_inliers, f"{r.rmse_px:.3f}",
+               r.points_in_view, f"{r.texture:.3e}", f"{r.seconds:.3f}"]
+        if r.T_cam_lidar is not None:
+            d = delta_between(run.T_final, r.T_cam_lidar)
+            row += [f"{v:.5f}" for v in r.T_cam_lidar[:3, 3]]
+            row += [f"{v:.6f}" for v in quat_xyzw_from_R(r.T_cam_lidar[:3, :3])]
+            row += [f"{np.degrees(np.linalg.norm(d[:3])):.4f}", f"{np.linalg.norm(d[3:]):.4f}"]
+        else:
+            row += [""] * 9
+        w.writerow(row)
+    return out.getvalue()
+
+
+def overlay_image(image_rgb: np.ndarray, camera, xyz_lidar: np.ndarray, T_cam_lidar: np.ndarray,
+                  max_depth: float = 60.0) -> np.ndarray:
+    """RGB image with the visible LiDAR points drawn coloured by depth (OpenCV projection, z-buffer)."""
+    uv, depth, mask = project_lidar(T_cam_lidar, xyz_lidar, camera)
+    vis = np.zeros(len(uv), bool)
+    vis[mask] = zbuffer_visible(uv[mask], depth[mask], camera.width, camera.height)
+    img = image_rgb.copy()
+    d = np.clip(depth[vis] / max_depth, 0, 1)
+    colours = cv2.applyColorMap((255 * (1 - d)).astype(np.uint8).reshape(-1, 1), cv2.COLORMAP_JET).reshape(-1, 3)
+    radius = max(1, round(camera.width / 900))
+    for (u, v), c in zip(uv[vis].astype(int), colours[:, ::-1]):
+        cv2.circle(img, (int(u), int(v)), radius, tuple(int(x) for x in c), -1)
+    return img
+
+
+def _spread_plot(run) -> bytes:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    used = [r for r in run.records if r.T_cam_lidar is not None]
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.2))
+    for r in used:
+        d = delta_between(run.T_final, r.T_cam_lidar)
+        ok = r.status == "used"
+        axes[0].scatter(r.index, np.degrees(np.linalg.norm(d[:3])), c="tab:blue" if ok else "tab:red", s=14)
+        axes[1].scatter(r.index, 100 * np.linalg.norm(d[3:]), c="tab:blue" if ok else "tab:red", s=14)
+    axes[0].set(xlabel="frame", ylabel="rotation from final (deg)", yscale="symlog")
+    axes[1].set(xlabel="frame", ylabel="translation from final (cm)", yscale="symlog")
+    axes[0].set_title("per-frame estimates (blue used, red rejected)", fontsize=9)
+    return _fig_png(fig)
+
+
+def _stage_plot(stages: dict[str, np.ndarray], T_final: np.ndarray) -> bytes:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    names = list(stages)
+    rot = [deviation_pair(T_final, stages[n])[0] for n in names]
+    tr = [100 * deviation_pair(T_final, stages[n])[1] for n in names]
+    fig, axes = plt.subplots(1, 2, figsize=(8, 2.8))
+    axes[0].bar(names, rot, color="tab:blue")
+    axes[0].set(ylabel="deg from final")
+    axes[1].bar(names, tr, color="tab:orange")
+    axes[1].set(ylabel="cm from final")
+    fig.suptitle("how far each stage's answer is from the final one", fontsize=9)
+    return _fig_png(fig)
+
+
+def deviation_pair(T_ref: np.ndarray, T: np.ndarray) -> tuple[float, float]:
+    d = delta_between(T_ref, T)
+    return float(np.degrees(np.linalg.norm(d[:3]))), float(np.linalg.norm(d[3:]))
+
+
+def write_report(out_dir, run, calibration, log_name: str, extra_notes: list[str]) -> None:
+    """report.md with plots: summary, verdict and reasons, per-stage answers, per-frame spread, overlays."""
+    from pathlib import Path
+
+    out = Path(out_dir)
+    atomic_write_bytes(out / "plots" / "frame_spread.png", _spread_plot(run))
+    stages = {"start": run.T_init}
+    if run.fusion is not None:
+        stages["consensus"] = run.fusion.consensus_T
+        stages["fused"] = run.fusion.T_cam_lidar
+    if run.refine is not None:
+        stages["refined"] = run.refine.T_cam_lidar
+    atomic_write_bytes(out / "plots" / "stages.png", _stage_plot(stages, run.T_final))
+    overlays = []
+    for k, fr in enumerate(run.review_frames):
+        img = overlay_image(fr.image.pixels, fr.camera, fr.cloud.xyz, run.T_final)
+        ok, png = cv2.imencode(".jpg", img[:, :, ::-1], [cv2.IMWRITE_JPEG_QUALITY, 85])
+        name = f"plots/overlay_{k}_frame{fr.index}.jpg"
+        atomic_write_bytes(out / name, png.tobytes())
+        overlays.append((fr.index, name))
+
+    T = run.T_final
+    sig_r, sig_t = calibration.rotation_sigma_deg, calibration.translation_sigma_m
+    rpy = np.degrees(rpy_from_R(T[:3, :3]))
+    v = run.verdict
+    lines = [
+        f"# calib run: {log_name} ({run.camera_topic})",
+        "",
+        f"**Verdict: {v.verdict}**" + ("" if not v.reasons else ""),
+        "",
+        *[f"- {r}" for r in v.reasons],
+        *([] if v.reasons else ["- every check passed"]),
+        "",
+        "## Result: T_cam_lidar (LiDAR -> camera optical frame)",
+        "",
+        "| | x | y | z |",
+        "|---|---|---|---|",
+        f"| translation (m) | {T[0, 3]:.4f} | {T[1, 3]:.4f} | {T[2, 3]:.4f} |",
+        f"| 1-sigma (m) | {sig_t[0]:.4f} | {sig_t[1]:.4f} | {sig_t[2]:.4f} |",
+        f"| rotation rpy, URDF (deg) | {rpy[0]:.3f} | {rpy[1]:.3f} | {rpy[2]:.3f} |",
+        f"| 1-sigma about camera axes (deg) | {sig_r[0]:.3f} | {sig_r[1]:.3f} | {sig_r[2]:.3f} |",
+        "",
+        f"quat_xyzw: {np.round(quat_xyzw_from_R(T[:3, :3]), 6).tolist()}",
+        "",
+        "## Quality",
+        "",
+        f"- frames: {v.frames_used} used of {v.frames_total} estimated "
+        f"({sum(r.status == 'skipped' for r in run.records)} skipped by selection)",
+        f"- pooled inlier ratio: {v.inlier_ratio:.2f}; joint reprojection RMSE: {v.reprojection_rmse_px:.2f} px; "
+        f"held-out RMSE: {v.heldout_rmse_px:.2f} px",
+    ]
+    if run.refine is not None:
+        r = run.refine
+        lines.append(f"- refinement: {'kept' if r.accepted else 'not kept'} ({r.reason})")
+    lines += [f"- {n}" for n in extra_notes]
+    lines += [
+        f"- time: {run.timings.get('total_s', 0):.1f} s for {run.timings.get('frames', 0)} frames "
+        f"(network+PnP {run.timings.get('network_s', 0):.1f} s, fuse {run.timings.get('fuse_s', 0):.1f} s, "
+        f"refine {run.timings.get('refine_s', 0):.1f} s)",
+        "",
+        "## Stages",
+        "",
+        "| stage | deg from final | cm from final |",
+        "|---|---|---|",
+        *[f"| {n} | {deviation_pair(T, S)[0]:.3f} | {100 * deviation_pair(T, S)[1]:.2f} |" for n, S in stages.items()],
+        "",
+        "![stages](plots/stages.png)",
+        "",
+        "## Per-frame estimates",
+        "",
+        "![spread](plots/frame_spread.png)",
+        "",
+        "See frames.csv for every frame, with the reason for each rejection.",
+        "",
+        "## Overlays with the final result",
+        "",
+        "LiDAR points coloured by depth (near red, far blue), projected with the full distortion model and",
+        "hidden points culled. Points should sit on the edges of poles, cars and facades.",
+        "",
+        *[f"![frame {i}]({name})" for i, name in overlays],
+        "",
+        "Open run.rrd (`calib view <this folder>`) to step through every frame and toggle the stages.",
+        "",
+    ]
+    atomic_write_text(out / "report.md", "\n".join(lines))

@@ -1,0 +1,199 @@
+"""`calib run` glue: resolve topics and the prior, load the network, run each camera, write every output.
+
+Kept apart from pipeline.py so the pipeline reads as the list of stages and this file owns files,
+progress display and exit codes.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from calib.errors import InputError, OutputError, PipelineError
+from calib.export.atomic import atomic_write_text
+from calib.pipeline import CameraRun, RunConfig, deviation, run_camera
+
+EXIT_FAIL_VERDICT = 2
+
+
+def _progress_factory(console):
+    """A rich progress bar over frames with ETA; returns (callback, context manager)."""
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+
+    bar = Progress(TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
+                   TextColumn("ETA"), TimeRemainingColumn(), TextColumn("{task.fields[note]}"), console=console,
+                   transient=False)
+    return bar
+
+
+def _camera_name(topic: str) -> str:
+    parts = [p for p in topic.strip("/").split("/") if p not in ("image_raw", "image", "compressed", "image_rect",
+                                                                 "image_color", "image_rect_color")]
+    return "_".join(parts) or "camera"
+
+
+def load_config(path: str | None, max_frames: int) -> RunConfig:
+    values = {}
+    if path:
+        try:
+            values = yaml.safe_load(Path(path).read_text()) or {}
+        except (OSError, yaml.YAMLError) as err:
+            raise InputError(f"--config {path}: cannot read it ({err}); give a YAML mapping of pipeline settings") from err
+        if not isinstance(values, dict):
+            raise InputError(f"--config {path}: expected a YAML mapping of pipeline settings")
+    values.setdefault("max_frames", max_frames)
+    return RunConfig.from_dict(values)
+
+
+def build_calibration(run: CameraRun, log_name: str, method: dict):
+    from calib.export.canonical import CalibrationResult
+
+    frame = run.all_frames[0]
+    v = run.verdict
+    return CalibrationResult(
+        T_cam_lidar=run.T_final, camera=frame.camera, camera_topic=run.camera_topic,
+        camera_frame_id=frame.image.frame_id, lidar_topic=run.lidar_topic, lidar_frame_id=frame.cloud.frame_id,
+        covariance_6x6=run.covariance, verdict=v.verdict, reasons=list(v.reasons), frames_total=v.frames_total,
+        frames_used=v.frames_used, inlier_ratio=v.inlier_ratio, reprojection_rmse_px=v.reprojection_rmse_px,
+        heldout_rmse_px=v.heldout_rmse_px, method=method, log=log_name,
+    )
+
+
+def write_outputs(out_dir: Path, run: CameraRun, calibration, config: RunConfig, write_rerun: bool,
+                  camera_name: str, log_name: str) -> None:
+    """Every file of a camera's run; calibration.yaml last so its presence means the rest is there."""
+    from calib.export.canonical import write_calibration
+    from calib.report import frames_csv, write_report
+
+    atomic_write_text(out_dir / "frames.csv", frames_csv(run))
+    resolved = {"pipeline": dataclasses.asdict(config), "method": calibration.method, "sync": run.sync_stats}
+    atomic_write_text(out_dir / "config.yaml", yaml.safe_dump(_plain(resolved), sort_keys=False))
+    write_report(out_dir, run, calibration, log_name, run.notes + [f"sync: {run.sync_stats.get('summary', '')}"])
+    if write_rerun:
+        from calib.viz.rerun import log_run
+
+        log_run(out_dir / "run.rrd", run, camera_name)
+    write_calibration(out_dir / "calibration.yaml", calibration)
+
+
+def _plain(v):
+    if isinstance(v, dict):
+        return {str(k): _plain(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple)):
+        return [_plain(x) for x in v]
+    if isinstance(v, np.ndarray):
+        return v.tolist()
+    if isinstance(v, np.generic):
+        return v.item()
+    return v
+
+
+def _camera_topics(log_path: str, camera: str | None) -> list[str | None]:
+    if camera != "all":
+        return [camera]
+    from calib.io import open_log
+
+    with open_log(log_path) as log:
+        topics = log.topics_of_type("sensor_msgs/msg/Image", "sensor_msgs/msg/CompressedImage")
+    if not topics:
+        raise InputError(f"{log_path}: no Image or CompressedImage topic to calibrate")
+    return topics
+
+
+def _prior(spec, log_path, camera_topic, lidar_topic):
+    from calib.prior import resolve_prior
+
+    if spec != "tf":
+        return resolve_prior(spec)
+    from calib.io import iter_frames, open_log, read_static_transforms
+
+    with open_log(log_path) as log:
+        frame = next(iter(iter_frames(log, camera_topic, lidar_topic, frame_indices=[0])), None)
+        if frame is None:
+            raise InputError(f"--init tf: {log_path} has no synchronized frame to read the frame ids from")
+        return resolve_prior("tf", lambda: read_static_transforms(log), frame.cloud.frame_id, frame.image.frame_id)
+
+
+def run_from_cli(log: str, camera, lidar, intrinsics, init, max_frames, weights, device, out_dir, write_rerun,
+                 spawn, config_path, receive_time) -> int:
+    """`calib run`; returns the exit code (0 PASS/WARN, 2 FAIL)."""
+    from rich.console import Console
+    from rich.table import Table
+
+    console = Console(stderr=True)
+    log_path = str(log)
+    if not Path(log_path).exists():
+        raise InputError(f"{log_path}: no such log file or folder")
+    log_name = Path(log_path.rstrip("/")).name
+    base_out = Path(out_dir) if out_dir else Path("calib_out") / Path(log_name).stem
+    _check_writable(base_out)
+    config = load_config(config_path, max_frames)
+
+    from calib.model.api import load_estimator
+
+    t0 = time.perf_counter()
+    estimator = load_estimator(weights, device=device)
+    method = {"weights": getattr(estimator, "weights_name", str(weights)),
+              "sha256": getattr(estimator, "weights_sha256", ""),
+              "stages": ["network", "fuse"] + (["refine"] if config.refine else []),
+              "config": dataclasses.asdict(config)}
+    topics = _camera_topics(log_path, camera)
+    results = []
+    for topic in topics:
+        prior_T = _prior(init, log_path, topic, lidar)
+        name = _camera_name(topic) if topic else None
+        with _progress_factory(console) as bar:
+            task = bar.add_task(f"{topic or 'camera'}", total=config.max_frames, note="")
+
+            def progress(done, total, note, _task=task):
+                bar.update(_task, completed=done, total=max(total, done), note=note)
+
+            run = run_camera(log_path, topic, lidar, intrinsics, prior_T, estimator, config, progress, receive_time)
+            bar.update(task, total=len(run.all_frames), completed=len(run.all_frames))
+        name = name or _camera_name(run.camera_topic)
+        cam_out = base_out / name if len(topics) > 1 else base_out
+        calibration = build_calibration(run, log_name, method)
+        write_outputs(cam_out, run, calibration, config, write_rerun, name, log_name)
+        results.append((run, calibration, cam_out, prior_T))
+
+    table = Table(title=f"calib run {log_name} ({time.perf_counter() - t0:.1f} s)")
+    for col in ("camera", "t (m)", "rpy (deg)", "1-sigma (deg / cm)", "verdict", "output"):
+        table.add_column(col)
+    from calib.geometry.se3 import rpy_from_R
+
+    worst = 0
+    for run, cal, cam_out, prior_T in results:
+        T = run.T_final
+        sr, st = cal.rotation_sigma_deg.max(), 100 * cal.translation_sigma_m.max()
+        table.add_row(run.camera_topic, " ".join(f"{x:.3f}" for x in T[:3, 3]),
+                      " ".join(f"{x:.2f}" for x in np.degrees(rpy_from_R(T[:3, :3]))), f"{sr:.2f} / {st:.1f}",
+                      cal.verdict, str(cam_out))
+        if prior_T is not None:
+            dr, dt = deviation(prior_T, T)
+            console.print(f"{run.camera_topic}: {dr:.2f} deg and {dt:.3f} m from the --init prior")
+        for reason in cal.reasons:
+            console.print(f"  {cal.verdict}: {reason}")
+        worst = max(worst, {"PASS": 0, "WARN": 0, "FAIL": EXIT_FAIL_VERDICT}[cal.verdict])
+    console.print(table)
+    if spawn:
+        from calib.viz.rerun import view_run
+
+        view_run(results[0][2])
+    return worst
+
+
+def _check_writable(folder: Path) -> None:
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        probe = folder / ".calib_write_probe"
+        probe.write_text("")
+        probe.unlink()
+    except OSError as err:
+        raise OutputError(f"cannot write to {folder}: {err.strerror}; pass --out to a writable folder") from err
+
+
+__all__ = ["run_from_cli", "PipelineError"]

@@ -1,0 +1,65 @@
+"""Camera imaging: linear radiance -> an 8-bit RGB image with the artefacts of a real camera.
+
+Auto-exposure with a random bias, white-balance error, vignetting, gamma, shot + read noise, defocus or
+motion blur and JPEG compression. Every effect is drawn from ``rng``, so an image is reproducible.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+
+@dataclass
+class ImagingParams:
+    """Exposure bias (stops), white-balance gains (RGB), noise sigma (linear), blur sigma (px), JPEG quality
+    (0: none), vignetting strength."""
+
+    exposure_stops: float = 0.0
+    wb_gains: tuple[float, float, float] = (1.0, 1.0, 1.0)
+    noise_sigma: float = 0.004
+    blur_px: float = 0.0
+    motion_blur_px: int = 0
+    jpeg_quality: int = 0
+    vignetting: float = 0.2
+
+
+def random_imaging(rng: np.random.Generator) -> ImagingParams:
+    """Typical automotive camera variation (drawn per image)."""
+    return ImagingParams(
+        exposure_stops=float(rng.normal(0.0, 0.45)),
+        wb_gains=tuple(float(g) for g in np.exp(rng.normal(0.0, 0.06, 3))),
+        noise_sigma=float(rng.uniform(0.002, 0.015)),
+        blur_px=float(rng.uniform(0.0, 1.2)) if rng.random() < 0.6 else 0.0,
+        motion_blur_px=int(rng.integers(2, 6)) if rng.random() < 0.1 else 0,
+        jpeg_quality=int(rng.integers(40, 95)) if rng.random() < 0.6 else 0,
+        vignetting=float(rng.uniform(0.0, 0.4)),
+    )
+
+
+def develop(radiance: np.ndarray, params: ImagingParams, rng: np.random.Generator) -> np.ndarray:
+    """Linear radiance (H, W, 3) -> uint8 RGB (H, W, 3)."""
+    H, W, _ = radiance.shape
+    lum = 0.2126 * radiance[..., 0] + 0.7152 * radiance[..., 1] + 0.0722 * radiance[..., 2]  # no BLAS call
+    # auto-exposure puts the median scene luminance at ~0.18 (mid grey), then the random bias
+    gain = 0.18 / max(float(np.median(lum)), 1e-4) * 2.0 ** params.exposure_stops
+    img = radiance * gain * np.asarray(params.wb_gains)
+    if params.vignetting > 0:
+        yy, xx = np.mgrid[0:H, 0:W]
+        r2 = ((xx - W / 2) / (W / 2)) ** 2 + ((yy - H / 2) / (W / 2)) ** 2
+        img *= (1.0 - params.vignetting * np.clip(r2, 0, 2) / 2)[..., None]
+    if params.blur_px > 0.05:
+        img = cv2.GaussianBlur(img, (0, 0), params.blur_px)
+    if params.motion_blur_px > 1:
+        k = np.full((1, params.motion_blur_px), 1.0 / params.motion_blur_px)
+        img = cv2.filter2D(img, -1, k)
+    # sensor noise: shot noise grows with the signal, read noise is constant
+    img = img + rng.normal(0.0, 1.0, img.shape) * np.sqrt(params.noise_sigma**2 + 0.01 * params.noise_sigma * np.clip(img, 0, None))
+    img = np.clip(img / (1.0 + 0.15 * img), 0.0, 1.0)  # soft shoulder so highlights do not clip hard
+    out = (255.0 * img ** (1 / 2.2) + 0.5).astype(np.uint8)
+    if params.jpeg_quality > 0:
+        ok, buf = cv2.imencode(".jpg", out[..., ::-1], [cv2.IMWRITE_JPEG_QUALITY, params.jpeg_quality])
+        out = cv2.imdecode(buf, cv2.IMREAD_COLOR)[..., ::-1].copy()
+    return out

@@ -1,0 +1,136 @@
+"""Sensor rigs: where the LiDAR and the camera sit on the vehicle, and the camera's intrinsics.
+
+Vehicle frame: x forward, y left, z up, origin on the ground below the rear axle. ``T_vehicle_lidar`` maps
+LiDAR points into the vehicle frame; ``T_vehicle_cam`` maps optical-frame points (x right, y down, z
+forward) into the vehicle frame. The ground truth is ``T_cam_lidar = inv(T_vehicle_cam) @ T_vehicle_lidar``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from calib.errors import InputError
+from calib.geometry.camera import distort_normalized
+from calib.geometry.se3 import T_OPTICAL_FROM_BODY, R_from_rpy, invert, make_T
+from calib.sim.lidar import LIDAR_MODELS
+from calib.types import CameraModel
+
+
+@dataclass
+class Rig:
+    """A LiDAR model name and pose, a camera model and pose, both on the vehicle."""
+
+    lidar_model: str
+    T_vehicle_lidar: np.ndarray
+    camera: CameraModel
+    T_vehicle_cam: np.ndarray
+    name: str = "random"
+
+    @property
+    def T_cam_lidar(self) -> np.ndarray:
+        return invert(self.T_vehicle_cam) @ self.T_vehicle_lidar
+
+
+def camera_pose(xyz, roll_deg: float = 0.0, pitch_deg: float = 0.0, yaw_deg: float = 0.0) -> np.ndarray:
+    """T_vehicle_cam for a camera at ``xyz`` whose body (x forward, z up) has the given URDF roll/pitch/yaw;
+    the optical axis is the body's x axis (pitch > 0 looks down)."""
+    R_body = R_from_rpy(*np.deg2rad([roll_deg, pitch_deg, yaw_deg]))
+    # T_body_optical = inv(T_OPTICAL_FROM_BODY): optical z is body x
+    return make_T(R_body @ T_OPTICAL_FROM_BODY[:3, :3].T, np.asarray(xyz, float))
+
+
+def lidar_pose(xyz, roll_deg: float = 0.0, pitch_deg: float = 0.0, yaw_deg: float = 0.0) -> np.ndarray:
+    return make_T(R_from_rpy(*np.deg2rad([roll_deg, pitch_deg, yaw_deg])), np.asarray(xyz, float))
+
+
+def kitti_like() -> Rig:
+    """KITTI's rig: HDL-64E on the roof at 1.73 m, camera 2 (rectified, P2's K) 0.27 m ahead, 8 cm lower."""
+    K = np.array([[721.5377, 0.0, 609.5593], [0.0, 721.5377, 172.854], [0.0, 0.0, 1.0]])
+    cam = CameraModel(K, np.zeros(5), 1242, 375, "plumb_bob")
+    return Rig("hdl64", lidar_pose((0.0, 0.0, 1.73)), cam,
+               camera_pose((0.27, 0.06, 1.65), 0.2, 0.3, -0.15), name="kitti_like")
+
+
+def small() -> Rig:
+    """A light rig for tests and demos: VLP-16 on the roof, 320x240 forward camera with 90 deg FOV."""
+    cam = CameraModel(np.array([[160.0, 0, 159.5], [0, 160.0, 119.5], [0, 0, 1]]), np.zeros(5), 320, 240, "plumb_bob")
+    return Rig("vlp16", lidar_pose((0.0, 0.0, 1.8)), cam, camera_pose((0.3, 0.0, 1.6), 0.0, 2.0, 0.0), name="small")
+
+
+RIG_PRESETS = {"kitti_like": kitti_like, "small": small}
+
+
+def get_rig(name: str) -> Rig:
+    if name not in RIG_PRESETS:
+        raise InputError(f"unknown rig preset {name!r}: use one of {', '.join(RIG_PRESETS)}")
+    return RIG_PRESETS[name]()
+
+
+def _monotonic(camera: CameraModel, r_max: float) -> bool:
+    """Distortion must map radius monotonically up to r_max (undistortion is then unique)."""
+    r = np.linspace(1e-3, r_max, 200)
+    rd = np.linalg.norm(distort_normalized(np.stack([r, np.zeros_like(r)], 1), camera), axis=1)
+    return bool(np.all(np.diff(rd) > 0))
+
+
+def random_camera(rng: np.random.Generator, width: int, height: int, hfov_deg: tuple[float, float] = (40.0, 120.0),
+                  distortion: tuple[str, ...] = ("none", "plumb_bob", "equidistant")) -> CameraModel:
+    """Intrinsics with a horizontal FOV in ``hfov_deg`` and a random distortion model and coefficients."""
+    hfov = np.deg2rad(rng.uniform(*hfov_deg))
+    model = str(rng.choice(list(distortion)))
+    if model == "equidistant":
+        D = np.r_[rng.normal(0, 0.03), rng.normal(0, 0.01), rng.normal(0, 0.003), 0.0]
+    elif model == "plumb_bob":
+        D = np.r_[rng.uniform(-0.3, 0.1), rng.uniform(-0.05, 0.1), rng.normal(0, 0.001, 2), 0.0]
+        if hfov > np.deg2rad(95):  # a wide pinhole with strong radial terms folds over: keep it mild
+            D[:2] *= 0.25
+    else:
+        D = np.zeros(5)
+        model = "plumb_bob"
+    half = hfov / 2
+    probe = CameraModel(np.eye(3), D, width, height, model)
+    x_edge = np.tan(half) if model != "equidistant" else np.tan(min(half, np.deg2rad(85)))
+    for _ in range(6):
+        probe = CameraModel(np.eye(3), D, width, height, model)
+        r_corner = x_edge * np.hypot(1.0, height / width) * 1.15
+        if model == "equidistant" or _monotonic(probe, r_corner):
+            break
+        D = D * 0.5
+    xd = distort_normalized(np.array([[x_edge, 0.0]]), probe)[0, 0]
+    fx = (width / 2) / xd
+    fy = fx * (1 + rng.normal(0, 0.003))
+    cx = (width - 1) / 2 + rng.normal(0, 0.01 * width)
+    cy = (height - 1) / 2 + rng.normal(0, 0.01 * height)
+    return CameraModel(np.array([[fx, 0, cx], [0, fy, cy], [0, 0, 1]]), D, width, height, model)
+
+
+def random_rig(rng: np.random.Generator, width: int, height: int, lidar_models: tuple[str, ...] = ("hdl64",),
+               hfov_deg: tuple[float, float] = (40.0, 120.0),
+               distortion: tuple[str, ...] = ("none", "plumb_bob", "equidistant"),
+               camera: CameraModel | None = None) -> Rig:
+    """A random vehicle: LiDAR on the roof or the bumper (yawed and tilted on its mount now and then),
+    a camera anywhere on the body facing any direction (mostly forward); ``camera`` fixes the intrinsics."""
+    model = str(rng.choice(list(lidar_models)))
+    if model not in LIDAR_MODELS:
+        raise InputError(f"unknown LiDAR model {model!r}: use one of {', '.join(LIDAR_MODELS)}")
+    livox = LIDAR_MODELS[model].kind == "livox"
+    if rng.random() < 0.75:  # roof
+        xyz = (rng.uniform(-0.6, 1.2), rng.uniform(-0.3, 0.3), rng.uniform(1.55, 2.2))
+        tilt = rng.normal(0, 4.0, 2) if rng.random() < 0.4 else rng.normal(0, 0.5, 2)
+    else:  # front bumper, often pitched down to see the road
+        xyz = (rng.uniform(2.8, 3.6), rng.uniform(-0.5, 0.5), rng.uniform(0.4, 0.9))
+        tilt = np.array([rng.normal(0, 2.0), rng.uniform(-2.0, 10.0)])
+    lidar_yaw = rng.uniform(-180, 180) if (rng.random() < 0.4 and not livox) else rng.normal(0, 2.0)
+    T_vl = lidar_pose(xyz, tilt[0], tilt[1], lidar_yaw)
+    cam = random_camera(rng, width, height, hfov_deg, distortion) if camera is None else camera
+    if livox:  # a forward-looking LiDAR must share the camera's view
+        cam_yaw = lidar_yaw + rng.normal(0, 12.0)
+    else:
+        cam_yaw = rng.normal(0, 3.0) if rng.random() < 0.6 else rng.uniform(-180, 180)
+    cxyz = np.array([rng.uniform(-0.8, 2.0), rng.uniform(-0.9, 0.9), rng.uniform(1.1, 2.0)])
+    if rng.random() < 0.2:
+        cxyz += rng.normal(0, 0.5, 3) * [1, 1, 0.2]  # a camera far from the LiDAR: large translation
+    T_vc = camera_pose(cxyz, rng.normal(0, 2.0), rng.uniform(-6.0, 12.0), cam_yaw)
+    return Rig(model, T_vl, cam, T_vc)

@@ -1,0 +1,99 @@
+"""Drives through a synthetic world: frames at 10 Hz along a trajectory, with motion and time offsets.
+
+Timing: a sweep starts facing backwards and lasts ``period_s``; the camera is triggered when the LiDAR
+faces forward (half a sweep in, like KITTI) plus ``time_offset_ms``. The scan's ``stamp_ns`` is that
+forward-facing instant, so per-point ``time_s`` runs from -period/2 to +period/2 and ``gap_ns`` (image stamp
+minus scan stamp) is exactly the time offset: nearest-stamp sync pairs them without ambiguity. Each point is
+measured from the pose at its own time (motion distortion, switch off with ``motion_distortion=False``);
+moving actors are placed at the sweep's middle for the scan and at the exposure time for the image.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from dataclasses import dataclass
+
+import numpy as np
+
+from calib.errors import InputError
+from calib.sim.imaging import develop, random_imaging
+from calib.sim.lidar import get_lidar_model
+from calib.sim.render import SimScene, random_lighting, render_lidar, render_radiance
+from calib.sim.rig import Rig
+from calib.sim.world import make_world
+from calib.types import Frame, Image, PointCloud
+
+
+@dataclass
+class Trajectory:
+    """Vehicle driving +x along a lane at ``speed`` m/s with a gentle weave (amplitude m, period s)."""
+
+    x0: float
+    y0: float
+    speed: float
+    weave_m: float = 0.3
+    weave_period_s: float = 9.0
+
+    def pose(self, t: np.ndarray | float) -> np.ndarray:
+        """T_world_vehicle (4, 4) at time t (s), or (N, 4, 4) for an array of times."""
+        t = np.atleast_1d(np.asarray(t, dtype=np.float64))
+        w = 2 * np.pi / self.weave_period_s
+        x = self.x0 + self.speed * t
+        y = self.y0 + self.weave_m * np.sin(w * t)
+        yaw = np.arctan2(self.weave_m * w * np.cos(w * t), self.speed)
+        c, s = np.cos(yaw), np.sin(yaw)
+        T = np.tile(np.eye(4), (len(t), 1, 1))
+        T[:, 0, 0], T[:, 0, 1], T[:, 1, 0], T[:, 1, 1] = c, -s, s, c
+        T[:, 0, 3], T[:, 1, 3] = x, y
+        return T if len(t) > 1 else T[0]
+
+
+def simulate_drive(seed: int, num_frames: int, rig: Rig, time_offset_ms: float = 0.0, speed_mps: float = 8.0,
+                   rate_hz: float = 10.0, motion_distortion: bool = True, start_stamp_ns: int = 1_700_000_000_000_000_000,
+                   column_scale: float = 1.0, camera_frame_id: str = "camera_optical",
+                   lidar_frame_id: str = "lidar", nthreads: int = 0, keep_depth: bool = False) -> Iterator[Frame]:
+    """Yield ``num_frames`` synchronized Frames of one drive; ``Frame.meta`` holds the world poses.
+
+    Deterministic per seed. ``T_cam_lidar_gt`` is the rig's ground truth on every frame; ``gap_ns`` is the
+    image stamp minus the scan stamp (the offset). ``keep_depth`` adds the camera's
+    z-depth image (H, W) f32 (m, inf = sky) as ``meta["depth"]``.
+    """
+    if num_frames < 1:
+        raise InputError(f"num_frames must be >= 1, got {num_frames}")
+    rng = np.random.default_rng([int(seed), 0xD21E])
+    duration = num_frames / rate_hz
+    world = make_world(seed, length_m=max(240.0, speed_mps * duration + 80.0))
+    lane = min(world.lanes_y)  # rightmost lane driving +x
+    weave = float(rng.uniform(0.0, 0.5)) if speed_mps > 0.5 else 0.0  # a parked car does not weave
+    traj = Trajectory(20.0, lane, speed_mps, weave_m=weave)
+    ts = np.arange(0.0, duration + 0.2, 0.05)
+    world.drop_actors_near(traj.pose(np.r_[ts, ts[-1] + 0.05])[:, :2, 3], np.r_[ts, ts[-1] + 0.05], radius=5.0)
+    model = get_lidar_model(rig.lidar_model, column_scale)
+    light = random_lighting(rng)
+    imaging = random_imaging(rng)
+    imaging.motion_blur_px = 0
+    T_cl = rig.T_cam_lidar
+    for i in range(num_frames):
+        t0 = i / rate_hz
+        t_cam = t0 + model.period_s / 2 + time_offset_ms * 1e-3
+        scene = SimScene(world.mesh_at(t0 + model.period_s / 2), nthreads)
+        T_wl = traj.pose(t0 + model.period_s / 2) @ rig.T_vehicle_lidar  # at the stamp (LiDAR facing forward)
+        pose_at = (lambda ts, t0=t0: traj.pose(t0 + ts) @ rig.T_vehicle_lidar) if motion_distortion else None
+        scan = render_lidar(scene, model, T_wl, rng, pose_at=pose_at, sweep_index=i)
+        if abs(time_offset_ms) > 1e-3:
+            scene = SimScene(world.mesh_at(t_cam), nthreads)
+        T_wc = traj.pose(t_cam) @ rig.T_vehicle_cam
+        radiance, depth = render_radiance(scene, rig.camera, T_wc, light)
+        pixels = develop(radiance, imaging, rng)
+        extra = {"depth": depth.astype(np.float32)} if keep_depth else {}
+        stamp = start_stamp_ns + int(round((t0 + model.period_s / 2) * 1e9))
+        cam_stamp = start_stamp_ns + int(round(t_cam * 1e9))
+        time_s = (scan.time_s - model.period_s / 2).astype(np.float32)
+        cloud = PointCloud(scan.xyz, scan.intensity, time_s, stamp, lidar_frame_id)
+        yield Frame(i, cloud, Image(pixels, cam_stamp, camera_frame_id), rig.camera, cam_stamp - stamp,
+                    T_cam_lidar_gt=T_cl.copy(),
+                    meta={"T_world_lidar": T_wl, "T_world_cam": T_wc, "T_world_vehicle": traj.pose(t0 + model.period_s / 2),
+                          "seed": int(seed), "lidar_model": rig.lidar_model, "ring": scan.ring, **extra})
+
+
+__all__ = ["Trajectory", "simulate_drive"]

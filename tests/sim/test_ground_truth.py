@@ -1,0 +1,86 @@
+"""Ground truth is exact: LiDAR points project onto the pixels that see the same surface."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from calib.geometry.camera import pixel_rays, project_lidar
+from calib.geometry.se3 import invert, transform_points
+from calib.sim.render import SimScene
+from calib.sim.rig import small
+from calib.sim.sampler import SimSampler
+from calib.sim.sequence import simulate_drive
+
+
+def _cast_depth(scene: SimScene, camera, T_world_cam: np.ndarray, uv: np.ndarray) -> np.ndarray:
+    """Camera z-depth of the surface seen through each (sub-pixel) uv."""
+    d_c = pixel_rays(uv, camera)
+    d_w = d_c @ T_world_cam[:3, :3].T
+    hit = scene.cast(np.broadcast_to(T_world_cam[:3, 3], d_w.shape), d_w)
+    return hit["t"] * d_c[:, 2]
+
+
+@pytest.fixture(scope="module")
+def sampler() -> SimSampler:
+    return SimSampler(seed=7, image_size=(96, 256), lidar_model=("vlp16", "os1-64", "livox", "hdl64"),
+                      views_per_scene=4, return_depth=True, column_scale=0.5, nthreads=2)
+
+
+@pytest.mark.parametrize("index", [0, 1, 2, 3, 5])
+def test_points_project_onto_their_surface(sampler: SimSampler, index: int) -> None:
+    d = sampler.sample(index)
+    cam = d["camera"]
+    uv, depth, ok = project_lidar(d["T_cam_lidar"], d["xyz"], cam)
+    assert ok.sum() > 100, "too few points in view to test"
+    # 1) exact: the camera ray through the projected sub-pixel sees the point's surface at the point's depth
+    world, scene = sampler.scene(d["scene"])
+    T_world_cam = d["T_world_lidar"] @ invert(d["T_cam_lidar"])
+    z_cam = _cast_depth(scene, cam, T_world_cam, uv[ok])
+    err = np.abs(z_cam - depth[ok])
+    # range noise is 2-3 cm (3 sigma < 0.1 m); points the camera cannot see (parallax occlusion) fail
+    assert np.mean(err < 0.1 + 0.002 * depth[ok]) > 0.9, np.percentile(err, [50, 90])
+    # 2) the rendered depth image at the nearest pixel agrees too (pixel quantisation: relative tolerance)
+    px = np.round(uv[ok]).astype(int)
+    inside = (px[:, 0] >= 0) & (px[:, 0] < cam.width) & (px[:, 1] >= 0) & (px[:, 1] < cam.height)
+    z_img = d["depth"][px[inside, 1], px[inside, 0]]
+    rel = np.abs(z_img - depth[ok][inside]) / depth[ok][inside]
+    assert np.mean(rel < 0.05) > 0.75
+
+
+def test_a_wrong_extrinsic_fails_the_check(sampler: SimSampler) -> None:
+    """The check above can fail: a 2 deg / 20 cm error in T_cam_lidar breaks the agreement."""
+    d = sampler.sample(0)
+    cam = d["camera"]
+    from calib.geometry.se3 import perturb
+
+    T_bad = perturb(d["T_cam_lidar"], np.r_[np.deg2rad([2.0, -2.0, 1.0]), 0.2, 0.0, -0.1])
+    uv, depth, ok = project_lidar(T_bad, d["xyz"], cam)
+    world, scene = sampler.scene(d["scene"])
+    T_world_cam = d["T_world_lidar"] @ invert(d["T_cam_lidar"])
+    err = np.abs(_cast_depth(scene, cam, T_world_cam, uv[ok]) - depth[ok])
+    assert np.mean(err < 0.1 + 0.002 * depth[ok]) < 0.7
+
+
+def _pixel_agreement(frame) -> float:
+    uv, depth, ok = project_lidar(frame.T_cam_lidar_gt, frame.cloud.xyz, frame.camera)
+    px = np.round(uv[ok]).astype(int)
+    inside = (px[:, 0] >= 0) & (px[:, 0] < frame.camera.width) & (px[:, 1] >= 0) & (px[:, 1] < frame.camera.height)
+    z_img = frame.meta["depth"][px[inside, 1], px[inside, 0]]
+    return float(np.mean(np.abs(z_img - depth[ok][inside]) < 0.03 * depth[ok][inside] + 0.05))
+
+
+def test_sequence_frames_are_exact_when_parked_and_misaligned_with_a_time_offset() -> None:
+    """Parked vehicle: points agree with the image's surfaces. Driving at 15 m/s with a 100 ms LiDAR-camera
+    offset and no compensation: they agree much less (the offset is really in the data)."""
+    rig = small()
+    parked = next(simulate_drive(3, 1, rig, speed_mps=0.0, column_scale=0.5, nthreads=2, keep_depth=True))
+    np.testing.assert_allclose(parked.meta["T_world_cam"], parked.meta["T_world_lidar"] @ invert(parked.T_cam_lidar_gt),
+                               atol=1e-9)
+    assert parked.gap_ns == 0
+    good = _pixel_agreement(parked)
+    assert good > 0.85
+    late = next(simulate_drive(3, 1, rig, speed_mps=15.0, time_offset_ms=100.0, column_scale=0.5, nthreads=2,
+                               keep_depth=True))
+    assert late.gap_ns == 100_000_000
+    assert _pixel_agreement(late) < good - 0.1
