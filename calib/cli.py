@@ -87,6 +87,7 @@ def topics(log: str, intrinsics: str | None, as_json: bool) -> None:
 @click.option("--spawn", is_flag=True, help="Open the Rerun viewer at the end (needs a display).")
 @click.option("--config", "config_path", type=click.Path(), help="YAML overriding pipeline defaults.")
 @click.option("--receive-time", is_flag=True, help="Sync on log receive time instead of header stamps.")
+@click.option("--sync-tolerance-ms", type=float, default=None, help="Max scan-image gap (default: half the LiDAR period).")
 @_handle_errors
 def run(**kwargs) -> None:
     """Calibrate the LiDAR against the camera(s) of LOG. Exit 0 PASS/WARN, 2 FAIL."""

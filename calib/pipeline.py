@@ -222,6 +222,7 @@ def run_camera(
     config: RunConfig,
     progress,
     use_receive_time: bool = False,
+    tolerance_ns: int | None = None,
 ) -> CameraRun:
     """Calibrate one camera against the LiDAR. ``progress(done, total, note)`` is called per frame."""
     from calib.io import iter_frames, open_log, plan_sync
@@ -232,7 +233,7 @@ def run_camera(
     with open_log(log_path) as log:
         # 1. Select candidates from stamps alone, spread over the drive; content gates come per frame.
         plan = plan_sync(log, camera_topic=camera_topic, lidar_topic=lidar_topic, intrinsics=intrinsics,
-                         use_receive_time=use_receive_time)
+                         use_receive_time=use_receive_time, tolerance_ns=tolerance_ns)
         n_candidates = max(config.max_frames, int(np.ceil(config.max_frames * config.candidate_factor)))
         stamps = [p.scan_stamp_ns for p in plan.pairs]
         candidates = [int(i) for i in select_from_stamps(stamps, n_candidates)] if stamps else []

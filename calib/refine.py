@@ -221,6 +221,8 @@ def edge_cost_maps(image_rgb: np.ndarray, scales: tuple = SCALES) -> list[np.nda
     return maps
 
 
+_STATS = {"nfev": 0}  # evaluation count, for tools/bench_refine.py
+
 # ---------------------------------------------------------------- objective
 
 @dataclass
@@ -283,7 +285,7 @@ def _soft_hist(a: np.ndarray, b: np.ndarray, bins: int) -> np.ndarray:
     h = np.zeros(bins * bins)
     for dx, wx in ((0, 1 - fx), (1, fx)):
         for dy, wy in ((0, 1 - fy), (1, fy)):
-            np.add.at(h, (x0 + dx) * bins + (y0 + dy), wx * wy)
+            h += np.bincount((x0 + dx) * bins + (y0 + dy), wx * wy, minlength=bins * bins)
     return h.reshape(bins, bins)
 
 
@@ -409,6 +411,7 @@ def _optimise(frames: list[_Group], T0: np.ndarray, max_rot: float, max_trans: f
             return _objective(perturb(T0, z * unit), frames, scale, nid_weight)
         sol = minimize(fun, x, method="Powell", bounds=list(zip(-lim, lim)),
                        options={"xtol": 1e-2, "ftol": 1e-7, "maxfev": 1500})
+        _STATS["nfev"] += sol.nfev
         x = np.clip(sol.x, -lim, lim)
     d = x * unit
     # the box allows sqrt(3) x the limits on the diagonal: pull back onto the stated bounds

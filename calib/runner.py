@@ -109,17 +109,15 @@ def _prior(spec, log_path, camera_topic, lidar_topic):
 
     if spec != "tf":
         return resolve_prior(spec)
-    from calib.io import iter_frames, open_log, read_static_transforms
+    from calib.io import open_log, plan_sync, read_static_transforms
 
     with open_log(log_path) as log:
-        frame = next(iter(iter_frames(log, camera_topic, lidar_topic, frame_indices=[0])), None)
-        if frame is None:
-            raise InputError(f"--init tf: {log_path} has no synchronized frame to read the frame ids from")
-        return resolve_prior("tf", lambda: read_static_transforms(log), frame.cloud.frame_id, frame.image.frame_id)
+        plan = plan_sync(log, camera_topic, lidar_topic)
+        return resolve_prior("tf", lambda: read_static_transforms(log), plan.lidar_frame_id, plan.camera_frame_id)
 
 
 def run_from_cli(log: str, camera, lidar, intrinsics, init, max_frames, weights, device, out_dir, write_rerun,
-                 spawn, config_path, receive_time) -> int:
+                 spawn, config_path, receive_time, sync_tolerance_ms=None) -> int:
     """`calib run`; returns the exit code (0 PASS/WARN, 2 FAIL)."""
     from rich.console import Console
     from rich.table import Table
@@ -152,7 +150,8 @@ def run_from_cli(log: str, camera, lidar, intrinsics, init, max_frames, weights,
             def progress(done, total, note, _task=task):
                 bar.update(_task, completed=done, total=max(total, done), note=note)
 
-            run = run_camera(log_path, topic, lidar, intrinsics, prior_T, estimator, config, progress, receive_time)
+            tol = None if sync_tolerance_ms is None else int(sync_tolerance_ms * 1e6)
+            run = run_camera(log_path, topic, lidar, intrinsics, prior_T, estimator, config, progress, receive_time, tol)
             bar.update(task, total=len(run.all_frames), completed=len(run.all_frames))
         name = name or _camera_name(run.camera_topic)
         cam_out = base_out / name if len(topics) > 1 else base_out

@@ -111,6 +111,7 @@ def main() -> None:
     ap.add_argument("--out", default="docs/network")
     ap.add_argument("--overlays", type=int, default=3)
     ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--max-frames", type=int, default=None, help="first N frames of each set (smoke runs)")
     a = ap.parse_args()
     torch.set_num_threads(a.threads)
     out = Path(a.out)
@@ -130,7 +131,7 @@ def main() -> None:
     for set_name, refs in sets.items():
         for proto in a.protocols:
             rows = []
-            for fi, ref in enumerate(refs):
+            for fi, ref in enumerate(refs[: a.max_frames]):
                 s = ref.load()
                 inits = fixed_inits(s.T_cam_lidar_gt, proto, seed=fi, count=a.perturbations)
                 frame_rows = []

@@ -21,8 +21,11 @@ from calib.evaluate.pcd import read_pcd_xyzi
 from calib.geometry.se3 import check_rigid, invert, make_T
 from calib.types import CameraModel
 
-SYNTHETIC_SEED = 10_000  # held out: training draws scenes from seeds below this
-SYNTHETIC_IMAGE_SIZE = (640, 384)  # (width, height) of the synthetic test images
+# Held out: calib.train.data seeds its samplers with train_seed * 100 + i for i < 4 size buckets, so a seed
+# ending in 50 can never be a training seed.
+SYNTHETIC_SEED = 10_050
+SYNTHETIC_IMAGE_SIZE = (160, 512)  # (height, width): the simulator's training size, so the network sees its own
+SYNTHETIC_VIEWS_PER_SCENE = 4  # a fresh street every 4 samples: a test set of N spans N/4 scenes
 
 
 @dataclass
@@ -207,18 +210,22 @@ def nuscenes(root: str | Path, version: str = "v1.0-mini", camera: str = "CAM_FR
 
 def synthetic(count: int, seed: int = SYNTHETIC_SEED, image_size: tuple[int, int] = SYNTHETIC_IMAGE_SIZE
               ) -> list[SampleRef]:
-    """``count`` held-out simulator samples (calib.sim.sampler.SimSampler, seeds from 10 000)."""
+    """``count`` held-out simulator samples (calib.sim.sampler.SimSampler, seed 10 050, never a training
+    seed). Every sample has its own rig, so each is its own calibration group."""
     try:
         from calib.sim.sampler import SimSampler
     except ImportError as err:
         raise InputError("synthetic:N needs calib.sim.sampler (the simulator); it is not installed in this "
                          "checkout") from err
-    sampler = SimSampler(seed=seed, image_size=image_size)
+    # one render thread: reproducible to the digit and fair to a shared machine
+    # LiDAR models and distortions as in training (calib/train/data.py)
+    sampler = SimSampler(seed=seed, image_size=image_size, lidar_model="random", distortion=("none", "plumb_bob"),
+                         views_per_scene=SYNTHETIC_VIEWS_PER_SCENE, nthreads=1)
     refs = []
     for i in range(int(count)):
         def load(i=i) -> Sample:
             d = sampler.sample(i)
-            w, h = d["image"].shape[1], d["image"].shape[0]
+            h, w = d["image"].shape[:2]
             cam = CameraModel(d["K"], d["D"], w, h, d.get("distortion_model", "plumb_bob"))
             T = np.asarray(d["T_cam_lidar"], dtype=np.float64)
             return Sample(f"synthetic/{seed}/{i}", d["image"], cam, np.asarray(d["xyz"], np.float32),

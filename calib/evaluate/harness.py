@@ -201,7 +201,7 @@ class _progress:
 
 def eval_main(data: str | Sequence[Sample], protocol: str, weights: str | None = None,
               noise: str | Sequence[float] | None = (0.0,), occlusion: str | Sequence[int] | None = (0,),
-              out_dir: str | Path | None = None, max_samples: int | None = None, methods: list | None = None,
+              out_dir: str | Path | None = None, max_samples: int | None = None, methods: list | str | None = None,
               seed: int = 0, inits: str | Path | None = None, fusion: bool = True, progress: bool = True,
               quiet: bool = False) -> dict[str, Table]:
     """Evaluate, print and (with out_dir) write the tables; returns ``{"table1": Table, ...}``.
@@ -219,7 +219,7 @@ def eval_main(data: str | Sequence[Sample], protocol: str, weights: str | None =
         raise InputError("--noise and --occlusion must be >= 0")
     store = load_inits(inits, protocol) if inits else new_inits(protocol, seed)
     refs = parse_data(data) if isinstance(data, str) else list(data)
-    objs = build_methods(methods, weights)
+    objs = build_methods(methods.split(",") if isinstance(methods, str) else methods, weights)
     rows, seconds = run_eval(refs, objs, store, conditions, max_samples, fusion, progress)
     names = [m.name for m in objs]
     names += [n + FUSION_SUFFIX for n in names if any(r["method"] == n + FUSION_SUFFIX for r in rows)]

@@ -45,20 +45,21 @@ def develop(radiance: np.ndarray, params: ImagingParams, rng: np.random.Generato
     lum = 0.2126 * radiance[..., 0] + 0.7152 * radiance[..., 1] + 0.0722 * radiance[..., 2]  # no BLAS call
     # auto-exposure puts the median scene luminance at ~0.18 (mid grey), then the random bias
     gain = 0.18 / max(float(np.median(lum)), 1e-4) * 2.0 ** params.exposure_stops
-    img = radiance * gain * np.asarray(params.wb_gains)
+    img = (radiance * np.asarray(params.wb_gains, np.float32) * np.float32(gain)).astype(np.float32)
     if params.vignetting > 0:
         yy, xx = np.mgrid[0:H, 0:W]
         r2 = ((xx - W / 2) / (W / 2)) ** 2 + ((yy - H / 2) / (W / 2)) ** 2
-        img *= (1.0 - params.vignetting * np.clip(r2, 0, 2) / 2)[..., None]
+        img *= (1.0 - params.vignetting * np.clip(r2, 0, 2) / 2)[..., None].astype(np.float32)
     if params.blur_px > 0.05:
         img = cv2.GaussianBlur(img, (0, 0), params.blur_px)
     if params.motion_blur_px > 1:
         k = np.full((1, params.motion_blur_px), 1.0 / params.motion_blur_px)
         img = cv2.filter2D(img, -1, k)
     # sensor noise: shot noise grows with the signal, read noise is constant
-    img = img + rng.normal(0.0, 1.0, img.shape) * np.sqrt(params.noise_sigma**2 + 0.01 * params.noise_sigma * np.clip(img, 0, None))
+    sigma = np.sqrt(np.float32(params.noise_sigma**2) + np.float32(0.01 * params.noise_sigma) * np.clip(img, 0, None))
+    img = img + rng.standard_normal(img.shape, dtype=np.float32) * sigma
     img = np.clip(img / (1.0 + 0.15 * img), 0.0, 1.0)  # soft shoulder so highlights do not clip hard
-    out = (255.0 * img ** (1 / 2.2) + 0.5).astype(np.uint8)
+    out = (np.float32(255.0) * img ** np.float32(1 / 2.2) + np.float32(0.5)).astype(np.uint8)
     if params.jpeg_quality > 0:
         ok, buf = cv2.imencode(".jpg", out[..., ::-1], [cv2.IMWRITE_JPEG_QUALITY, params.jpeg_quality])
         out = cv2.imdecode(buf, cv2.IMREAD_COLOR)[..., ::-1].copy()

@@ -123,14 +123,20 @@ def lidar_returns(model: LidarModel, t_hit: np.ndarray, cos_inc: np.ndarray, ref
     Intensity is ``reflectivity * (0.15 + 0.85 cos(incidence))`` plus noise: reflectivity times an
     incidence falloff, as KITTI's calibrated intensity roughly behaves.
     """
+    f32 = np.float32
     r = t_hit
     ok = np.isfinite(r) & (r > model.min_range) & (r < model.max_range) & (cos_inc > 0.02)
-    power = reflectivity * cos_inc * (40.0 / np.maximum(r, 1.0)) ** 2
-    p_det = 1.0 - np.exp(-power / 0.05)
+    idx = np.flatnonzero(ok)  # noise is drawn for candidate returns only (a third of a scan can be sky)
+    ri, ci, refl = r[idx], cos_inc[idx], reflectivity[idx]
+    power = refl * ci * (f32(40.0) / np.maximum(ri, f32(1.0))) ** 2
     if noise:
-        ok &= rng.random(len(r)) < p_det * (1.0 - model.random_dropout)
-    rr = r + (rng.normal(0.0, model.range_noise_m, len(r)) if noise else 0.0)
-    inten = reflectivity * (0.15 + 0.85 * cos_inc)
+        p_det = (1.0 - np.exp(-power / f32(0.05))) * f32(1.0 - model.random_dropout)
+        keep = rng.random(len(idx), dtype=f32) < p_det
+        ok[idx[~keep]] = False
+    rr = np.array(r, dtype=f32)
+    inten = np.zeros(len(r), f32)
+    inten[idx] = refl * (f32(0.15) + f32(0.85) * ci)
     if noise:
-        inten = inten + rng.normal(0.0, 0.02, len(r))
-    return ok, rr.astype(np.float32), np.clip(inten, 0.0, 1.0).astype(np.float32)
+        rr[idx] += rng.standard_normal(len(idx), dtype=f32) * f32(model.range_noise_m)
+        inten[idx] += rng.standard_normal(len(idx), dtype=f32) * f32(0.02)
+    return ok, rr, np.clip(inten, 0.0, 1.0)

@@ -173,4 +173,4 @@ def albedo(mat_id: np.ndarray, tint: np.ndarray, p: np.ndarray, n: np.ndarray) -
     for m, a, b in zip(ids, starts, bounds):
         sel = order[a:b]
         lum[sel] = MATERIALS[int(m)].pattern(s[sel], t[sel])
-    return np.clip(tint * lum[:, None], 0.0, 1.0)
+    return np.clip(tint * lum[:, None].astype(np.float32), 0.0, 1.0)

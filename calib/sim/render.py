@@ -153,46 +153,47 @@ def random_lighting(rng: np.random.Generator) -> Lighting:
 
 def sky_colour(d: np.ndarray, light: Lighting) -> np.ndarray:
     """Sky radiance (N, 3) for world directions d (N, 3): horizon-to-zenith gradient plus a sun glow."""
-    up = np.clip(d[:, 2], 0.0, 1.0)[:, None]
-    base = light.horizon_rgb * (1 - up) ** 2 + light.sky_rgb * (1 - (1 - up) ** 2)
-    glow = np.clip(dot3(d, light.sun_dir), 0.0, 1.0)[:, None] ** 64 * light.sun_rgb * 0.8
-    return base + glow
+    f32 = np.float32
+    w = (1 - np.clip(d[:, 2], 0.0, 1.0)[:, None]) ** 2
+    base = light.horizon_rgb.astype(f32) * w + light.sky_rgb.astype(f32) * (1 - w)
+    glow = np.clip(dot3(d, light.sun_dir.astype(f32)), 0.0, 1.0)[:, None] ** 64 * (light.sun_rgb * 0.8).astype(f32)
+    return (base + glow).astype(f32)
 
 
 def render_radiance(scene: SimScene, camera: CameraModel, T_world_cam: np.ndarray, light: Lighting
                     ) -> tuple[np.ndarray, np.ndarray]:
-    """Linear radiance (H, W, 3) and depth (H, W) (optical z in m; inf for sky) of the camera's view."""
+    """Linear radiance (H, W, 3) f32 and depth (H, W) f32 (optical z in m; inf for sky) of the camera's view."""
+    f32 = np.float32
+    sun_dir, sun_rgb = light.sun_dir.astype(f32), light.sun_rgb.astype(f32)
     d_c = camera_rays(camera)
-    R, o = T_world_cam[:3, :3], T_world_cam[:3, 3]
+    R, o = T_world_cam[:3, :3], T_world_cam[:3, 3].astype(f32)
     d_w = rotate(d_c, R)
     hit = scene.cast(o, d_w)
     h = hit["hit"]
-    out = np.empty((len(d_w), 3))
+    out = np.empty((len(d_w), 3), f32)
     out[~h] = sky_colour(d_w[~h], light)
-    dh, th = d_w[h].astype(np.float64), hit["t"][h].astype(np.float64)
-    p = o + dh * th[:, None]
-    n = hit["normal"][h].astype(np.float64)
+    dh, th = d_w[h], hit["t"][h]
+    p = o + dh * th[:, None]  # float32 is ample: 0.1 mm at 500 m
+    n = hit["normal"][h]
     mat = hit["material"][h]
     alb = albedo(mat, hit["tint"][h], p, n)
-    ndl = np.clip(dot3(n, light.sun_dir), 0.0, 1.0)
-    if light.shadows:
-        lit = ndl > 0
-        shadow = np.zeros(len(p), bool)
-        shadow[lit] = scene.occluded(p[lit] + n[lit] * 0.02, np.broadcast_to(light.sun_dir, (int(lit.sum()), 3)))
-        ndl = ndl * ~shadow
-    # sky light: a crude ambient term that is darker under overhangs facing down
-    amb = light.sky_rgb * 0.55 + light.horizon_rgb * 0.25
-    rad = alb * (light.sun_rgb * ndl[:, None] + amb * (0.6 + 0.4 * n[:, 2:3]))
+    ndl = np.clip(dot3(n, sun_dir), 0.0, 1.0)
+    if light.shadows:  # second ray toward the sun from just above the surface
+        lit = np.flatnonzero(ndl > 0)
+        occ = scene.occluded(p[lit] + n[lit] * f32(0.02), np.broadcast_to(sun_dir, (len(lit), 3)))
+        ndl[lit[occ]] = 0.0
+    # sky light: a crude ambient term that is darker on faces turned down
+    amb = (light.sky_rgb * 0.55 + light.horizon_rgb * 0.25).astype(f32)
+    rad = alb * (sun_rgb * ndl[:, None] + amb * (f32(0.6) + f32(0.4) * n[:, 2:3]))
     spec = (mat == _GLASS) | (mat == _PAINT)
     if spec.any():  # mirror-like surfaces show a bit of sky (Fresnel grows at grazing angles)
-        dv = dh[spec]
-        refl_dir = dv - 2 * np.einsum("ij,ij->i", dv, n[spec])[:, None] * n[spec]
+        dv, ns = dh[spec], n[spec]
+        refl_dir = dv - 2 * np.einsum("ij,ij->i", dv, ns)[:, None] * ns
         fres = 0.08 + 0.5 * (1 - hit["cos_inc"][h][spec]) ** 5
         rad[spec] += fres[:, None] * sky_colour(refl_dir, light)
     rad[mat == _LIGHT] += 0.3
-    haze = 1.0 - np.exp(-th / light.haze_m)
-    rad = rad * (1 - haze[:, None]) + light.horizon_rgb * haze[:, None]
-    out[h] = rad
-    depth = np.where(h, hit["t"] * d_c[:, 2], np.inf)
+    haze = 1.0 - np.exp(-th / f32(light.haze_m))
+    out[h] = rad * (1 - haze[:, None]) + light.horizon_rgb.astype(f32) * haze[:, None]
+    depth = np.where(h, hit["t"] * d_c[:, 2], np.inf).astype(f32)
     return out.reshape(camera.height, camera.width, 3), depth.reshape(camera.height, camera.width)
 

@@ -172,9 +172,12 @@ class NuScenesSource:
 
 
 def make_source(data: str, seed: int):
-    """``sim`` | a frames.json path | a KITTI odometry root | ``nuscenes:<dataroot>``."""
+    """``sim`` | ``sim:HxW`` | a frames.json path | a KITTI odometry root | ``nuscenes:<dataroot>``."""
     if data in ("sim", "synthetic"):
         return SimSource(seed)
+    if data.startswith("sim:"):  # sim:HxW renders at one size (tests, quick runs)
+        h, w = (int(v) for v in data[4:].lower().split("x"))
+        return SimSource(seed, sizes=((h, w),))
     if data.startswith("nuscenes:"):
         return NuScenesSource(data.split(":", 1)[1])
     p = Path(data)

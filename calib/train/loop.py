@@ -148,7 +148,7 @@ def train_main(
         (out / "config.yaml").write_text(yaml.safe_dump(resolved, sort_keys=False))
     source = make_source(data, seed)
     val = []
-    if rank == 0 and val_samples > 0 and data in ("sim", "synthetic"):
+    if rank == 0 and val_samples > 0 and data.startswith("sim"):
         from calib.train.data import SimSource
 
         vsrc, vrng = SimSource(seed + 7919), np.random.default_rng(12345)  # held-out scenes (other seeds)

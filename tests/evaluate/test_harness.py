@@ -80,3 +80,12 @@ def test_classical_baseline_fails_on_unrelated_image(scenes):
     tables = eval_main([type(s)(s.key, other.image, s.camera, s.xyz, s.intensity, s.T_cam_lidar_gt, s.group)],
                        "calib-prior", methods=[SiftPnP()], progress=False, quiet=True, fusion=False)
     assert float(_t1(tables)["SIFT+PnP (classical)"]["success_5deg_0.5m_pct"]) == 0.0
+
+
+def test_synthetic_adapter_end_to_end(tmp_path):
+    """synthetic:N goes through the real simulator; the oracle recovers every held-out sample."""
+    tables = eval_main("synthetic:2", "calib-global", methods=[Oracle()], out_dir=tmp_path, progress=False,
+                       quiet=True)
+    t = _t1(tables)["oracle"]
+    assert int(t["n"]) == 2 and float(t["success_2deg_0.05m_pct"]) == 100.0
+    assert "synthetic/10050/1" in (tmp_path / "samples.csv").read_text()

@@ -1,0 +1,134 @@
+"""Benchmark `calib run` end to end: accuracy per stage against ground truth, speed and peak memory.
+
+    .venv/bin/python tools/bench_run.py                       # synthetic 77-frame drive + real logs
+    .venv/bin/python tools/bench_run.py --logs my.mcap:my.gt.yaml --max-frames 30
+
+For each log and each start (no prior; a prior 10 deg / 0.3 m off the truth) it prints the error of
+the network's median single frame, the fused answer and the refined answer, the verdict, seconds per
+frame and the peak RSS. Logs it needs are made on first use (synthetic via calib.sim, real via
+tools/make_real_logs.py from ../shared/data/real).
+"""
+
+from __future__ import annotations
+
+import argparse
+import resource
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from calib.geometry.metrics import pose_errors  # noqa: E402
+from calib.geometry.se3 import make_T, so3_exp  # noqa: E402
+from calib.pipeline import RunConfig, run_camera  # noqa: E402
+
+CACHE = ROOT / "calib_out" / "bench_logs"
+
+
+def ground_truth(path: Path) -> dict[str | None, np.ndarray]:
+    """{camera topic: T_cam_lidar} from a calibration.yaml-style or a multi-camera gt file."""
+    doc = yaml.safe_load(path.read_text())
+    if "calib_version" in doc:
+        return {doc["camera"]["topic"]: np.array(doc["T_cam_lidar"]["matrix"], float)}
+    return {t: np.array(v["T_cam_lidar"], float) for t, v in doc["cameras"].items()}
+
+
+def offset_prior(T_gt: np.ndarray, rot_deg: float, trans_m: float, seed: int) -> np.ndarray:
+    """The truth moved by exactly rot_deg about a random axis and trans_m along a random direction."""
+    rng = np.random.default_rng(seed)
+    a, d = rng.normal(size=3), rng.normal(size=3)
+    a, d = a / np.linalg.norm(a), d / np.linalg.norm(d)
+    return make_T(so3_exp(np.radians(rot_deg) * a) @ T_gt[:3, :3], T_gt[:3, 3] + trans_m * d)
+
+
+def default_logs() -> list[tuple[Path, Path]]:
+    CACHE.mkdir(parents=True, exist_ok=True)
+    synth = CACHE / "synthetic_kitti_77.mcap"
+    if not synth.exists():
+        from calib.sim.writers import make_log
+
+        make_log(synth, seed=77, frames=77, camera="kitti_like", image_encoding="jpeg")
+    logs = [(synth, synth.with_suffix("").with_suffix(".gt.yaml"))]
+    real = ROOT.parent / "shared" / "data" / "real"
+    if real.exists():
+        import subprocess
+
+        names = ["kitti_4frames", "pjlab_2frames", "nuscenes_6cam"]
+        if not all((CACHE / f"{n}.mcap").exists() for n in names):
+            subprocess.run([sys.executable, str(ROOT / "tools" / "make_real_logs.py"), "--real", str(real),
+                            "--out", str(CACHE)], check=True)
+        logs += [(CACHE / f"{n}.mcap", CACHE / f"{n}.gt.yaml") for n in names]
+    return logs
+
+
+def bench_one(log: Path, topic: str | None, T_gt: np.ndarray, prior, estimator, config: RunConfig) -> dict:
+    t0 = time.perf_counter()
+    run = run_camera(str(log), topic, None, None, prior, estimator, config, lambda *a: None)
+    dt = time.perf_counter() - t0
+    per_frame = [pose_errors(T_gt, e.T_cam_lidar) for e in run.estimates]
+    row = {
+        "log": log.stem, "camera": run.camera_topic, "prior": "none" if prior is None else "10deg/0.3m",
+        "frames": len(run.all_frames),
+        "net_rot": float(np.median([p["rot_deg"] for p in per_frame])) if per_frame else float("nan"),
+        "net_tr": float(np.median([p["trans_m"] for p in per_frame])) if per_frame else float("nan"),
+        "fused_rot": pose_errors(T_gt, run.fusion.T_cam_lidar)["rot_deg"],
+        "fused_tr": pose_errors(T_gt, run.fusion.T_cam_lidar)["trans_m"],
+        "final_rot": pose_errors(T_gt, run.T_final)["rot_deg"],
+        "final_tr": pose_errors(T_gt, run.T_final)["trans_m"],
+        "refined": bool(run.refine is not None and run.refine.accepted),
+        "verdict": run.verdict.verdict,
+        "s_per_frame": dt / max(len(run.all_frames), 1),
+    }
+    return row
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--logs", nargs="*", help="LOG:GT pairs (default: synthetic 77-frame drive + real logs)")
+    ap.add_argument("--max-frames", type=int, default=50)
+    ap.add_argument("--weights", default=None)
+    ap.add_argument("--no-prior-only", action="store_true")
+    args = ap.parse_args()
+    import torch
+
+    torch.set_num_threads(2)
+    from calib.model.api import load_estimator
+
+    estimator = load_estimator(args.weights)
+    logs = [tuple(Path(x) for x in s.split(":")) for s in args.logs] if args.logs else default_logs()
+    config = RunConfig(max_frames=args.max_frames)
+    rows = []
+    for log, gt_path in logs:
+        for topic, T_gt in ground_truth(gt_path).items():
+            priors = [None] if args.no_prior_only else [None, offset_prior(T_gt, 10.0, 0.3, seed=1)]
+            for prior in priors:
+                try:
+                    rows.append(bench_one(log, topic, T_gt, prior, estimator, config))
+                except Exception as err:  # a benchmark reports failures as rows
+                    rows.append({"log": log.stem, "camera": topic, "prior": "none" if prior is None else "10deg/0.3m",
+                                 "error": f"{type(err).__name__}: {err}"})
+                print(_fmt(rows[-1]), flush=True)
+    peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    print()
+    print("| log | camera | prior | frames | net median (deg / m) | fused (deg / m) | final (deg / m) | refined | verdict | s/frame |")
+    print("|---|---|---|---|---|---|---|---|---|---|")
+    for r in rows:
+        print(_fmt(r))
+    print(f"\npeak RSS {peak_mb:.0f} MB; torch threads 2; machine: {sys.platform}, {len(__import__('os').sched_getaffinity(0))} cores")
+
+
+def _fmt(r: dict) -> str:
+    if "error" in r:
+        return f"| {r['log']} | {r['camera']} | {r['prior']} | - | {r['error']} | | | | | |"
+    return (f"| {r['log']} | {r['camera']} | {r['prior']} | {r['frames']} | {r['net_rot']:.2f} / {r['net_tr']:.3f} | "
+            f"{r['fused_rot']:.3f} / {r['fused_tr']:.3f} | {r['final_rot']:.3f} / {r['final_tr']:.3f} | "
+            f"{'yes' if r['refined'] else 'no'} | {r['verdict']} | {r['s_per_frame']:.2f} |")
+
+
+if __name__ == "__main__":
+    main()
