@@ -39,10 +39,15 @@ SCALES = ((30.0, 3.0), (10.0, 1.0))  # (truncation px, blur sigma px): capture ~
 JUMP_MIN_M = 0.3  # a range jump smaller than this is surface relief or noise, not an occlusion
 JUMP_REL = 0.1  # ... or smaller than 10 % of the near range (grazing surfaces step by r * dtheta / tan)
 GAP_STEPS = 3.0  # neighbours more than 3 azimuth steps apart are not adjacent (a dropout between them)
-MAX_EDGE_POINTS = 1500  # per frame: enough to pin 6 DoF, small enough for ~50 frames in seconds
-MAX_NID_POINTS = 3000  # per frame, for the intensity histogram
+MAX_EDGE_POINTS = 1500  # per frame: enough to pin 6 DoF
+MAX_EDGE_TOTAL = 20000  # over all frames: ~2 ms per objective evaluation, so ~50 frames refine in ~10-20 s
+MAX_NID_POINTS = 1500  # per frame, for the intensity histogram
+MAX_NID_TOTAL = 20000
 NID_BINS = 16  # joint histogram bins; more bins are noisier at a few thousand points per frame
 NID_WEIGHT = 0.5  # the NID term is weaker evidence than edges (intensity and grey are loosely related)
+# Default objective "edges": on synthetic drives (8 frames, 3 scenes) edges alone reach 0.01-0.08 deg /
+# 0.5-1.2 cm from a 1 deg / 5 cm start, "edges+nid" the same within noise at 3-4x the time, "nid" alone
+# 0.3 deg / 4.5 cm (tools/bench_refine.py --synthetic).
 MARGIN_PX = 10.0  # edge points must project this far inside the image at the start
 FOLDS_SMALL, FOLDS_LARGE = 2, 3  # cross-validation folds below / from 6 frames
 MIN_IMPROVEMENT = 1e-4  # held-out score must drop by at least this (relative) to accept the refinement
@@ -138,10 +143,11 @@ def depth_edges(xyz: np.ndarray, ring: np.ndarray | None = None) -> np.ndarray:
     """(E, 3) LiDAR-frame points on occluding contours, from range jumps in the range image.
 
     A jump between neighbouring cells (along a ring, and between adjacent rings) is an occlusion when
-    r_far - r_near > max(JUMP_MIN_M, JUMP_REL * r_near) AND the near surface does not simply continue:
-    on any plane the inverse range is linear in the ray direction, so 1/r of the far cell is predicted
-    from the near cell and the one behind it; ground seen by two rings, or a wall at grazing incidence,
-    follows the prediction and is not an edge. Only the foreground side is kept (the background side
+    r_far - r_near > max(JUMP_MIN_M, JUMP_REL * r_near) AND the far return lies behind the continuation of
+    the near surface: on any plane the inverse range is linear in the ray direction, so the near cell and
+    the one behind it predict where the near surface would be on the far ray. Ground seen by two rings or
+    a wall at grazing incidence follows the prediction; a concave crease (ground meeting a wall) returns
+    in front of it; neither is an occluding contour. Only the foreground side is kept (the background side
     sits beside the silhouette the camera sees, not on it), and the point is placed on the ray midway
     between the two cells at the foreground range: the true contour lies anywhere between the two rays,
     so the midpoint is unbiased where the last foreground ray alone sits half a step inside the object
@@ -179,8 +185,10 @@ def depth_edges(xyz: np.ndarray, ring: np.ndarray | None = None) -> np.ndarray:
             with np.errstate(invalid="ignore", divide="ignore"):
                 jump = (far - near) > np.maximum(JUMP_MIN_M, JUMP_REL * near)
                 pred = 2.0 / near - 1.0 / behind  # planar continuation of the near surface, in 1/r
-                cont = np.abs(1.0 / far - pred) < JUMP_REL * (1.0 / near)
-                edge = jump & ~(np.isfinite(behind) & cont)
+                # occluding only if the far return lies clearly BEHIND that continuation; in front of it
+                # (or level with it) is a crease or the same surface at grazing incidence
+                behind_it = 1.0 / far < pred - JUMP_REL / near
+                edge = jump & (~np.isfinite(behind) | behind_it)
             gi_near = G[:-1] if sgn == 1 else G[1:]
             gi_far = G[1:] if sgn == 1 else G[:-1]
             i, j = np.nonzero(edge)
@@ -220,8 +228,6 @@ def edge_cost_maps(image_rgb: np.ndarray, scales: tuple = SCALES) -> list[np.nda
         maps.append(m.astype(np.float32))
     return maps
 
-
-_STATS = {"nfev": 0}  # evaluation count, for tools/bench_refine.py
 
 # ---------------------------------------------------------------- objective
 
@@ -407,12 +413,23 @@ def _optimise(frames: list[_Group], T0: np.ndarray, max_rot: float, max_trans: f
     lim = np.r_[[max_rot] * 3, [max_trans] * 3] / unit
     x = np.zeros(6)
     for scale in range(len(frames[0].maps)):
+        best = [np.inf, x]
+
         def fun(z: np.ndarray, scale: int = scale) -> float:
-            return _objective(perturb(T0, z * unit), frames, scale, nid_weight)
-        sol = minimize(fun, x, method="Powell", bounds=list(zip(-lim, lim)),
-                       options={"xtol": 1e-2, "ftol": 1e-7, "maxfev": 1500})
-        _STATS["nfev"] += sol.nfev
-        x = np.clip(sol.x, -lim, lim)
+            z = np.clip(z, -lim, lim)
+            f = _objective(perturb(T0, z * unit), frames, scale, nid_weight)
+            if f < best[0]:
+                best[0], best[1] = f, z.copy()
+            return f
+
+        # A coarse stage can settle in a wide false basin (a horizon or a roof line ~20 px off); each finer
+        # stage starts from the coarse answer only if that already scores better than the start does.
+        if scale > 0 and fun(np.zeros(6)) < fun(x):
+            x = np.zeros(6)
+        minimize(fun, x, method="Powell", bounds=list(zip(-lim, lim)),
+                 options={"xtol": 0.1, "ftol": 1e-5, "maxfev": 1500})
+        # keep the best point evaluated: scipy's bounded Powell can return a worse point than it visited
+        x = best[1]
     d = x * unit
     # the box allows sqrt(3) x the limits on the diagonal: pull back onto the stated bounds
     nr, nt = np.linalg.norm(d[:3]), np.linalg.norm(d[3:])
@@ -428,7 +445,7 @@ def refine_extrinsic(
     T_init: np.ndarray,
     max_rot_deg: float = 3.0,
     max_trans_m: float = 0.2,
-    objective: str = "edges+nid",
+    objective: str = "edges",
     seed: int = 0,
 ) -> RefineResult:
     """Refine T_cam_lidar over several frames; keep the result only if held-out frames agree better.
@@ -447,7 +464,9 @@ def refine_extrinsic(
     rng = np.random.default_rng(seed)
     want_nid = "nid" in objective
     nid_weight = NID_WEIGHT if want_nid else 0.0
-    prep = [_prepare(f, T_init, rng, want_nid) for f in frames]
+    n = len(frames)
+    per_edge, per_nid = min(MAX_EDGE_POINTS, MAX_EDGE_TOTAL // n), min(MAX_NID_POINTS, MAX_NID_TOTAL // n)
+    prep = [_prepare(f, T_init, rng, want_nid, per_edge, per_nid) for f in frames]
     if objective == "nid":  # no edge term: zero the edge points so only NID is scored
         prep = [_Prepared(p.camera, p.cost_maps, p.grey, np.zeros((0, 3)), p.nid_xyz, p.nid_int) for p in prep]
         nid_weight = 1.0
@@ -469,7 +488,6 @@ def refine_extrinsic(
     def score(T: np.ndarray, fs: list[_Group]) -> float:
         return _objective(T, fs, fine, nid_weight)
 
-    n = len(frames)
     d_all = _optimise(groups, T_init, max_rot, max_trans_m, nid_weight)
     T_all = perturb(T_init, d_all)
     per_frame = [{"before": score(T_init, sub([i])), "after": score(T_all, sub([i])), "edge_points": n_pts[i]}

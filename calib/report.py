@@ -74,8 +74,12 @@ def _spread_plot(run) -> bytes:
         ok = r.status == "used"
         axes[0].scatter(r.index, np.degrees(np.linalg.norm(d[:3])), c="tab:blue" if ok else "tab:red", s=14)
         axes[1].scatter(r.index, 100 * np.linalg.norm(d[3:]), c="tab:blue" if ok else "tab:red", s=14)
-    axes[0].set(xlabel="frame", ylabel="rotation from final (deg)", yscale="symlog")
-    axes[1].set(xlabel="frame", ylabel="translation from final (cm)", yscale="symlog")
+    for ax, label in zip(axes, ("rotation from final (deg)", "translation from final (cm)")):
+        ax.set(xlabel="frame", ylabel=label)
+        ax.set_yscale("symlog", linthresh=0.1)
+        ax.yaxis.set_major_formatter(matplotlib.ticker.FormatStrFormatter("%g"))
+        ax.grid(alpha=0.3)
+    fig.tight_layout()
     axes[0].set_title("per-frame estimates (blue used, red rejected)", fontsize=9)
     return _fig_png(fig)
 
@@ -114,7 +118,7 @@ def write_report(out_dir, run, calibration, log_name: str, extra_notes: list[str
         stages["consensus"] = run.fusion.consensus_T
         stages["fused"] = run.fusion.T_cam_lidar
     if run.refine is not None:
-        stages["refined"] = run.refine.T_cam_lidar
+        stages["refined" if run.refine.accepted else "refined (not kept)"] = run.refine.T_cam_lidar
     atomic_write_bytes(out / "plots" / "stages.png", _stage_plot(stages, run.T_final))
     overlays = []
     for k, fr in enumerate(run.review_frames):
@@ -126,7 +130,8 @@ def write_report(out_dir, run, calibration, log_name: str, extra_notes: list[str
 
     T = run.T_final
     sig_r, sig_t = calibration.rotation_sigma_deg, calibration.translation_sigma_m
-    rpy = np.degrees(rpy_from_R(T[:3, :3]))
+    T_lc = np.linalg.inv(T)
+    rpy = np.degrees(rpy_from_R(T_lc[:3, :3]))
     v = run.verdict
     lines = [
         f"# calib run: {log_name} ({run.camera_topic})",
@@ -142,10 +147,12 @@ def write_report(out_dir, run, calibration, log_name: str, extra_notes: list[str
         "|---|---|---|---|",
         f"| translation (m) | {T[0, 3]:.4f} | {T[1, 3]:.4f} | {T[2, 3]:.4f} |",
         f"| 1-sigma (m) | {sig_t[0]:.4f} | {sig_t[1]:.4f} | {sig_t[2]:.4f} |",
-        f"| rotation rpy, URDF (deg) | {rpy[0]:.3f} | {rpy[1]:.3f} | {rpy[2]:.3f} |",
         f"| 1-sigma about camera axes (deg) | {sig_r[0]:.3f} | {sig_r[1]:.3f} | {sig_r[2]:.3f} |",
         "",
         f"quat_xyzw: {np.round(quat_xyzw_from_R(T[:3, :3]), 6).tolist()}",
+        "",
+        "Camera optical frame in the LiDAR frame (a URDF joint, parent LiDAR, child optical frame): "
+        f"xyz {np.round(T_lc[:3, 3], 4).tolist()} m, rpy {np.round(rpy, 3).tolist()} deg.",
         "",
         "## Quality",
         "",

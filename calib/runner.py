@@ -22,7 +22,14 @@ EXIT_FAIL_VERDICT = 2
 
 def _progress_factory(console):
     """A rich progress bar over frames with ETA; returns (callback, context manager)."""
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+    from rich.progress import (
+        BarColumn,
+        MofNCompleteColumn,
+        Progress,
+        TextColumn,
+        TimeElapsedColumn,
+        TimeRemainingColumn,
+    )
 
     bar = Progress(TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
                    TextColumn("ETA"), TimeRemainingColumn(), TextColumn("{task.fields[note]}"), console=console,
@@ -160,19 +167,19 @@ def run_from_cli(log: str, camera, lidar, intrinsics, init, max_frames, weights,
         results.append((run, calibration, cam_out, prior_T))
 
     table = Table(title=f"calib run {log_name} ({time.perf_counter() - t0:.1f} s)")
-    for col in ("camera", "t (m)", "rpy (deg)", "1-sigma (deg / cm)", "verdict", "output"):
+    for col in ("camera", "camera in LiDAR: xyz (m)", "rpy (deg)", "1-sigma (deg / cm)", "verdict", "output"):
         table.add_column(col)
     from calib.geometry.se3 import rpy_from_R
 
     worst = 0
     for run, cal, cam_out, prior_T in results:
-        T = run.T_final
+        T = np.linalg.inv(run.T_final)  # the camera's pose in the LiDAR frame reads best
         sr, st = cal.rotation_sigma_deg.max(), 100 * cal.translation_sigma_m.max()
         table.add_row(run.camera_topic, " ".join(f"{x:.3f}" for x in T[:3, 3]),
                       " ".join(f"{x:.2f}" for x in np.degrees(rpy_from_R(T[:3, :3]))), f"{sr:.2f} / {st:.1f}",
                       cal.verdict, str(cam_out))
         if prior_T is not None:
-            dr, dt = deviation(prior_T, T)
+            dr, dt = deviation(prior_T, run.T_final)
             console.print(f"{run.camera_topic}: {dr:.2f} deg and {dt:.3f} m from the --init prior")
         for reason in cal.reasons:
             console.print(f"  {cal.verdict}: {reason}")

@@ -86,6 +86,13 @@ class SiftPnP:
             return empty
         pairs = cv2.BFMatcher(cv2.NORM_L2).knnMatch(des_l, des_c, k=2)
         good = [p[0] for p in pairs if len(p) == 2 and p[0].distance < self.ratio * p[1].distance]
+        # one-to-one: many LiDAR keypoints matched to one photo keypoint let RANSAC "explain" them all with a
+        # degenerate pose ~1e15 m away that projects every point onto that pixel
+        best: dict[int, cv2.DMatch] = {}
+        for m in good:
+            if m.trainIdx not in best or m.distance < best[m.trainIdx].distance:
+                best[m.trainIdx] = m
+        good = sorted(best.values(), key=lambda m: m.queryIdx)
         if not good:
             return empty
         uv_l = np.array([kp_l[m.queryIdx].pt for m in good], np.float64)

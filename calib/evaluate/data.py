@@ -115,15 +115,11 @@ def frames_index(index_path: str | Path) -> list[SampleRef]:
                 raise InputError(f"{img}: image is {image.shape[1]}x{image.shape[0]}, index says "
                                  f"{cam.width}x{cam.height}; fix image_size in the index")
             xyz, inten = read_points(pts, fmt)
-            return Sample(key, image, cam, xyz, inten, T, calibration_group(e_src(key), T))
+            # group by the extrinsic alone: the KITTI frames of one drive come from several sources
+            return Sample(key, image, cam, xyz, inten, T, calibration_group("frames", T))
 
         refs.append(SampleRef(key, load))
     return refs
-
-
-def e_src(key: str) -> str:
-    """The source part of a frames key (``source/frame_id``): frames of one rig form a group candidate."""
-    return key.split("/", 1)[0]
 
 
 def read_kitti_calib(path: Path) -> tuple[np.ndarray, np.ndarray]:

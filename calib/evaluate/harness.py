@@ -19,20 +19,21 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial import cKDTree
 
-from calib.errors import InputError, PipelineError
+from calib.errors import GeometryError, InputError, PipelineError
 from calib.evaluate.data import Sample, SampleRef, parse_data
 from calib.evaluate.methods import Matches, build_methods
 from calib.evaluate.perturb import Condition, InitStore, add_point_noise, load_inits, new_inits, occlude
 from calib.evaluate.tables import TAUS_PX, Table, make_tables, print_tables, write_tables
+from calib.fuse import MIN_FRAME_INLIERS, FrameEstimate, fuse_estimates
 from calib.geometry.camera import project_points
-from calib.geometry.metrics import correspondence_errors_px, inlier_ratio, pose_errors
+from calib.geometry.metrics import correspondence_rmse_px, inlier_ratio, pose_errors
 from calib.geometry.pnp import PnPResult, solve_pnp_ransac
 from calib.geometry.se3 import invert, transform_points
 
 FUSION_SUFFIX = " + fusion"
-# A pose held up by fewer inliers than fusion accepts (calib.fuse.MIN_FRAME_INLIERS = 12) is not determined:
-# RANSAC on wrong matches finds 6-point "consensus" poses kilometres away. Such a PnP counts as failed.
-MIN_PNP_INLIERS = 12
+# A pose held up by fewer inliers than fusion accepts (12) is not determined: RANSAC on wrong matches finds
+# 6-point "consensus" poses kilometres away. Such a PnP counts as failed.
+MIN_PNP_INLIERS = MIN_FRAME_INLIERS
 
 
 def select(refs: list[SampleRef], max_samples: int | None) -> list[tuple[int, SampleRef]]:
@@ -75,14 +76,11 @@ def score_frame(out, sample: Sample, T_init: np.ndarray, xyz_prior: np.ndarray, 
             out = Matches(np.asarray(out.xyz), np.asarray(out.uv), np.asarray(out.weight))
         n_matches = len(out.xyz)
         uv_true = true_pixels(out.xyz, xyz_prior, xyz_prior_clean, T_cam_prior_gt, sample.camera, tree)
-        e = correspondence_errors_px(out.uv, uv_true)
-        row["rmse_px"] = float(np.sqrt(np.mean(e**2))) if e.size else math.inf
+        row["rmse_px"] = correspondence_rmse_px(out.uv, uv_true)
         for t in TAUS_PX:
             row[f"ir_{t}"] = inlier_ratio(out.uv, uv_true, t)
         pnp = solve_pnp_ransac(out.xyz, out.uv, sample.camera, weights=out.weight)
         if pnp.success:
-            from calib.fuse import FrameEstimate
-
             inl = pnp.inliers
             est = FrameEstimate(0, pnp.T_cam_lidar @ T_init, transform_points(invert(T_init), out.xyz[inl]),
                                 np.asarray(out.uv)[inl], np.asarray(out.weight)[inl], pnp.num_inliers,
@@ -102,8 +100,6 @@ def score_frame(out, sample: Sample, T_init: np.ndarray, xyz_prior: np.ndarray, 
 def fuse_rows(method: str, cond: Condition, group: str, frames: list[tuple[np.ndarray, np.ndarray, object]]
               ) -> dict:
     """One '+ fusion' row for a group of frames that share one calibration: frames are (T_gt, T_init, est)."""
-    from calib.fuse import fuse_estimates
-
     T_gt = frames[0][0]
     ests = []
     for i, (_, _, est) in enumerate(frames):
@@ -159,9 +155,15 @@ def run_eval(refs: list[SampleRef] | Sequence[Sample], methods: list, store: Ini
                 if hasattr(m, "set_truth"):  # test oracles only: real methods never see the truth
                     m.set_truth(sample.T_cam_lidar_gt @ invert(T_init))
                 t0 = time.perf_counter()
-                out = m.estimate(image, sample.camera, xyz_prior, sample.intensity)
+                refused = ""
+                try:
+                    out = m.estimate(image, sample.camera, xyz_prior, sample.intensity)
+                except (InputError, GeometryError) as err:  # the method refused this input: no matches, a failure
+                    out, refused = Matches(np.zeros((0, 3)), np.zeros((0, 2)), np.zeros(0)), f"{type(err).__name__}: {err}"
                 seconds[m.name] += time.perf_counter() - t0
                 row, est = score_frame(out, sample, T_init, xyz_prior, xyz_prior_clean, tree)
+                if refused:
+                    row["message"] = refused
                 row.update(method=m.name, condition=cond.label, key=sample.key, group=sample.group, kind="frame")
                 rows[(m.name, cond.label)].append(row)
                 groups.setdefault((m.name, cond.label, sample.group), []).append(

@@ -39,6 +39,7 @@ class NetConfig:
     coarse_temp: float = 0.1  # dual-softmax temperature
     tau: float = 0.1  # NT-Xent temperature (Eq. 1, 5)
     top_k: int = 128  # superpoints kept as matches at inference
+    direction_prior: bool = True  # coarse similarity += g * cos(superpoint direction, superpixel ray), g learned
     # --- ablations ---
     use_sl: bool = True  # --no-sl drops the contrastive module (Eq. 1-7)
     two_stage: bool = True  # --single-stage: correspondences are superpoint centres <-> cell centres

@@ -46,37 +46,44 @@ def _epnp_init(xyz: np.ndarray, uv: np.ndarray, w: np.ndarray, K: np.ndarray, D:
     return T
 
 
+def _residuals(delta, R, t, xyz, uv, K, D):
+    Rn, tn = _apply_delta(R, t, delta)
+    proj, _ = project_t(xyz @ Rn.T + tn, K, D)
+    return (proj - uv).reshape(-1)
+
+
 def solve_lm(xyz, uv, w, K, D, T0: torch.Tensor, iters: int = 50, tol: float = 1e-14) -> torch.Tensor:
-    """Levenberg-Marquardt on Eq. 15 from T0 (4, 4); no graph; float64. Returns T (4, 4)."""
+    """Levenberg-Marquardt (Gauss-Newton normal equations, Jacobian by vectorised autograd) on Eq. 15
+    from T0 (4, 4); no graph; float64. Returns T (4, 4)."""
     R, t = T0[:3, :3].clone(), T0[:3, 3].clone()
-    lam = 1e-3
-    f = lambda d: _cost(d, R, t, xyz, uv, w, K, D)  # noqa: E731
+    w2 = w.repeat_interleave(2)
     zero = torch.zeros(6, dtype=xyz.dtype)
-    E = float(f(zero))
+    lam = 1e-3
+    r = _residuals(zero, R, t, xyz, uv, K, D)
+    E = float((w2 * r * r).sum())
     for _ in range(iters):
-        with torch.enable_grad():
-            d0 = zero.clone().requires_grad_(True)
-            g = torch.autograd.grad(f(d0), d0)[0]
-        H = torch.autograd.functional.hessian(f, zero)
-        # Gauss-Newton-like damping on the exact Hessian; fall back to gradient descent when indefinite
+        J = torch.autograd.functional.jacobian(lambda d: _residuals(d, R, t, xyz, uv, K, D), zero, vectorize=True)
+        H = J.T @ (w2[:, None] * J)
+        g = J.T @ (w2 * r)
         step = None
         for _try in range(10):
-            A = H + lam * torch.diag(torch.diagonal(H).abs().clamp_min(1e-9))
+            A = H + lam * torch.diag(torch.diagonal(H).clamp_min(1e-9))
             try:
-                step = -torch.linalg.solve(A, g)
+                cand = -torch.linalg.solve(A, g)
             except RuntimeError:
                 lam *= 10
                 continue
-            E_new = float(f(step))
+            r_new = _residuals(cand, R, t, xyz, uv, K, D)
+            E_new = float((w2 * r_new * r_new).sum())
             if np.isfinite(E_new) and E_new <= E:
+                step = cand
                 break
             lam *= 10
-            step = None
         if step is None:
             break
         R, t = _apply_delta(R, t, step)
-        f = lambda d: _cost(d, R, t, xyz, uv, w, K, D)  # noqa: E731
-        E = float(f(zero))
+        r = _residuals(zero, R, t, xyz, uv, K, D)
+        E = float((w2 * r * r).sum())
         lam = max(lam / 10, 1e-9)
         if float(step.norm()) < tol:
             break

@@ -29,6 +29,9 @@ class CrossI2PNet(nn.Module):
         self.inview = nn.Sequential(nn.Linear(cfg.dim, cfg.dim), nn.GELU(), nn.Linear(cfg.dim, 1))
         self.match_p = nn.Linear(cfg.dim, cfg.dim)
         self.match_q = nn.Linear(cfg.dim, cfg.dim)
+        # learnable weight of the prior-direction term in the coarse similarity (0 when switched off)
+        self.prior_gain = nn.Parameter(torch.tensor(10.0 if cfg.direction_prior else 0.0),
+                                       requires_grad=cfg.direction_prior)
         self.fine = FineMatcher(cfg.fine_dim, cfg.dim, cfg.fine_window, COARSE_STRIDE // FINE_STRIDE)
         if cfg.use_sl:
             self.proj_p = ProjectionHead(cfg.dim, cfg.proj_dim)
@@ -69,6 +72,8 @@ class CrossI2PNet(nn.Module):
         pe_q = self.pe(rays.to(xyz.dtype), torch.zeros_like(rays[:, :1]))
         p, q = self.transformer(sp_enc, q_enc, pe_p, pe_q)
         sim = self.match_p(p) @ self.match_q(q).T / self.cfg.dim**0.5
+        # the prior: a superpoint is likelier to match a superpixel whose ray is near its direction
+        sim = sim + self.prior_gain * ((c_xyz / rng) @ rays.to(sim.dtype).T)
         return {
             **st, "fine_feat": fine_feat, "sp_enc": sp_enc, "q_enc": q_enc, "p": p, "q": q, "fine_map": fine_map,
             "coarse_hw": (Hc, Wc), "pix": pix, "inview_logit": self.inview(p)[:, 0], "sim": sim,

@@ -32,19 +32,24 @@ def random_imaging(rng: np.random.Generator) -> ImagingParams:
         exposure_stops=float(rng.normal(0.0, 0.45)),
         wb_gains=tuple(float(g) for g in np.exp(rng.normal(0.0, 0.06, 3))),
         noise_sigma=float(rng.uniform(0.002, 0.015)),
-        blur_px=float(rng.uniform(0.0, 1.2)) if rng.random() < 0.6 else 0.0,
+        blur_px=float(rng.uniform(0.0, 1.0)) if rng.random() < 0.4 else 0.0,
         motion_blur_px=int(rng.integers(2, 6)) if rng.random() < 0.1 else 0,
         jpeg_quality=int(rng.integers(40, 95)) if rng.random() < 0.6 else 0,
         vignetting=float(rng.uniform(0.0, 0.4)),
     )
 
 
-def develop(radiance: np.ndarray, params: ImagingParams, rng: np.random.Generator) -> np.ndarray:
-    """Linear radiance (H, W, 3) -> uint8 RGB (H, W, 3)."""
+def develop(radiance: np.ndarray, params: ImagingParams, rng: np.random.Generator,
+            meter_mask: np.ndarray | None = None) -> np.ndarray:
+    """Linear radiance (H, W, 3) -> uint8 RGB (H, W, 3). ``meter_mask`` (H, W) bool: the pixels the
+    auto-exposure meters (the sensor passes "not sky", as a camera exposing for the road would)."""
     H, W, _ = radiance.shape
     lum = 0.2126 * radiance[..., 0] + 0.7152 * radiance[..., 1] + 0.0722 * radiance[..., 2]  # no BLAS call
-    # auto-exposure puts the median scene luminance at ~0.18 (mid grey), then the random bias
-    gain = 0.18 / max(float(np.median(lum)), 1e-4) * 2.0 ** params.exposure_stops
+    if meter_mask is not None and meter_mask.sum() > 0.05 * meter_mask.size:
+        lum = lum[meter_mask]
+    # auto-exposure puts the median scene luminance at 0.07 linear (KITTI's median pixel is ~64/255 after
+    # gamma: automotive cameras expose for the road and let the sky clip), then the random bias
+    gain = 0.07 / max(float(np.median(lum)), 1e-4) * 2.0 ** params.exposure_stops
     img = (radiance * np.asarray(params.wb_gains, np.float32) * np.float32(gain)).astype(np.float32)
     if params.vignetting > 0:
         yy, xx = np.mgrid[0:H, 0:W]

@@ -120,8 +120,8 @@ def lidar_returns(model: LidarModel, t_hit: np.ndarray, cos_inc: np.ndarray, ref
 
     Dropouts: no hit (sky), beyond max range, grazing incidence, and a detection probability from the
     received power ``reflectivity * cos(incidence) / range^2`` (dark and far surfaces fade out).
-    Intensity is ``reflectivity * (0.15 + 0.85 cos(incidence))`` plus noise: reflectivity times an
-    incidence falloff, as KITTI's calibrated intensity roughly behaves.
+    Intensity is ``reflectivity * (0.6 + 0.4 cos(incidence))`` plus noise: reflectivity times a mild
+    incidence falloff (KITTI's road still reads ~0.25 at grazing incidence, so the falloff cannot be Lambertian).
     """
     f32 = np.float32
     r = t_hit
@@ -135,7 +135,7 @@ def lidar_returns(model: LidarModel, t_hit: np.ndarray, cos_inc: np.ndarray, ref
         ok[idx[~keep]] = False
     rr = np.array(r, dtype=f32)
     inten = np.zeros(len(r), f32)
-    inten[idx] = refl * (f32(0.15) + f32(0.85) * ci)
+    inten[idx] = refl * (f32(0.6) + f32(0.4) * ci)
     if noise:
         rr[idx] += rng.standard_normal(len(idx), dtype=f32) * f32(model.range_noise_m)
         inten[idx] += rng.standard_normal(len(idx), dtype=f32) * f32(0.02)

@@ -9,8 +9,8 @@ see plane_coords), so meshes need no UVs. A pattern returns a (N,) luminance mod
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
 
 import numpy as np
 
@@ -65,7 +65,7 @@ def plane_coords(p: np.ndarray, n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _asphalt(s, t):
-    return 0.75 + 0.35 * fbm2(s, t, 6.0) + 0.15 * (noise2(s, t, 40.0) - 0.5)
+    return 0.55 + 0.6 * fbm2(s, t, 1.5) + 0.6 * (noise2(s, t, 45.0) - 0.5) + 0.3 * (noise2(s, t, 9.0) - 0.5)
 
 
 def _paint(s, t):
@@ -73,7 +73,7 @@ def _paint(s, t):
 
 
 def _concrete(s, t):
-    return 0.85 + 0.25 * fbm2(s, t, 3.0)
+    return 0.8 + 0.3 * fbm2(s, t, 3.0) + 0.15 * (noise2(s, t, 30.0) - 0.5)
 
 
 def _paving(s, t):
@@ -90,7 +90,7 @@ def _brick(s, t):
 
 
 def _plaster(s, t):
-    return 0.9 + 0.15 * fbm2(s, t, 1.5) + 0.05 * noise2(s, t, 30.0)
+    return 0.85 + 0.2 * fbm2(s, t, 1.5) + 0.25 * (noise2(s, t, 30.0) - 0.5)
 
 
 def _glass(s, t):
@@ -110,15 +110,16 @@ def _sign(s, t):
 
 
 def _bark(s, t):
-    return 0.7 + 0.4 * noise2(s * 8.0, t, 3.0)
+    return 0.55 + 0.7 * noise2(s * 8.0, t, 3.0)
 
 
 def _foliage(s, t):
-    return 0.55 + 0.6 * fbm2(s, t, 4.0, 3)
+    leaves = noise2(s, t, 14.0) * noise2(s + 3.1, t, 31.0)
+    return 0.2 + 0.5 * fbm2(s, t, 2.0) + 2.2 * leaves * leaves
 
 
 def _grass(s, t):
-    return 0.7 + 0.4 * fbm2(s, t, 2.0, 3)
+    return 0.5 + 0.6 * fbm2(s, t, 0.8, 2) + 0.7 * (noise2(s, t, 25.0) - 0.5)
 
 
 def _flat(s, t):
@@ -141,23 +142,23 @@ class Material:
 
 
 MATERIALS: tuple[Material, ...] = (
-    Material("asphalt", _asphalt, (0.16, 0.16, 0.17), 0.08),
-    Material("lane_paint", _paint, (0.85, 0.85, 0.8), 0.75),  # retroreflective beads: bright in LiDAR
-    Material("concrete", _concrete, (0.5, 0.49, 0.46), 0.25),
-    Material("paving", _paving, (0.45, 0.42, 0.4), 0.22),
-    Material("brick", _brick, (0.55, 0.27, 0.18), 0.2),
-    Material("plaster", _plaster, (0.75, 0.7, 0.6), 0.35),
-    Material("glass", _glass, (0.12, 0.15, 0.18), 0.03),  # specular: little diffuse return
-    Material("wood", _wood, (0.4, 0.26, 0.15), 0.2),
-    Material("metal", _metal, (0.45, 0.46, 0.48), 0.3),
+    Material("asphalt", _asphalt, (0.16, 0.16, 0.17), 0.42),
+    Material("lane_paint", _paint, (0.85, 0.85, 0.8), 0.85),  # retroreflective beads: bright in LiDAR
+    Material("concrete", _concrete, (0.5, 0.49, 0.46), 0.45),
+    Material("paving", _paving, (0.45, 0.42, 0.4), 0.42),
+    Material("brick", _brick, (0.55, 0.27, 0.18), 0.38),
+    Material("plaster", _plaster, (0.75, 0.7, 0.6), 0.45),
+    Material("glass", _glass, (0.12, 0.15, 0.18), 0.04),  # specular: little diffuse return
+    Material("wood", _wood, (0.4, 0.26, 0.15), 0.35),
+    Material("metal", _metal, (0.45, 0.46, 0.48), 0.35),
     Material("sign", _sign, (0.85, 0.8, 0.2), 0.95),  # retroreflective sheeting
-    Material("bark", _bark, (0.3, 0.22, 0.15), 0.2),
-    Material("foliage", _foliage, (0.18, 0.35, 0.12), 0.3),
-    Material("grass", _grass, (0.25, 0.4, 0.15), 0.35),
+    Material("bark", _bark, (0.3, 0.22, 0.15), 0.35),
+    Material("foliage", _foliage, (0.07, 0.14, 0.05), 0.45),
+    Material("grass", _grass, (0.13, 0.21, 0.07), 0.5),
     Material("car_paint", _flat, (0.6, 0.1, 0.1), 0.25),  # tint and reflectivity set per car
-    Material("rubber", _flat, (0.04, 0.04, 0.04), 0.04),
-    Material("cloth", _concrete, (0.3, 0.3, 0.4), 0.2),
-    Material("roof", _roof, (0.35, 0.2, 0.18), 0.15),
+    Material("rubber", _flat, (0.04, 0.04, 0.04), 0.05),
+    Material("cloth", _concrete, (0.3, 0.3, 0.4), 0.3),
+    Material("roof", _roof, (0.35, 0.2, 0.18), 0.2),
     Material("light", _flat, (0.9, 0.9, 0.7), 0.5),
 )
 MATERIAL_ID = {m.name: i for i, m in enumerate(MATERIALS)}

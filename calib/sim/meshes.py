@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from calib.sim.materials import MATERIALS, MATERIAL_ID
+from calib.sim.materials import MATERIAL_ID, MATERIALS
 
 _BOX_V = np.array([[x, y, z] for z in (0, 1) for y in (0, 1) for x in (0, 1)], dtype=np.float64) - 0.5
 # outward-facing (counter-clockwise seen from outside) triangles of the unit cube
@@ -72,10 +72,18 @@ class MeshBuilder:
         self._c.append(np.tile(np.asarray(mat.tint if tint is None else tint, np.float32), (n, 1)))
         self._r.append(np.full(n, mat.reflectivity if refl is None else refl, np.float32))
 
-    def box(self, center, size, material: str, yaw: float = 0.0, tint=None, refl=None, R=None) -> None:
-        """Box of ``size`` (sx, sy, sz) centred at ``center``; rotated by ``R`` or by ``yaw`` about z."""
+    def box(self, center, size, material: str, yaw: float = 0.0, tint=None, refl=None, R=None,
+            top_scale: tuple[float, float] | None = None, top_shift: float = 0.0) -> None:
+        """Box of ``size`` (sx, sy, sz) centred at ``center``; rotated by ``R`` or by ``yaw`` about z.
+
+        ``top_scale`` shrinks the top face (a frustum: car cabins, roofs), ``top_shift`` moves it along x."""
         R = rot_z(yaw) if R is None else R
-        v = (_BOX_V * np.asarray(size, float)) @ R.T + np.asarray(center, float)
+        v0 = _BOX_V.copy()
+        if top_scale is not None:
+            top = v0[:, 2] > 0
+            v0[top, 0] = v0[top, 0] * top_scale[0] + top_shift
+            v0[top, 1] *= top_scale[1]
+        v = (v0 * np.asarray(size, float)) @ R.T + np.asarray(center, float)
         self.add(v, _BOX_T, material, tint, refl)
 
     def cylinder(self, base, radius: float, height: float, material: str, n: int = 8, tint=None, refl=None,
@@ -96,7 +104,7 @@ class MeshBuilder:
             scale = 1.0 + bumps * (rng.random((len(v0), 1)) - 0.5)
         self.add(v0 * scale * np.asarray(radii, float) + np.asarray(center, float), t, material, tint, refl)
 
-    def extend(self, other: "MeshBuilder", R: np.ndarray | None = None, t: np.ndarray | None = None) -> None:
+    def extend(self, other: MeshBuilder, R: np.ndarray | None = None, t: np.ndarray | None = None) -> None:
         """Append another builder's triangles, optionally moved by (R, t)."""
         for v, tri, m, c, r in zip(other._v, other._t, other._m, other._c, other._r):
             v2 = v if R is None else v @ R.T

@@ -11,14 +11,17 @@ API (for calib/train and anyone who needs synthetic data)::
     d["K"]                float64 (3, 3);  d["D"] float64 (n,);  d["distortion_model"] str
                           ("plumb_bob" k1 k2 p1 p2 k3, or "equidistant" k1..k4; OpenCV conventions)
     d["T_cam_lidar"]      float64 (4, 4), maps LiDAR points into the camera optical frame
-    extras: "time_s" (N,) f32, "ring" (N,) i16, "lidar_model" str, "camera" CameraModel,
-            "depth" (H, W) f32 camera z-depth in m (inf = sky) when return_depth=True, "scene" int
+    extras: "time_s" (N,) f32 point time relative to the image (s), "ring" (N,) i16, "lidar_model" str,
+            "camera" CameraModel, "scene" int, "T_world_lidar" (4, 4),
+            "depth" (H, W) f32 camera z-depth in m (inf = sky) when return_depth=True
 
-A scene (one procedural street, ~0.3 s to build) is reused for ``views_per_scene`` consecutive indices;
-per view the vehicle pose, rig (LiDAR mount, camera pose), LiDAR model, lighting and imaging artefacts
-are all redrawn; the intrinsics (FOV 40-120 deg, none / plumb_bob / equidistant distortion) come from a
-pool of ``cameras_per_scene`` cameras per scene (None: new ones every view). Rendering uses ``nthreads`` CPU threads
-(0: all). ``len(s)`` is ``num_samples`` (for a torch Dataset, see calib.sim.dataset).
+A scene (one procedural street, ~40 ms CPU to build) is reused for ``views_per_scene`` consecutive
+indices; per view the vehicle pose, rig (LiDAR mount, camera pose), LiDAR model, lighting and imaging
+artefacts are all redrawn; the intrinsics (FOV 40-120 deg, none / plumb_bob / equidistant distortion)
+come from a pool of ``cameras_per_scene`` cameras per scene (None: new ones every view). Rendering uses
+``nthreads`` CPU threads (0: all). ``motion_distortion=True`` sweeps the LiDAR from a moving, turning
+vehicle (points raw, in the sensor frame at their own time; T_cam_lidar holds at time_s = 0).
+``len(s)`` is ``num_samples`` (for a torch Dataset, see calib.sim.dataset).
 """
 
 from __future__ import annotations
@@ -60,7 +63,7 @@ class SimSampler:
                  views_per_scene: int = 32, num_samples: int = 100_000, hfov_deg: tuple[float, float] = (40.0, 120.0),
                  distortion: tuple[str, ...] = ("none", "plumb_bob", "equidistant"), column_scale: float = 1.0,
                  return_depth: bool = False, nthreads: int = 0, cache_scenes: int = 2,
-                 cameras_per_scene: int | None = 4) -> None:
+                 cameras_per_scene: int | None = 4, motion_distortion: bool = False) -> None:
         if lidar_model == "random":
             lidar_model = tuple(LIDAR_MODELS)
         self.lidar_models = (lidar_model,) if isinstance(lidar_model, str) else tuple(lidar_model)
@@ -74,6 +77,7 @@ class SimSampler:
         self.num_samples = int(num_samples)
         self.hfov_deg, self.distortion = hfov_deg, tuple(distortion)
         self.column_scale, self.return_depth, self.nthreads = column_scale, return_depth, nthreads
+        self.motion_distortion = motion_distortion
         self._cache: OrderedDict[int, tuple[World, SimScene]] = OrderedDict()
         self._cache_n = cache_scenes
         # intrinsics come from a pool of this many per scene: undistorting every pixel of a new plumb_bob
@@ -117,12 +121,24 @@ class SimSampler:
         rig = self.rig(index)
         T_wv = random_vehicle_pose(world, rng)
         model = get_lidar_model(rig.lidar_model, self.column_scale)
-        scan = render_lidar(scene, model, T_wv @ rig.T_vehicle_lidar, rng, sweep_index=index)
+        pose_at = None
+        if self.motion_distortion:  # ego moving at 0-15 m/s, turning up to 20 deg/s; the image is at t = 0
+            v, w = rng.uniform(0.0, 15.0), np.deg2rad(rng.uniform(-20.0, 20.0))
+            T_vl = rig.T_vehicle_lidar
+
+            def pose_at(ts: np.ndarray) -> np.ndarray:
+                tc = ts - model.period_s / 2  # sweep centred on the camera exposure
+                T = np.tile(np.eye(4), (len(ts), 1, 1))
+                c, s_ = np.cos(w * tc), np.sin(w * tc)
+                T[:, 0, 0], T[:, 0, 1], T[:, 1, 0], T[:, 1, 1] = c, -s_, s_, c
+                T[:, 0, 3] = v * tc
+                return T_wv @ T @ T_vl
+        scan = render_lidar(scene, model, T_wv @ rig.T_vehicle_lidar, rng, pose_at=pose_at, sweep_index=index)
         radiance, depth = render_radiance(scene, rig.camera, T_wv @ rig.T_vehicle_cam, random_lighting(rng))
-        image = develop(radiance, random_imaging(rng), rng)
+        image = develop(radiance, random_imaging(rng), rng, meter_mask=np.isfinite(depth))
         out = {"image": image, "xyz": scan.xyz, "intensity": scan.intensity, "K": rig.camera.K.copy(),
                "D": rig.camera.D.copy(), "distortion_model": rig.camera.distortion_model,
-               "T_cam_lidar": rig.T_cam_lidar, "time_s": scan.time_s, "ring": scan.ring,
+               "T_cam_lidar": rig.T_cam_lidar, "time_s": scan.time_s - np.float32(model.period_s / 2), "ring": scan.ring,
                "lidar_model": rig.lidar_model, "camera": rig.camera, "scene": index // self.views_per_scene,
                "T_world_lidar": T_wv @ rig.T_vehicle_lidar}
         if self.return_depth:

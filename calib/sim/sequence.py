@@ -84,7 +84,7 @@ def simulate_drive(seed: int, num_frames: int, rig: Rig, time_offset_ms: float =
             scene = SimScene(world.mesh_at(t_cam), nthreads)
         T_wc = traj.pose(t_cam) @ rig.T_vehicle_cam
         radiance, depth = render_radiance(scene, rig.camera, T_wc, light)
-        pixels = develop(radiance, imaging, rng)
+        pixels = develop(radiance, imaging, rng, meter_mask=np.isfinite(depth))
         extra = {"depth": depth.astype(np.float32)} if keep_depth else {}
         stamp = start_stamp_ns + int(round((t0 + model.period_s / 2) * 1e9))
         cam_stamp = start_stamp_ns + int(round(t_cam * 1e9))

@@ -15,11 +15,18 @@ import numpy as np
 from calib.sim.meshes import MeshBuilder, rot_z
 
 CURB_H = 0.15
+BLOCK_KINDS = ["buildings", "houses", "park", "open", "hedge"]
+STYLES = {  # probabilities of BLOCK_KINDS per scene: city centre, suburb, green, mixed
+    "urban": [0.7, 0.05, 0.1, 0.1, 0.05],
+    "suburban": [0.1, 0.5, 0.1, 0.1, 0.2],
+    "green": [0.05, 0.15, 0.3, 0.25, 0.25],
+    "mixed": [0.3, 0.2, 0.15, 0.2, 0.15],
+}
 FACADE_COLOURS = [(0.8, 0.75, 0.62), (0.7, 0.7, 0.72), (0.85, 0.8, 0.7), (0.6, 0.55, 0.5), (0.9, 0.88, 0.82),
                   (0.75, 0.6, 0.45), (0.55, 0.6, 0.65)]
-CAR_COLOURS = [((0.02, 0.02, 0.02), 0.03), ((0.85, 0.85, 0.85), 0.45), ((0.5, 0.5, 0.52), 0.3),
-               ((0.6, 0.05, 0.05), 0.2), ((0.05, 0.1, 0.4), 0.12), ((0.15, 0.15, 0.16), 0.08),
-               ((0.8, 0.75, 0.5), 0.35), ((0.1, 0.3, 0.15), 0.12)]  # (tint, reflectivity): black cars are dark
+CAR_COLOURS = [((0.02, 0.02, 0.02), 0.03), ((0.85, 0.85, 0.85), 0.55), ((0.5, 0.5, 0.52), 0.35),
+               ((0.6, 0.05, 0.05), 0.25), ((0.05, 0.1, 0.4), 0.12), ((0.15, 0.15, 0.16), 0.08),
+               ((0.8, 0.75, 0.5), 0.45), ((0.1, 0.3, 0.15), 0.15)]  # (tint, reflectivity): black cars are dark
 
 
 @dataclass
@@ -78,11 +85,14 @@ def car(rng: np.random.Generator) -> MeshBuilder:
     L, W = rng.uniform(3.8, 4.9), rng.uniform(1.7, 1.95)
     H = rng.uniform(1.35, 1.8) if rng.random() < 0.8 else rng.uniform(1.9, 2.6)  # a van now and then
     tint, refl = CAR_COLOURS[rng.integers(len(CAR_COLOURS))]
-    m.box((0, 0, 0.35 + 0.3), (L, W, 0.6), "car_paint", tint=tint, refl=refl)
+    m.box((0, 0, 0.35 + 0.3), (L, W, 0.6), "car_paint", tint=tint, refl=refl, top_scale=(0.97, 0.97))
     cab_l = L * rng.uniform(0.45, 0.6) if H < 1.9 else L * 0.8
-    m.box((-0.1 * L if H < 1.9 else -0.05 * L, 0, 0.95 + (H - 0.95) / 2), (cab_l, W * 0.92, H - 0.95), "glass")
-    if H < 1.9:  # roof panel over the glass cabin
-        m.box((-0.1 * L, 0, H - 0.03), (cab_l * 0.9, W * 0.9, 0.06), "car_paint", tint=tint, refl=refl)
+    cab_x = -0.1 * L if H < 1.9 else -0.05 * L
+    # glass cabin tapering to the roof (windscreen and rear window slope), pillars in body colour
+    m.box((cab_x, 0, 0.95 + (H - 0.95) / 2), (cab_l, W * 0.92, H - 0.95), "glass", top_scale=(0.7, 0.85),
+          top_shift=-0.05)
+    m.box((cab_x, 0, H - 0.02), (cab_l * 0.68, W * 0.8, 0.05), "car_paint", tint=tint, refl=refl)
+    m.box((cab_x, 0, 1.0), (cab_l, W * 0.94, 0.1), "car_paint", tint=tint, refl=refl)
     for sx in (-0.32 * L, 0.32 * L):
         for sy in (-W / 2, W / 2 - 0.22):
             m.cylinder((sx, sy + 0.11 - 0.11, 0.33), 0.33, 0.22, "rubber", n=8,
@@ -121,7 +131,7 @@ def tree(m: MeshBuilder, rng: np.random.Generator, x: float, y: float, z0: float
     m.cylinder((x, y, z0), rng.uniform(0.1, 0.25), h, "bark", n=8)
     r = rng.uniform(1.3, 3.0)
     m.ellipsoid((x, y, z0 + h + r * 0.6), (r, r, r * rng.uniform(0.8, 1.3)), "foliage", rng, 0.35,
-                tint=(0.15 + 0.1 * rng.random(), 0.3 + 0.15 * rng.random(), 0.1))
+                tint=(0.05 + 0.06 * rng.random(), 0.11 + 0.1 * rng.random(), 0.04))
 
 
 def bush(m: MeshBuilder, rng: np.random.Generator, x: float, y: float, z0: float) -> None:
@@ -152,6 +162,13 @@ def traffic_light(m: MeshBuilder, x: float, y: float, z0: float, yaw: float) -> 
         m.box((x + 0.16 * c, y + 0.16 * s, z0 + 3.9 - 0.3 * k), (0.04, 0.2, 0.2), "light", yaw=yaw, tint=col)
 
 
+def hedge(m: MeshBuilder, rng: np.random.Generator, x0: float, x1: float, y: float) -> None:
+    """A trimmed hedge: a row of squashed lumpy ellipsoids (reads as foliage, not a wall)."""
+    h, d = rng.uniform(0.8, 2.2), rng.uniform(0.6, 1.2)
+    for x in np.arange(x0 + 0.6, x1 - 0.3, 1.2):
+        m.ellipsoid((x, y, CURB_H + h / 2), (0.8, d / 2, h / 2), "foliage", rng, 0.3)
+
+
 def fence(m: MeshBuilder, rng: np.random.Generator, x0: float, x1: float, y: float, z0: float) -> None:
     h = rng.uniform(0.9, 1.8)
     mat = "wood" if rng.random() < 0.5 else "metal"
@@ -164,10 +181,10 @@ def fence(m: MeshBuilder, rng: np.random.Generator, x0: float, x1: float, y: flo
 
 
 def building(m: MeshBuilder, rng: np.random.Generator, x0: float, x1: float, y_front: float, depth: float,
-             side: float) -> None:
+             side: float, max_floors: int = 8) -> None:
     """A building between x0 and x1 with its facade at y_front facing the street (side +1: north of street)."""
     width = x1 - x0
-    floors = int(rng.integers(1, 8))
+    floors = int(rng.integers(1, max_floors))
     floor_h = rng.uniform(2.8, 3.5)
     H = floors * floor_h + rng.uniform(0.3, 1.5)
     brick = rng.random() < 0.4
@@ -220,6 +237,7 @@ def make_world(seed: int, length_m: float = 240.0) -> World:
     narrow = lanes_per_dir == 1 and not parking
     L = length_m
     far = 80.0
+    style = STYLES[rng.choice(list(STYLES))]
     # intersections: cross streets at random spacing
     xs_int, x = [], rng.uniform(30, 60)
     while x < L - 20:
@@ -253,7 +271,7 @@ def make_world(seed: int, length_m: float = 240.0) -> World:
             y_front = y_curb + side * (0.2 + sidewalk)
             lot = "grass" if rng.random() < 0.6 else "paving"
             m.box(((a + b) / 2, y_front + side * far / 2, CURB_H / 2 - 0.01), (b - a, far, CURB_H), lot)
-            kind = rng.choice(["buildings", "buildings", "buildings", "park", "open"])
+            kind = rng.choice(BLOCK_KINDS, p=style)
             _fill_block(m, rng, a, b, y_front, side, kind)
             _furnish(m, rng, a, b, y_curb + side * 0.6, side)
         for xi in xs_int:  # cross-street sidewalks
@@ -282,15 +300,28 @@ def _cut(a: float, b: float, holes: list[tuple[float, float]]) -> list[tuple[flo
 
 
 def _fill_block(m: MeshBuilder, rng, a: float, b: float, y_front: float, side: float, kind: str) -> None:
-    if kind == "buildings":
+    if kind in ("buildings", "houses"):
+        house = kind == "houses"
         x = a + rng.uniform(0, 2)
         while x < b - 4:
-            w = min(rng.uniform(7, 22), b - x)
-            setback = rng.uniform(0, 0.5) if rng.random() < 0.7 else rng.uniform(2, 6)
-            building(m, rng, x, x + w, y_front + side * setback, rng.uniform(8, 15), side)
-            if setback > 1.5 and rng.random() < 0.6:
-                fence(m, rng, x, x + w, y_front + side * 0.3, CURB_H)
-            x += w + (0 if rng.random() < 0.6 else rng.uniform(1, 6))
+            w = min(rng.uniform(8, 14) if house else rng.uniform(7, 22), b - x)
+            if house:
+                setback = rng.uniform(4, 14)
+            else:
+                setback = rng.uniform(0, 0.5) if rng.random() < 0.7 else rng.uniform(2, 6)
+            building(m, rng, x, x + w, y_front + side * setback, rng.uniform(8, 15), side, max_floors=3 if house else 8)
+            if setback > 1.5:  # a front yard: fence or hedge, a bush or a tree
+                if rng.random() < 0.5:
+                    fence(m, rng, x, x + w, y_front + side * 0.3, CURB_H)
+                else:
+                    hedge(m, rng, x, x + w, y_front + side * 0.6)
+                if rng.random() < 0.6:
+                    (tree if rng.random() < 0.5 else bush)(m, rng, x + rng.uniform(1, w - 1), y_front + side * setback / 2, CURB_H)
+            x += w + (rng.uniform(3, 8) if house else (0 if rng.random() < 0.6 else rng.uniform(1, 6)))
+    elif kind == "hedge":
+        hedge(m, rng, a, b, y_front + side * 0.6)
+        for x in np.arange(a + rng.uniform(0, 5), b, rng.uniform(4, 9)):
+            tree(m, rng, x, y_front + side * rng.uniform(2, 6), CURB_H)
     else:
         if rng.random() < 0.6:
             fence(m, rng, a, b, y_front + side * 0.3, CURB_H)

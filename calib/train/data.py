@@ -225,7 +225,7 @@ def make_sample(raw: dict, cfg: NetConfig, rng: np.random.Generator, protocol: s
                 augment: bool = True, T_init: np.ndarray | None = None) -> dict:
     """Network input and labels for one raw sample.
 
-    protocol None: a 60/40 mix of calib-prior and calib-global. Returns numpy arrays: img (3, h, w),
+    protocol None: a 70/30 mix of calib-prior and calib-global. Returns numpy arrays: img (3, h, w),
     K (3, 3) and D of the network image, xyz (N, 3) in the prior camera frame, inten (N,), uv_gt (N, 2)
     network pixels under the truth, vis (N,) bool (in front, in the image, not occluded),
     T_gt (4, 4) = T_cam_prior (what PnP must return), T_init (4, 4).

@@ -44,8 +44,10 @@ class GradNorm:
             L, gnorms = reduce(torch.nan_to_num(L, nan=0.0)), reduce(gnorms)
             present = (L > 0) & (gnorms > 0)
         if self.L0 is None:
-            self.L0 = torch.where(present, L, torch.ones_like(L)).clamp_min(1e-6)
-        self.L0 = torch.where(present & (self.L0 == 1.0) & (L != 1.0), L.clamp_min(1e-6), self.L0)
+            self.L0 = torch.zeros_like(L)
+        new = present & (self.L0 <= 0)  # a task's L(0) is its first present value
+        self.L0 = torch.where(new, torch.nan_to_num(L, nan=1.0).clamp_min(1e-6), self.L0)
+        present &= self.L0 > 0
         if present.sum() >= 2:
             G = self.w * gnorms
             ratio = (L / self.L0)

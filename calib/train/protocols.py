@@ -82,8 +82,8 @@ def fixed_inits(T_cam_lidar_gt: np.ndarray, protocol: str, seed: int, count: int
 def sample_mixed_init(
     T_cam_lidar_gt: np.ndarray, rng: np.random.Generator, mix: dict[str, float] | None = None
 ) -> tuple[np.ndarray, str]:
-    """Training: pick a protocol with probability ``mix`` (default 60/40 calib-prior/calib-global), sample it."""
-    mix = mix or {"calib-prior": 0.6, "calib-global": 0.4}
+    """Training: pick a protocol with probability ``mix`` (default 70/30 calib-prior/calib-global), sample it."""
+    mix = mix or {"calib-prior": 0.7, "calib-global": 0.3}
     names = list(mix)
     p = np.array([mix[n] for n in names], dtype=np.float64)
     name = names[int(rng.choice(len(names), p=p / p.sum()))]

@@ -144,3 +144,13 @@ def test_frames_adapter_and_groups(tmp_path):
         parse_data(f"frames:{tmp_path / 'frames.json'}")[0].load()
     with pytest.raises(InputError):
         parse_data("bogus:1")
+
+
+def test_nuscenes_without_devkit_names_the_fix(tmp_path):
+    try:
+        import nuscenes  # noqa: F401
+    except ImportError:
+        with pytest.raises(InputError, match="nuscenes-devkit"):
+            parse_data(f"nuscenes:{tmp_path}")
+    else:
+        pytest.skip("nuscenes-devkit is installed; the missing-devkit message cannot be provoked")

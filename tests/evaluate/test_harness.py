@@ -89,3 +89,17 @@ def test_synthetic_adapter_end_to_end(tmp_path):
     t = _t1(tables)["oracle"]
     assert int(t["n"]) == 2 and float(t["success_2deg_0.05m_pct"]) == 100.0
     assert "synthetic/10050/1" in (tmp_path / "samples.csv").read_text()
+
+
+class _Refuser:
+    name = "refuser"
+
+    def estimate(self, image, camera, xyz_prior, intensity):
+        raise InputError("xyz must be (N, 3) with N >= 100 points")
+
+
+def test_a_method_that_refuses_is_scored_as_failure_not_skipped(scenes):
+    t = _t1(eval_main(scenes[:2], "calib-prior", methods=[_Refuser()], progress=False, quiet=True, fusion=False))
+    r = t["refuser"]
+    assert int(r["n"]) == 2 and int(r["pnp_fail"]) == 2
+    assert float(r["ir_10_pct"]) == 0.0 and float(r["rr_10_pct"]) == 0.0 and float(r["success_10deg_5m_pct"]) == 0.0

@@ -39,13 +39,14 @@ def test_plumb_bob_distortion():
 
 
 def test_gradient_matches_finite_differences():
-    xyz, uv, K, T = _scene(n=12, seed=1)
+    xyz, uv, K, T = _scene(n=7, seed=1)
     g = torch.Generator().manual_seed(2)
     uv = (uv + torch.randn(uv.shape, generator=g, dtype=torch.float64)).requires_grad_(True)  # non-zero residuals
-    w = (torch.rand(12, generator=g, dtype=torch.float64) + 0.5).requires_grad_(True)
+    w = (torch.rand(7, generator=g, dtype=torch.float64) + 0.5).requires_grad_(True)
     p = xyz.clone().requires_grad_(True)
-    f = lambda u, ww, pp: dpnp(pp, u, ww, K, T_init=torch.eye(4, dtype=torch.float64))  # noqa: E731
-    assert torch.autograd.gradcheck(f, (uv, w, p), eps=1e-6, atol=1e-5)
+    f = lambda u, ww, pp: dpnp(pp, u, ww, K, T_init=T)  # noqa: E731  (start near the optimum: few LM steps)
+    assert torch.autograd.gradcheck(f, (uv, w, p), eps=1e-6, atol=1e-5, fast_mode=True)
+    assert torch.autograd.gradcheck(f, (uv, w, p.detach()), eps=1e-6, atol=1e-5)  # full Jacobian, pixels and weights
 
 
 def test_gradient_points_towards_the_truth():

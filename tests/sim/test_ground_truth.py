@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from calib.geometry.camera import pixel_rays, project_lidar
-from calib.geometry.se3 import invert, transform_points
+from calib.geometry.se3 import invert
 from calib.sim.render import SimScene
 from calib.sim.rig import small
 from calib.sim.sampler import SimSampler
@@ -84,3 +84,24 @@ def test_sequence_frames_are_exact_when_parked_and_misaligned_with_a_time_offset
                                keep_depth=True))
     assert late.gap_ns == 100_000_000
     assert _pixel_agreement(late) < good - 0.1
+
+
+def test_motion_distortion_bends_only_the_sweep_ends() -> None:
+    """With a moving rig, points measured near the exposure (time_s ~ 0) still land on their surfaces;
+    those from the sweep's ends agree less (that is the distortion a deskewing step must remove)."""
+    s = SimSampler(seed=2, image_size=(96, 256), lidar_model="vlp32c", views_per_scene=4, return_depth=True,
+                   column_scale=0.5, nthreads=2, motion_distortion=True)
+    near, ends = [], []
+    for index in range(4):
+        d = s.sample(index)
+        uv, depth, ok = project_lidar(d["T_cam_lidar"], d["xyz"], d["camera"])
+        _, scene = s.scene(d["scene"])
+        T_world_cam = d["T_world_lidar"] @ invert(d["T_cam_lidar"])
+        good = np.abs(_cast_depth(scene, d["camera"], T_world_cam, uv[ok]) - depth[ok]) < 0.1 + 0.002 * depth[ok]
+        t = np.abs(d["time_s"][ok])
+        near.append(good[t < 0.01])
+        ends.append(good[t > 0.04])
+    near, ends = np.concatenate(near), np.concatenate(ends)
+    assert near.size > 200 and near.mean() > 0.85
+    if ends.size > 200:  # the camera may not see the sweep's ends at all (they face backwards)
+        assert ends.mean() < near.mean()

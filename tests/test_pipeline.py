@@ -1,0 +1,120 @@
+"""`calib run` end to end on small synthetic logs with a known extrinsic.
+
+The per-frame estimator is injected: ``GroundTruthMatcher`` (a test double, never shipped) returns noisy
+true correspondences with planted outliers, so these tests check the stages around the network: selection,
+RANSAC PnP, fusion, refinement, judging and the outputs. tests/model checks the network itself.
+"""
+
+from __future__ import annotations
+
+import csv
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from calib.errors import OutputError, PipelineError
+from calib.export.canonical import read_calibration
+from calib.geometry.camera import project_points
+from calib.geometry.metrics import pose_errors
+from calib.geometry.se3 import invert, make_T, so3_exp, transform_points
+from calib.model.api import Correspondences
+from calib.pipeline import RunConfig, run_camera
+from calib.runner import build_calibration, write_outputs
+
+
+class GroundTruthMatcher:
+    """Test double for the network: true projections + noise, and a share of random wrong matches."""
+
+    def __init__(self, T_cam_lidar_gt, T_init, noise_px=0.7, outliers=0.3, seed=0, broken_frames=()):
+        self.T_cam_prior = T_cam_lidar_gt @ invert(T_init)
+        self.rng = np.random.default_rng(seed)
+        self.noise_px, self.outliers, self.calls, self.broken = noise_px, outliers, 0, set(broken_frames)
+
+    def correspondences(self, image, camera, xyz, intensity):
+        self.calls += 1
+        T = self.T_cam_prior
+        if self.calls in self.broken:  # a frame where the "network" is confidently wrong
+            T = make_T(so3_exp([0.0, 0.3, 0.0]) @ T[:3, :3], T[:3, 3] + [0.5, 0, 0])
+        uv, depth = project_points(transform_points(T, xyz), camera)
+        ok = np.isfinite(uv).all(1) & (depth > 1) & (uv[:, 0] >= 0) & (uv[:, 0] < camera.width) \
+            & (uv[:, 1] >= 0) & (uv[:, 1] < camera.height)
+        idx = self.rng.permutation(np.flatnonzero(ok))[:600]
+        uv_m = uv[idx] + self.rng.normal(scale=self.noise_px, size=(len(idx), 2))
+        bad = self.rng.random(len(idx)) < self.outliers
+        uv_m[bad] = self.rng.uniform([0, 0], [camera.width, camera.height], size=(int(bad.sum()), 2))
+        return Correspondences(xyz[idx].astype(np.float64), uv_m, np.ones(len(idx)))
+
+
+@pytest.fixture(scope="module")
+def small_log(tmp_path_factory):
+    from calib.sim.writers import make_log
+
+    out = tmp_path_factory.mktemp("logs") / "small.mcap"
+    paths = make_log(out, seed=1, frames=8, camera="small", image_encoding="jpeg")
+    gt = yaml.safe_load(Path(paths["ground_truth"]).read_text())
+    return out, np.array(gt["T_cam_lidar"]["matrix"])
+
+
+def _prior(T_gt, deg=8.0, m=0.25):
+    return make_T(so3_exp(np.radians(deg) * np.array([0.6, 0.0, 0.8])) @ T_gt[:3, :3], T_gt[:3, 3] + [m, 0, 0])
+
+
+def test_run_recovers_the_extrinsic_and_writes_every_output(small_log, tmp_path):
+    log, T_gt = small_log
+    prior = _prior(T_gt)
+    config = RunConfig(max_frames=6, refine=False, bootstrap=10)
+    run = run_camera(str(log), None, None, None, prior, GroundTruthMatcher(T_gt, prior), config, lambda *a: None)
+    e = pose_errors(T_gt, run.T_final)
+    assert e["rot_deg"] < 0.15 and e["trans_m"] < 0.03, e
+    assert len(run.fusion.used) >= 5 and run.verdict.verdict in ("PASS", "WARN")
+    cal = build_calibration(run, log.name, {"weights": "ground-truth-matcher", "sha256": "", "stages": []})
+    write_outputs(tmp_path, run, cal, config, True, "camera", log.name)
+    back = read_calibration(tmp_path / "calibration.yaml")
+    assert np.allclose(back.T_cam_lidar, run.T_final, atol=1e-9)
+    assert back.frames_used == len(run.fusion.used) and back.verdict == run.verdict.verdict
+    rows = list(csv.DictReader((tmp_path / "frames.csv").open()))
+    assert len(rows) == len(run.records) and {r["status"] for r in rows} <= {"used", "rejected", "skipped"}
+    report = (tmp_path / "report.md").read_text()
+    assert "Verdict" in report and (tmp_path / "plots" / "frame_spread.png").stat().st_size > 1000
+    assert (tmp_path / "run.rrd").stat().st_size > 1000
+    assert yaml.safe_load((tmp_path / "config.yaml").read_text())["pipeline"]["max_frames"] == 6
+
+
+def test_planted_outlier_frames_are_rejected_with_reasons(small_log):
+    log, T_gt = small_log
+    prior = _prior(T_gt)
+    matcher = GroundTruthMatcher(T_gt, prior, broken_frames={2, 5})
+    run = run_camera(str(log), None, None, None, prior, matcher, RunConfig(max_frames=8, refine=False, bootstrap=5),
+                     lambda *a: None)
+    rejected = {r.index: r.reason for r in run.records if r.status == "rejected"}
+    assert len(rejected) == 2 and all("consensus" in why for why in rejected.values()), rejected
+    assert pose_errors(T_gt, run.T_final)["rot_deg"] < 0.2
+
+
+def test_no_frames_left_is_one_clear_error(small_log):
+    log, T_gt = small_log
+
+    class Blind:
+        def correspondences(self, image, camera, xyz, intensity):
+            return Correspondences(np.zeros((0, 3)), np.zeros((0, 2)), np.zeros(0))
+
+    with pytest.raises(PipelineError, match="PnP failed on every"):
+        run_camera(str(log), None, None, None, T_gt, Blind(), RunConfig(max_frames=3, refine=False), lambda *a: None)
+
+
+def test_crash_while_writing_leaves_no_calibration_yaml(small_log, tmp_path, monkeypatch):
+    log, T_gt = small_log
+    config = RunConfig(max_frames=4, refine=False, bootstrap=5)
+    run = run_camera(str(log), None, None, None, T_gt, GroundTruthMatcher(T_gt, T_gt), config, lambda *a: None)
+    cal = build_calibration(run, log.name, {})
+
+    def boom(*a, **k):
+        raise OutputError("disk full")
+
+    monkeypatch.setattr("calib.report.write_report", boom)
+    with pytest.raises(OutputError):
+        write_outputs(tmp_path, run, cal, config, False, "camera", log.name)
+    assert not (tmp_path / "calibration.yaml").exists()
+    assert not list(tmp_path.glob(".*.tmp"))

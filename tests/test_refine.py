@@ -1,0 +1,124 @@
+"""Refinement: LiDAR depth edges, ring recovery, and multi-frame recovery of planted offsets on synthetic drives."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from calib.errors import InputError
+from calib.geometry.camera import resize_camera
+from calib.geometry.metrics import pose_errors
+from calib.geometry.se3 import delta_between, perturb
+from calib.refine import depth_edges, refine_extrinsic, scan_lines
+from calib.sim.rig import Rig, kitti_like
+from calib.sim.sampler import SimSampler
+
+N_FRAMES = 6
+
+
+class _OneRig(SimSampler):
+    """Every view through the same rig, as the frames of one drive share one extrinsic."""
+
+    def __init__(self, seed: int, rig: Rig, **kw) -> None:
+        super().__init__(seed, image_size=(rig.camera.height, rig.camera.width), **kw)
+        self._rig = rig
+
+    def rig(self, index: int) -> Rig:
+        return self._rig
+
+
+@pytest.fixture(scope="module")
+def drive():
+    """6 views of 2 procedural streets through a KITTI-like rig at half resolution (621 x 188)."""
+    r = kitti_like()
+    rig = Rig(r.lidar_model, r.T_vehicle_lidar, resize_camera(r.camera, 0.5, 0.5), r.T_vehicle_cam, "kitti_half")
+    s = _OneRig(11, rig, views_per_scene=3, nthreads=2)
+    samples = [s.sample(i) for i in range(N_FRAMES)]
+    frames = [(d["image"], d["camera"], d["xyz"], d["intensity"]) for d in samples]
+    return frames, rig.T_cam_lidar, samples
+
+
+def _offset(rng: np.random.Generator, rot_deg: float, trans_m: float) -> np.ndarray:
+    w, v = rng.normal(size=3), rng.normal(size=3)
+    return np.r_[w / np.linalg.norm(w) * np.deg2rad(rot_deg), v / np.linalg.norm(v) * trans_m]
+
+
+def test_depth_edges_keep_the_foreground_contour_not_ground_or_background():
+    # 32-beam spinning LiDAR at 1.7 m: ground plane, a wall 20 m ahead, a 0.4 m-wide pole 8 m ahead (top at z=0.5)
+    el = np.deg2rad(np.linspace(-20, 5, 32))
+    az = np.deg2rad(np.arange(-60, 60, 0.2))
+    E, A = np.meshgrid(el, az, indexing="ij")  # ring-major storage order
+    d = np.stack([np.cos(E) * np.cos(A), np.cos(E) * np.sin(A), np.sin(E)], -1).reshape(-1, 3)
+    t = np.full(len(d), np.inf)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t_ground = np.where(d[:, 2] < 0, -1.7 / d[:, 2], np.inf)
+        t_wall = np.where(d[:, 0] > 0, 20.0 / d[:, 0], np.inf)
+        t_pole = np.where(d[:, 0] > 0, 8.0 / d[:, 0], np.inf)
+    hit_pole = (np.abs(t_pole * d[:, 1]) < 0.2) & (t_pole * d[:, 2] + 1.7 < 2.2) & (t_pole * d[:, 2] > -1.7)
+    t = np.minimum(t, np.minimum(t_ground, t_wall))
+    t = np.where(hit_pole & (t_pole < t), t_pole, t)
+    ok = np.isfinite(t) & (t < 100)
+    xyz = d[ok] * t[ok, None]
+    ring = scan_lines(xyz)
+    assert len(np.unique(ring)) == 32
+    edges = depth_edges(xyz, ring)
+    assert len(edges) >= 2 * 16  # both sides of the pole on every ring that sees it, plus its top
+    # every edge point lies on the pole's contour at the foreground range; none on ground or wall
+    assert np.all(np.abs(edges[:, 0] - 8.0) < 0.05), edges[np.abs(edges[:, 0] - 8.0) >= 0.05]
+    side = edges[np.abs(edges[:, 2] - 0.5) > 0.1]
+    # midway between the last pole ray and the first background ray: within half an azimuth step of y=+-0.2
+    assert np.all(np.abs(np.abs(side[:, 1]) - 0.2) < 8.0 * np.deg2rad(0.2) / 2 + 1e-3)
+    assert np.any(np.abs(edges[:, 2] - 0.5) < 0.15)  # the pole's top, from the jump across rings
+
+
+def test_scan_lines_recover_rings_in_any_order(drive):
+    _, _, samples = drive
+    d = samples[0]
+    perm = np.random.default_rng(0).permutation(len(d["xyz"]))  # column-major or shuffled: use elevations
+    ring = scan_lines(d["xyz"][perm])
+    true = d["ring"][perm]
+    purity = np.mean([np.mean(true[ring == r] == np.bincount(true[ring == r]).argmax()) for r in np.unique(ring)])
+    assert len(np.unique(ring)) == len(np.unique(true)) and purity > 0.99
+
+
+def test_refine_recovers_planted_offset(drive):
+    frames, T_gt, _ = drive
+    T0 = perturb(T_gt, _offset(np.random.default_rng(1), 1.0, 0.05))
+    res = refine_extrinsic(frames, T0)
+    e = pose_errors(T_gt, res.T_cam_lidar)
+    assert res.accepted, res.reason
+    assert e["rot_deg"] < 0.2 and e["trans_m"] < 0.02, e
+    assert res.heldout_after < res.heldout_before and res.score_after < res.score_before
+    assert len(res.per_frame) == N_FRAMES and all(p["after"] <= p["before"] + 0.01 for p in res.per_frame)
+
+
+def test_refine_started_at_truth_stays(drive):
+    frames, T_gt, _ = drive
+    res = refine_extrinsic(frames, T_gt)
+    dr, dt = np.rad2deg(np.linalg.norm(res.delta[:3])), np.linalg.norm(res.delta[3:])
+    assert dr < 0.15 and dt < 0.015, (dr, dt)  # the optimum itself is unbiased, whatever the held-out check says
+    e = pose_errors(T_gt, res.T_cam_lidar)
+    assert e["rot_deg"] < 0.15 and e["trans_m"] < 0.015
+
+
+def test_refine_respects_bounds(drive):
+    frames, T_gt, _ = drive
+    T0 = perturb(T_gt, _offset(np.random.default_rng(2), 4.0, 0.3))
+    res = refine_extrinsic(frames[:4], T0, max_rot_deg=1.0, max_trans_m=0.05, objective="edges")
+    d = delta_between(T0, perturb(T0, res.delta))
+    assert np.rad2deg(np.linalg.norm(d[:3])) <= 1.0 + 1e-6 and np.linalg.norm(d[3:]) <= 0.05 + 1e-6
+    d = delta_between(T0, res.T_cam_lidar)
+    assert np.rad2deg(np.linalg.norm(d[:3])) <= 1.0 + 1e-6 and np.linalg.norm(d[3:]) <= 0.05 + 1e-6
+    # the optimum pressed against the bounds (the truth lies beyond them) and scored better than the start
+    assert np.rad2deg(np.linalg.norm(res.delta[:3])) > 0.9 or np.linalg.norm(res.delta[3:]) > 0.045
+    assert res.score_after < res.score_before
+
+
+def test_refine_rejects_bad_input(drive):
+    frames, T_gt, _ = drive
+    with pytest.raises(InputError):
+        refine_extrinsic(frames, T_gt, objective="magic")
+    with pytest.raises(InputError):
+        refine_extrinsic([], T_gt)
+    res = refine_extrinsic(frames[:1], perturb(T_gt, np.r_[0.01, 0, 0, 0, 0, 0]))
+    assert not res.accepted and "2 frames" in res.reason
