@@ -123,5 +123,70 @@ def view(out_dir: str) -> None:
     view_run(out_dir)
 
 
+@main.command()
+@click.option("--config", "config_name", default="cpu", show_default=True, help="Network config: cpu, paper, tiny.")
+@click.option("--data", default="sim", show_default=True,
+              help="sim | kitti:PATH | nuscenes:PATH | frames:INDEX (a frames.json).")
+@click.option("--protocol", default="mix", show_default=True, help="mix | i2p | calib-global | calib-prior.")
+@click.option("--out", "out_dir", default="runs/cpu", show_default=True, help="Run folder (checkpoints, logs).")
+@click.option("--max-steps", default=100_000, show_default=True)
+@click.option("--max-minutes", default=60.0, show_default=True, help="Wall-clock budget.")
+@click.option("--resume", is_flag=True, help="Continue from the run folder's last checkpoint.")
+@click.option("--seed", default=0, show_default=True)
+@click.option("--no-sl", is_flag=True, help="Ablation: no self-supervised contrastive module.")
+@click.option("--single-stage", is_flag=True, help="Ablation: coarse matching only.")
+@click.option("--no-dpnp", is_flag=True, help="Ablation: no differentiable PnP loss.")
+@click.option("--no-dc", is_flag=True, help="Ablation: fixed loss weights instead of GradNorm.")
+@click.option("--device", default=None, help="cpu or cuda (default: cuda when available).")
+@click.option("--threads", type=int, default=None, help="torch CPU threads.")
+@_handle_errors
+def train(**kwargs) -> None:
+    """Train CrossI2P (multi-process: torchrun --nproc_per_node N -m calib.train.loop ...)."""
+    from calib.train.loop import train_main
+
+    click.echo(f"run folder: {train_main(**kwargs)}")
+
+
+@main.command(name="eval")
+@click.option("--data", required=True, help="frames:INDEX | kitti:PATH | nuscenes:PATH | synthetic:N")
+@click.option("--protocol", default="calib-global", show_default=True, help="i2p | calib-global | calib-prior")
+@click.option("--weights", default=None, help="W, or name=path,name2=path2 for several network rows (Table 3).")
+@click.option("--noise", default="0.0", show_default=True, help="Point noise sigmas (m), e.g. 0.0,0.1,0.2 (Table 2).")
+@click.option("--occlusion", default="0", show_default=True, help="Occlusion patch sizes (px), e.g. 0,16,32.")
+@click.option("--methods", default=None, help="Comma list: network, sift (default both).")
+@click.option("--out", "out_dir", default=None, help="Folder for table Markdown/CSV and per-sample rows.")
+@click.option("--max-samples", type=int, default=None)
+@click.option("--seed", default=0, show_default=True, help="Seed of the fixed test perturbations.")
+@click.option("--inits", default=None, help="A saved perturbation file to reuse (the same test set).")
+@_handle_errors
+def eval_cmd(data, protocol, weights, noise, occlusion, methods, out_dir, max_samples, seed, inits) -> None:
+    """The paper's tables (RRE, RTE, IR, RMSE, RR, success rates) for our weights on your data."""
+    from calib.evaluate.harness import eval_main
+
+    eval_main(data, protocol, weights=weights, noise=noise, occlusion=occlusion, out_dir=out_dir,
+              max_samples=max_samples, methods=methods.split(",") if methods else None, seed=seed, inits=inits)
+
+
+@main.command()
+@click.argument("output", type=click.Path())
+@click.option("--seed", default=0, show_default=True)
+@click.option("--frames", default=77, show_default=True)
+@click.option("--rig", "camera", default="kitti_like", show_default=True, help="Rig preset: kitti_like, small.")
+@click.option("--lidar-model", default=None, help="Override the rig's LiDAR (hdl64, vlp32c, vlp16, os1-64, ...).")
+@click.option("--format", "fmt", default="mcap-ros2", show_default=True,
+              help="mcap-ros2 | mcap-ros1 | ros1-bag | ros2-db3 | ros2-mcap")
+@click.option("--time-offset-ms", default=0.0, show_default=True, help="Camera minus LiDAR time offset.")
+@click.option("--image-encoding", default="jpeg", show_default=True, help="rgb8, jpeg, png, ...")
+@click.option("--tf/--no-tf", "write_tf", default=False, help="Write the true mounts to /tf_static.")
+@_handle_errors
+def sim(output, seed, frames, camera, lidar_model, fmt, time_offset_ms, image_encoding, write_tf) -> None:
+    """Write a synthetic drive log with exact ground truth (OUTPUT plus OUTPUT's .gt.yaml)."""
+    from calib.sim.writers import make_log
+
+    paths = make_log(output, seed=seed, frames=frames, lidar_model=lidar_model, camera=camera, fmt=fmt,
+                     time_offset_ms=time_offset_ms, image_encoding=image_encoding, write_tf=write_tf)
+    click.echo(f"wrote {paths['log']} and {paths['ground_truth']}")
+
+
 if __name__ == "__main__":
     main()
