@@ -14,7 +14,14 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from calib.errors import PipelineError
-from calib.fuse import JOINT_INLIER_PX, FrameEstimate, FusionResult, pool_correspondences, reprojection_residuals, joint_pnp
+from calib.fuse import (
+    JOINT_INLIER_PX,
+    FrameEstimate,
+    FusionResult,
+    joint_pnp,
+    pool_correspondences,
+    reprojection_residuals,
+)
 from calib.geometry.se3 import delta_between
 
 # Verdict thresholds, each with why. "sigma" is the 1-sigma from the covariance.

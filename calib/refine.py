@@ -29,7 +29,7 @@ from scipy.optimize import minimize
 
 from calib.errors import GeometryError, InputError
 from calib.geometry.camera import project_points
-from calib.geometry.se3 import check_rigid, delta_between, perturb, transform_points
+from calib.geometry.se3 import check_rigid, perturb, transform_points
 from calib.geometry.visibility import zbuffer_visible
 from calib.types import CameraModel
 
@@ -38,7 +38,6 @@ REF_WIDTH = 1242.0  # pixel constants below are for a KITTI-width image and scal
 SCALES = ((30.0, 3.0), (10.0, 1.0))  # (truncation px, blur sigma px): capture ~3 deg, then sharpen
 JUMP_MIN_M = 0.3  # a range jump smaller than this is surface relief or noise, not an occlusion
 JUMP_REL = 0.1  # ... or smaller than 10 % of the near range (grazing surfaces step by r * dtheta / tan)
-GAP_STEPS = 3.0  # neighbours more than 3 azimuth steps apart are not adjacent (a dropout between them)
 MAX_EDGE_POINTS = 1500  # per frame: enough to pin 6 DoF
 MAX_EDGE_TOTAL = 20000  # over all frames: ~2 ms per objective evaluation, so ~50 frames refine in ~10-20 s
 MAX_NID_POINTS = 1500  # per frame, for the intensity histogram
@@ -94,7 +93,9 @@ def scan_lines(xyz: np.ndarray) -> np.ndarray:
     ring = np.r_[0, np.cumsum(d < -np.pi / 4)]
     nr = int(ring[-1]) + 1
     if 8 <= nr <= 256 and step < np.deg2rad(1.0):
-        spread = np.array([np.ptp(elev[ring == r]) if np.any(ring == r) else 0.0 for r in range(nr)])
+        # storage-order rings are contiguous: elevation spread per ring from reduceat over the splits
+        starts = np.r_[0, np.flatnonzero(np.diff(ring)) + 1]
+        spread = np.maximum.reduceat(elev, starts) - np.minimum.reduceat(elev, starts)
         if np.median(spread) < np.deg2rad(2.0):
             return ring
     # elevation clustering: histogram at 0.05 deg, peaks separated by empty-ish valleys
@@ -104,8 +105,9 @@ def scan_lines(xyz: np.ndarray) -> np.ndarray:
     peaks = np.flatnonzero((hs > np.r_[hs[1:], 0]) & (hs >= np.r_[0, hs[:-1]]) & (hs > 0.2 * np.median(hs[hs > 0])))
     if len(peaks) < 2:
         return np.zeros(n, dtype=np.int64)
-    centres = 0.5 * (e[peaks] + e[peaks + 1])
-    return np.argmin(np.abs(elev[:, None] - centres[None, :]), axis=1)
+    centres = 0.5 * (e[peaks] + e[peaks + 1])  # ascending
+    j = np.clip(np.searchsorted(centres, elev), 1, len(centres) - 1)
+    return np.where(elev - centres[j - 1] < centres[j] - elev, j - 1, j)
 
 
 def range_image(xyz: np.ndarray, ring: np.ndarray) -> tuple[np.ndarray, float]:
@@ -120,11 +122,12 @@ def range_image(xyz: np.ndarray, ring: np.ndarray) -> tuple[np.ndarray, float]:
     ids = np.unique(ring[ok])
     if len(ids) == 0:
         return np.full((0, 0), -1, dtype=np.int64), 0.0
-    med = np.array([np.median(elev[ring == r]) for r in ids])
+    ri = np.searchsorted(ids, ring[ok])
+    med = np.bincount(ri, elev[ok], minlength=len(ids)) / np.maximum(np.bincount(ri, minlength=len(ids)), 1)
     row_of = np.full(int(ids.max()) + 1, -1)
     row_of[ids[np.argsort(-med)]] = np.arange(len(ids))  # row 0 = highest beam
     order = np.lexsort((az, ring))
-    same = np.diff(ring[order]) == 0
+    same = np.diff(ring[order]) == 0  # (mean elevation above: rows only need the beams' order)
     daz = np.diff(az[order])[same]
     daz = daz[daz > 1e-6]
     step = float(np.median(daz)) if len(daz) else np.deg2rad(0.2)
@@ -252,17 +255,19 @@ def _visible(uv: np.ndarray, depth: np.ndarray, camera: CameraModel) -> tuple[np
 def _prepare(frame: tuple, T_init: np.ndarray, rng: np.random.Generator, want_nid: bool,
              max_edge: int = MAX_EDGE_POINTS, max_nid: int = MAX_NID_POINTS) -> _Prepared:
     image, camera, xyz, intensity = frame
+    if np.asarray(image).shape[:2] != (camera.height, camera.width):
+        raise InputError(f"image is {np.asarray(image).shape[:2]} (H, W) but its camera is "
+                         f"{camera.height}x{camera.width}: pass the camera model of this image")
     xyz = np.asarray(xyz, dtype=np.float64).reshape(-1, 3)
     ok = np.all(np.isfinite(xyz), axis=1) & (np.linalg.norm(xyz, axis=1) > 1.0)
     ring = scan_lines(xyz[ok])
     edge_xyz = depth_edges(xyz[ok], ring)
     idx_ok = np.flatnonzero(ok)
     # occlusion culling at the start pose: z-buffer of the whole cloud, then the edge points against it
-    uv, depth = project_points(transform_points(T_init, xyz[ok]), camera)
+    ne = len(edge_xyz)
+    uv, depth = project_points(transform_points(T_init, np.r_[edge_xyz, xyz[ok]]), camera)
     vis, inside = _visible(uv, depth, camera)
-    uv_e, depth_e = project_points(transform_points(T_init, edge_xyz), camera)
-    vis_e, inside_e = _visible(np.r_[uv_e, uv], np.r_[depth_e, depth], camera)
-    keep = np.flatnonzero((vis_e & inside_e)[: len(edge_xyz)])
+    keep = np.flatnonzero((vis & inside)[:ne])
     if len(keep) > max_edge:
         keep = rng.choice(keep, max_edge, replace=False)
     edge_xyz = edge_xyz[keep]
@@ -271,7 +276,7 @@ def _prepare(frame: tuple, T_init: np.ndarray, rng: np.random.Generator, want_ni
     nid_int = np.zeros(0)
     if want_nid and intensity is not None:
         inten = np.asarray(intensity, dtype=np.float64).reshape(-1)
-        p_idx = idx_ok[vis & inside]
+        p_idx = idx_ok[(vis & inside)[ne:]]
         if len(p_idx) > max_nid:
             p_idx = rng.choice(p_idx, max_nid, replace=False)
         if len(p_idx):
@@ -327,7 +332,7 @@ class _Group:
     nid_int: np.ndarray
     frame_ids: list[int] = field(default_factory=list)  # global frame index of each group frame
 
-    def subset(self, keep: set[int]) -> "_Group":
+    def subset(self, keep: set[int]) -> _Group:
         """The same maps with only the points of the frames in ``keep`` (global indices): no copy of maps."""
         local = np.array([i in keep for i in self.frame_ids], dtype=bool)
         e, q = local[self.edge_fid], local[self.nid_fid]
@@ -415,7 +420,7 @@ def _optimise(frames: list[_Group], T0: np.ndarray, max_rot: float, max_trans: f
     for scale in range(len(frames[0].maps)):
         best = [np.inf, x]
 
-        def fun(z: np.ndarray, scale: int = scale) -> float:
+        def fun(z: np.ndarray, scale: int = scale, best: list = best) -> float:
             z = np.clip(z, -lim, lim)
             f = _objective(perturb(T0, z * unit), frames, scale, nid_weight)
             if f < best[0]:
@@ -515,8 +520,3 @@ def refine_extrinsic(
     reason = f"held-out frames did not agree better ({ho_before:.4f} -> {ho_after:.4f}, {wins}/{k} folds); kept the start"
     return RefineResult(T_init, False, reason, before, after, ho_before, ho_after, d_all, per_frame)
 
-
-def refine_delta(T_start: np.ndarray, T_refined: np.ndarray) -> tuple[float, float]:
-    """(rotation deg, translation m) of the move from T_start to T_refined in the perturb() tangent."""
-    d = delta_between(T_start, T_refined)
-    return float(np.rad2deg(np.linalg.norm(d[:3]))), float(np.linalg.norm(d[3:]))

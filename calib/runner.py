@@ -137,6 +137,8 @@ def run_from_cli(log: str, camera, lidar, intrinsics, init, max_frames, weights,
     base_out = Path(out_dir) if out_dir else Path("calib_out") / Path(log_name).stem
     _check_writable(base_out)
     config = load_config(config_path, max_frames)
+    if init not in (None, "tf"):  # a bad prior should fail before the network loads
+        _prior(init, log_path, None, lidar)
 
     from calib.model.api import load_estimator
 
@@ -162,6 +164,9 @@ def run_from_cli(log: str, camera, lidar, intrinsics, init, max_frames, weights,
             bar.update(task, total=len(run.all_frames), completed=len(run.all_frames))
         name = name or _camera_name(run.camera_topic)
         cam_out = base_out / name if len(topics) > 1 else base_out
+        if prior_T is not None:
+            dr, dt = deviation(prior_T, run.T_final)
+            run.notes.append(f"distance from the --init prior: {dr:.2f} deg, {dt:.3f} m")
         calibration = build_calibration(run, log_name, method)
         write_outputs(cam_out, run, calibration, config, write_rerun, name, log_name)
         results.append((run, calibration, cam_out, prior_T))

@@ -4,8 +4,8 @@
         --out docs/network
 
 Per frame 10 fixed seeded perturbations (calib.train.protocols.fixed_inits, seed = frame number) for each
-protocol. Metrics are design.md's; a frame where PnP fails keeps the initial guess and counts as a failure
-at every threshold (never skipped). The prior's own error (no network) is reported beside it.
+protocol. Metrics are design.md's; a frame where PnP fails (or keeps fewer than calib eval's 12 inliers)
+keeps the initial guess and counts as a failure at every threshold (never skipped). The prior's own error (no network) is reported beside it.
 Writes OUT/validation.json (per sample and aggregated), OUT/validation.md (tables), OUT/overlay_*.png.
 """
 
@@ -24,6 +24,7 @@ import torch
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from calib.evaluate.data import frames_index, synthetic  # noqa: E402
+from calib.evaluate.harness import MIN_PNP_INLIERS  # noqa: E402  (same failure rule as calib eval)
 from calib.geometry.camera import project_lidar, project_points  # noqa: E402
 from calib.geometry.metrics import correspondence_rmse_px, inlier_ratio, pose_errors  # noqa: E402
 from calib.geometry.pnp import solve_pnp_ransac  # noqa: E402
@@ -44,9 +45,10 @@ def run_sample(est, s, T_init: np.ndarray) -> tuple[dict, np.ndarray]:
     uv_true, _ = project_points(transform_points(T_gt @ invert(T_init), corr.xyz), s.camera)
     uv_true = np.where(np.isfinite(uv_true), uv_true, 1e9)
     r = solve_pnp_ransac(corr.xyz, corr.uv, s.camera, corr.weight)
-    T = r.T_cam_lidar @ T_init if r.success else T_init
+    ok = bool(r.success) and r.num_inliers >= MIN_PNP_INLIERS
+    T = r.T_cam_lidar @ T_init if ok else T_init
     e, e0 = pose_errors(T_gt, T), pose_errors(T_gt, T_init)
-    row = {"key": s.key, "pnp_ok": bool(r.success), "n_corr": len(corr), "num_inliers": int(r.num_inliers),
+    row = {"key": s.key, "pnp_ok": ok, "n_corr": len(corr), "num_inliers": int(r.num_inliers),
            "rot_deg": e["rot_deg"], "rre_euler_deg": e["rre_euler_sum_deg"], "trans_m": e["trans_m"],
            "init_rot_deg": e0["rot_deg"], "init_trans_m": e0["trans_m"],
            "rmse_px": correspondence_rmse_px(corr.uv, uv_true) if len(corr) else float("inf"),

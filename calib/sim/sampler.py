@@ -59,7 +59,7 @@ def random_vehicle_pose(world: World, rng: np.random.Generator) -> np.ndarray:
 class SimSampler:
     """Deterministic synthetic samples; see the module docstring for the returned dict."""
 
-    def __init__(self, seed: int, image_size: tuple[int, int] = (160, 512), lidar_model="hdl64",
+    def __init__(self, seed: int, image_size: tuple[int, int] = (160, 512), lidar_model: str | tuple[str, ...] = "hdl64",
                  views_per_scene: int = 32, num_samples: int = 100_000, hfov_deg: tuple[float, float] = (40.0, 120.0),
                  distortion: tuple[str, ...] = ("none", "plumb_bob", "equidistant"), column_scale: float = 1.0,
                  return_depth: bool = False, nthreads: int = 0, cache_scenes: int = 2,

@@ -172,7 +172,7 @@ class NuScenesSource:
 
 
 def make_source(data: str, seed: int):
-    """``sim`` | ``sim:HxW`` | a frames.json path | a KITTI odometry root | ``nuscenes:<dataroot>``."""
+    """``sim`` | ``sim:HxW`` | ``frames:INDEX`` or a frames.json path | ``kitti:ROOT`` or a root | a KITTI odometry root | ``nuscenes:<dataroot>``."""
     if data in ("sim", "synthetic"):
         return SimSource(seed)
     if data.startswith("sim:"):  # sim:HxW renders at one size (tests, quick runs)
@@ -180,12 +180,16 @@ def make_source(data: str, seed: int):
         return SimSource(seed, sizes=((h, w),))
     if data.startswith("nuscenes:"):
         return NuScenesSource(data.split(":", 1)[1])
+    if data.startswith("kitti:"):
+        return KittiOdometrySource(data.split(":", 1)[1])
+    if data.startswith("frames:"):
+        return FramesJsonSource(data.split(":", 1)[1])
     p = Path(data)
     if p.suffix == ".json":
         return FramesJsonSource(p)
     if (p / "sequences").is_dir():
         return KittiOdometrySource(p)
-    raise InputError(f"unknown training data {data!r}: use 'sim', a frames.json, a KITTI odometry root or nuscenes:<dir>")
+    raise InputError(f"unknown training data {data!r}: use sim, frames:INDEX, kitti:PATH or nuscenes:PATH")
 
 
 # ------------------------------------------------------------------------------------------ augment

@@ -49,3 +49,23 @@ def test_mix_and_bad_names():
     assert names == {"calib-prior", "calib-global"}
     with pytest.raises(ValueError, match="unknown protocol"):
         sample_init(T_GT, "bogus", rng)
+
+
+def test_frames_json_source_reads_a_kitti_bin_frame(tmp_path):
+    """The frames.json adapter returns a raw sample in the SimSampler layout (written here, read back)."""
+    import json
+
+    import cv2
+
+    from calib.train.data import make_source
+
+    xyz = np.random.default_rng(0).uniform(-10, 10, (500, 4)).astype(np.float32)
+    xyz.tofile(tmp_path / "p.bin")
+    cv2.imwrite(str(tmp_path / "i.png"), np.full((20, 30, 3), (10, 20, 30), np.uint8))
+    (tmp_path / "frames.json").write_text(json.dumps([{
+        "source": "t", "frame_id": "0", "points": "p.bin", "points_format": "kitti_bin_xyzi", "image": "i.png",
+        "image_size": [30, 20], "K": np.eye(3).tolist(), "dist": [], "T_lidar_to_cam": T_GT.tolist()}]))
+    raw = make_source(f"frames:{tmp_path / 'frames.json'}", 0).get(0)
+    assert np.array_equal(raw["xyz"], xyz[:, :3]) and np.array_equal(raw["intensity"], xyz[:, 3])
+    assert tuple(raw["image"][0, 0]) == (30, 20, 10)  # BGR on disk -> RGB
+    assert np.allclose(raw["T_cam_lidar"], T_GT) and raw["distortion_model"] == "none"
