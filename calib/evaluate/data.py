@@ -17,7 +17,7 @@ import cv2
 import numpy as np
 
 from calib.errors import InputError
-from calib.evaluate.pcd import read_pcd_xyzi
+from calib.io.pcd import read_pcd_xyzi
 from calib.geometry.se3 import check_rigid, invert, make_T
 from calib.types import CameraModel
 

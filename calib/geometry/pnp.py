@@ -20,6 +20,8 @@ from calib.geometry.se3 import make_T, perturb, so3_exp, transform_points
 from calib.types import CameraModel
 
 MIN_POINTS = 6  # EPnP/SQPnP need >= 4; RANSAC with a 5-point sample needs a few more to vote
+MAX_TRANSLATION_M = 100.0  # no LiDAR-camera rig is this far apart: such a pose is a degenerate solution
+MIN_PIXEL_SPREAD_PX = 2.0  # inliers bunched on (nearly) one pixel fit any far-away pose
 
 
 @dataclass
@@ -114,10 +116,24 @@ def solve_pnp_ransac(
     if inl.sum() < MIN_POINTS:
         fail.message = "too few inliers after refinement"
         return fail
+    degenerate = _degenerate(T, uv_ok[inl])
+    if degenerate:
+        fail.message = degenerate
+        return fail
     inliers = np.zeros(n_all, bool)
     inliers[np.flatnonzero(ok)[inl]] = True
     rmse = float(np.sqrt(np.mean(err[inl] ** 2)))
     return PnPResult(T, inliers, int(inl.sum()), rmse, True, "ok")
+
+
+def _degenerate(T: np.ndarray, uv_inliers: np.ndarray) -> str:
+    """Why a pose fitting these inliers is not a solution ('' when it is one)."""
+    if not np.all(np.isfinite(T)) or np.linalg.norm(T[:3, 3]) > MAX_TRANSLATION_M:
+        return f"degenerate pose (translation {np.linalg.norm(T[:3, 3]):.3g} m)"
+    spread = np.sqrt(np.clip(np.linalg.eigvalsh(np.cov(uv_inliers.T)), 0.0, None))
+    if spread.min() < MIN_PIXEL_SPREAD_PX:
+        return f"degenerate inliers (pixel spread {spread.min():.2g} px along one axis)"
+    return ""
 
 
 def refine_pnp(

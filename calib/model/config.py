@@ -6,7 +6,7 @@ Ablation switches (paper Table 4 style) live here so a checkpoint records how it
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, dataclass, replace
 
 
 @dataclass(frozen=True)
@@ -39,6 +39,7 @@ class NetConfig:
     coarse_temp: float = 0.1  # dual-softmax temperature
     tau: float = 0.1  # NT-Xent temperature (Eq. 1, 5)
     top_k: int = 128  # superpoints kept as matches at inference
+    prior_inview: bool = True  # in-view score also sees where the prior projects the superpoint
     direction_prior: bool = True  # coarse similarity += g * cos(superpoint direction, superpixel ray), g learned
     # --- ablations ---
     use_sl: bool = True  # --no-sl drops the contrastive module (Eq. 1-7)

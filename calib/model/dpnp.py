@@ -62,7 +62,9 @@ def solve_lm(xyz, uv, w, K, D, T0: torch.Tensor, iters: int = 50, tol: float = 1
     r = _residuals(zero, R, t, xyz, uv, K, D)
     E = float((w2 * r * r).sum())
     for _ in range(iters):
-        J = torch.autograd.functional.jacobian(lambda d: _residuals(d, R, t, xyz, uv, K, D), zero, vectorize=True)
+        J = torch.autograd.functional.jacobian(
+            lambda d, R=R, t=t: _residuals(d, R, t, xyz, uv, K, D), zero, vectorize=True
+        )
         H = J.T @ (w2[:, None] * J)
         g = J.T @ (w2 * r)
         step = None

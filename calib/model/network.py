@@ -7,7 +7,13 @@ import torch
 from torch import nn
 
 from calib.model.config import NetConfig
-from calib.model.encoders import DGCNNEncoder, PointNet2Encoder, ResNetFPN, SuperpointGrouper, farthest_point_sample
+from calib.model.encoders import (
+    DGCNNEncoder,
+    PointNet2Encoder,
+    ResNetFPN,
+    SuperpointGrouper,
+    farthest_point_sample,
+)
 from calib.model.matcher import CrossTransformer, DirectionEncoding, FineMatcher, cell_centres, dual_softmax
 from calib.model.sl import ProjectionHead
 
@@ -27,6 +33,10 @@ class CrossI2PNet(nn.Module):
         self.pe = DirectionEncoding(cfg.dim, extra=1)  # shared by both modalities; extra = log range (0 for pixels)
         self.transformer = CrossTransformer(cfg.dim, cfg.heads, cfg.layers)
         self.inview = nn.Sequential(nn.Linear(cfg.dim, cfg.dim), nn.GELU(), nn.Linear(cfg.dim, 1))
+        if cfg.prior_inview:
+            # where the prior puts the superpoint in this image (normalised, clipped): in view under the prior
+            # is the best single cue of being in view, and the FOV differs per camera
+            self.inview_prior = nn.Sequential(nn.Linear(4, 32), nn.GELU(), nn.Linear(32, 1))
         self.match_p = nn.Linear(cfg.dim, cfg.dim)
         self.match_q = nn.Linear(cfg.dim, cfg.dim)
         # learnable weight of the prior-direction term in the coarse similarity (0 when switched off)
@@ -76,9 +86,20 @@ class CrossI2PNet(nn.Module):
         sim = sim + self.prior_gain * ((c_xyz / rng) @ rays.to(sim.dtype).T)
         return {
             **st, "fine_feat": fine_feat, "sp_enc": sp_enc, "q_enc": q_enc, "p": p, "q": q, "fine_map": fine_map,
-            "coarse_hw": (Hc, Wc), "pix": pix, "inview_logit": self.inview(p)[:, 0], "sim": sim,
+            "coarse_hw": (Hc, Wc), "pix": pix, "inview_logit": self._inview(p, c_xyz, K, img.shape[-2:]), "sim": sim,
             "prob": dual_softmax(sim, self.cfg.coarse_temp), "c_xyz": c_xyz,
         }
+
+    def _inview(self, p: torch.Tensor, c_xyz: torch.Tensor, K: torch.Tensor, hw) -> torch.Tensor:
+        logit = self.inview(p)[:, 0]
+        if not self.cfg.prior_inview:
+            return logit
+        z = c_xyz[:, 2]
+        zc = z.abs().clamp_min(0.1)
+        u = (K[0, 0] * c_xyz[:, 0] / zc + K[0, 2]) / hw[1] * 2 - 1
+        v = (K[1, 1] * c_xyz[:, 1] / zc + K[1, 2]) / hw[0] * 2 - 1
+        f = torch.stack([u.clamp(-4, 4), v.clamp(-4, 4), (z > 0).to(p.dtype), torch.log(zc) / 4], -1)
+        return logit + self.inview_prior(f)[:, 0]
 
     def fine_match(self, out: dict, sel: torch.Tensor, cells: torch.Tensor) -> dict:
         """Fine matching for superpoints ``sel`` (S,) matched to superpixel indices ``cells`` (S,).

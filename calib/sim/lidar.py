@@ -89,14 +89,18 @@ def beam_directions(model: LidarModel, sweep_index: int = 0) -> tuple[np.ndarray
     ``sweep_index`` moves the livox rosette on, so consecutive sweeps cover new ground (non-repetitive).
     """
     if model.kind == "livox":
-        n = model.points_per_sweep
-        t = np.arange(n) / n * model.period_s
+        lasers = 6  # Avia-style: six lasers side by side share the prisms
+        n = model.points_per_sweep // lasers
+        t = np.repeat(np.arange(n) / n * model.period_s, lasers)
         tg = t + sweep_index * model.period_s
-        # two counter-rotating prisms: the deflection is the sum of two rotating vectors (rosette pattern)
-        w1, w2 = 2 * np.pi * 153.7, -2 * np.pi * 97.3
+        # two counter-rotating prisms: the deflection is the sum of two rotating vectors (rosette pattern);
+        # incommensurate rates make the pattern never repeat, so coverage grows with integration time
+        w1, w2 = 2 * np.pi * 211.37, -2 * np.pi * 137.93
         half = np.deg2rad(model.fov_deg / 2) / 2
-        ay = half * (np.cos(w1 * tg) + np.cos(w2 * tg))
-        az = half * (np.sin(w1 * tg) + np.sin(w2 * tg))
+        off = np.tile(np.deg2rad(np.linspace(-2.5, 2.5, lasers)), n)
+        ay = half * (np.cos(w1 * tg) + np.cos(w2 * tg)) + off * 0.5
+        az = half * (np.sin(w1 * tg) + np.sin(w2 * tg)) + off
+        n = n * lasers
         d = np.stack([np.ones(n), np.tan(ay), np.tan(az)], axis=1)
         d = (d / np.linalg.norm(d, axis=1, keepdims=True)).astype(np.float32)
         return d, t.astype(np.float32), np.zeros(n, np.int16)
@@ -118,10 +122,11 @@ def lidar_returns(model: LidarModel, t_hit: np.ndarray, cos_inc: np.ndarray, ref
                   rng: np.random.Generator, noise: bool = True) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Which rays return, their measured range (m) and intensity in [0, 1].
 
-    Dropouts: no hit (sky), beyond max range, grazing incidence, and a detection probability from the
-    received power ``reflectivity * cos(incidence) / range^2`` (dark and far surfaces fade out).
+    Dropouts: no hit (sky), beyond max range, grazing incidence, and a detection probability
+    ``1 - exp(-P / 0.02)`` from the received power ``P = reflectivity * cos(incidence) * (40 m / range)^2``
+    (dark and far surfaces fade out).
     Intensity is ``reflectivity * (0.6 + 0.4 cos(incidence))`` plus noise: reflectivity times a mild
-    incidence falloff (KITTI's road still reads ~0.25 at grazing incidence, so the falloff cannot be Lambertian).
+    incidence falloff (KITTI's road still reads ~0.25 at grazing incidence: the falloff is not Lambertian).
     """
     f32 = np.float32
     r = t_hit
@@ -130,7 +135,7 @@ def lidar_returns(model: LidarModel, t_hit: np.ndarray, cos_inc: np.ndarray, ref
     ri, ci, refl = r[idx], cos_inc[idx], reflectivity[idx]
     power = refl * ci * (f32(40.0) / np.maximum(ri, f32(1.0))) ** 2
     if noise:
-        p_det = (1.0 - np.exp(-power / f32(0.05))) * f32(1.0 - model.random_dropout)
+        p_det = (1.0 - np.exp(-power / f32(0.02))) * f32(1.0 - model.random_dropout)
         keep = rng.random(len(idx), dtype=f32) < p_det
         ok[idx[~keep]] = False
     rr = np.array(r, dtype=f32)

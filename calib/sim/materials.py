@@ -25,21 +25,24 @@ def _hash3(ix: np.ndarray, iy: np.ndarray, iz: np.ndarray) -> np.ndarray:
 
 _TABLE_N = 256
 _TABLE = np.random.default_rng(20261214).random((_TABLE_N, _TABLE_N)).astype(np.float32)  # fixed: textures never change
+# wrapped by one row and column so the +1 neighbours need no modulo; flat for cheap 1-D gathers
+_FLAT = np.pad(_TABLE, ((0, 1), (0, 1)), mode="wrap").ravel()
+_ROW = _TABLE_N + 1
 
 
 def noise2(s: np.ndarray, t: np.ndarray, scale: float) -> np.ndarray:
     """Bilinear value noise in [0, 1) over surface coordinates (s, t) in metres, feature size 1/scale m.
 
     A periodic 256x256 lattice table (period 256/scale m) instead of a hash: four gathers per point."""
-    qs, qt = s * scale, t * scale
+    qs, qt = s * np.float32(scale), t * np.float32(scale)
     i0, j0 = np.floor(qs), np.floor(qt)
     fs, ft = qs - i0, qt - j0
     fs, ft = fs * fs * (3 - 2 * fs), ft * ft * (3 - 2 * ft)  # smoothstep hides the lattice
-    i0 = i0.astype(np.int64) & (_TABLE_N - 1)
-    j0 = j0.astype(np.int64) & (_TABLE_N - 1)
-    i1, j1 = (i0 + 1) & (_TABLE_N - 1), (j0 + 1) & (_TABLE_N - 1)
-    a = _TABLE[i0, j0] + fs * (_TABLE[i1, j0] - _TABLE[i0, j0])
-    b = _TABLE[i0, j1] + fs * (_TABLE[i1, j1] - _TABLE[i0, j1])
+    k = (i0.astype(np.int32) & (_TABLE_N - 1)) * _ROW + (j0.astype(np.int32) & (_TABLE_N - 1))
+    a00, a10 = _FLAT[k], _FLAT[k + _ROW]
+    a01, a11 = _FLAT[k + 1], _FLAT[k + _ROW + 1]
+    a = a00 + fs * (a10 - a00)
+    b = a01 + fs * (a11 - a01)
     return a + ft * (b - a)
 
 
@@ -174,4 +177,7 @@ def albedo(mat_id: np.ndarray, tint: np.ndarray, p: np.ndarray, n: np.ndarray) -
     for m, a, b in zip(ids, starts, bounds):
         sel = order[a:b]
         lum[sel] = MATERIALS[int(m)].pattern(s[sel], t[sel])
+    # fine grain on every surface (dirt, weathering): real images carry ~2x the gradient energy of clean
+    # procedural textures (docs/sim.md, realism)
+    lum *= 0.8 + 0.4 * noise2(s + 0.37, t - 0.21, 22.0)
     return np.clip(tint * lum[:, None].astype(np.float32), 0.0, 1.0)

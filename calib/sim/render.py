@@ -148,8 +148,8 @@ def random_lighting(rng: np.random.Generator) -> Lighting:
     warm = max(0.0, 1.0 - np.sin(el) * 2)  # low sun is warmer
     sun_rgb = np.array([1.0, 0.93 - 0.15 * warm, 0.85 - 0.3 * warm]) * rng.uniform(2.2, 3.2)
     # sky radiance relative to a sunlit white wall (~sun/pi ~ 0.9): a bright sky clips like a real one
-    return Lighting(sun, sun_rgb, np.array([0.5, 0.7, 1.2]) * rng.uniform(0.8, 1.6),
-                    np.array([1.2, 1.25, 1.35]) * rng.uniform(0.8, 2.0), rng.uniform(500, 1500))
+    return Lighting(sun, sun_rgb, np.array([0.5, 0.7, 1.2]) * rng.uniform(1.0, 2.0),
+                    np.array([1.2, 1.25, 1.35]) * rng.uniform(1.2, 2.8), rng.uniform(500, 1500))
 
 
 def sky_colour(d: np.ndarray, light: Lighting) -> np.ndarray:
@@ -184,7 +184,7 @@ def render_radiance(scene: SimScene, camera: CameraModel, T_world_cam: np.ndarra
         occ = scene.occluded(p[lit] + n[lit] * f32(0.02), np.broadcast_to(sun_dir, (len(lit), 3)))
         ndl[lit[occ]] = 0.0
     # sky light: a crude ambient term that is darker on faces turned down
-    amb = (light.sky_rgb * 0.35 + light.horizon_rgb * 0.15).astype(f32)
+    amb = (light.sky_rgb * 0.25 + light.horizon_rgb * 0.1).astype(f32)
     rad = alb * (sun_rgb * ndl[:, None] + amb * (f32(0.6) + f32(0.4) * n[:, 2:3]))
     spec = (mat == _GLASS) | (mat == _PAINT)
     if spec.any():  # mirror-like surfaces show a bit of sky (Fresnel grows at grazing angles)

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import os
+import sys
 import time
 from pathlib import Path
 
@@ -96,6 +97,7 @@ def train_main(
     device: str | None = None,
     threads: int | None = None,
     overrides: dict | None = None,
+    init_from: str | None = None,
 ) -> Path:
     """Train CrossI2P; returns the run folder. ``protocol``: mix | i2p | calib-global | calib-prior."""
     world = int(os.environ.get("WORLD_SIZE", "1"))
@@ -132,6 +134,13 @@ def train_main(
             gn.load_state_dict(state["gradnorm"])
         step, best = state["step"], state.get("best", best)
         rng = np.random.default_rng([seed, rank, step])
+    if init_from and state is None:
+        # warm start from another run's weights (e.g. after adding a module): tensors that fit are copied
+        src = torch.load(init_from, map_location="cpu", weights_only=False)["model"]
+        own = net.state_dict()
+        fit = {k: v for k, v in src.items() if k in own and own[k].shape == v.shape}
+        net.load_state_dict({**own, **fit}, strict=True)
+        print(f"init from {init_from}: {len(fit)}/{len(own)} tensors", file=sys.stderr)
     lossmod = _LossModule(net)
     if world > 1:
         lossmod = torch.nn.parallel.DistributedDataParallel(lossmod, find_unused_parameters=True)
@@ -144,7 +153,7 @@ def train_main(
     if rank == 0:
         resolved = {"network": cfg.to_dict(), "train": dict(config=config_name, data=data, protocol=protocol,
                     max_steps=max_steps, max_minutes=max_minutes, seed=seed, world_size=world, device=device,
-                    resumed_at_step=step if state is not None else None)}
+                    resumed_at_step=step if state is not None else None, init_from=init_from)}
         (out / "config.yaml").write_text(yaml.safe_dump(resolved, sort_keys=False))
     source = make_source(data, seed)
     val = []
@@ -238,9 +247,11 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--ckpt-minutes", type=float, default=5.0)
     p.add_argument("--threads", type=int, default=None)
     p.add_argument("--val-samples", type=int, default=8)
+    p.add_argument("--init-from", default=None, help="warm start: copy the fitting tensors of this checkpoint")
     a = p.parse_args(argv)
     train_main(a.config, a.data, a.protocol, a.out, a.max_steps, a.max_minutes, a.resume, a.seed, a.no_sl,
-               a.single_stage, a.no_dpnp, a.no_dc, a.ckpt_minutes, threads=a.threads, val_samples=a.val_samples)
+               a.single_stage, a.no_dpnp, a.no_dc, a.ckpt_minutes, threads=a.threads, val_samples=a.val_samples,
+               init_from=a.init_from)
 
 
 if __name__ == "__main__":

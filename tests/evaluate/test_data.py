@@ -10,7 +10,7 @@ import pytest
 
 from calib.errors import InputError
 from calib.evaluate.data import parse_data, read_kitti_calib
-from calib.evaluate.pcd import lzf_decompress, read_pcd_xyzi
+from calib.io.pcd import lzf_decompress, read_pcd_xyzi
 
 
 def lzf_compress(data: bytes) -> bytes:

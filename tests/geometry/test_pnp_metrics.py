@@ -75,3 +75,11 @@ def test_zbuffer_hides_background_behind_foreground():
     depth = np.array([5.0, 20.0, 20.0])
     vis = zbuffer_visible(uv, depth, 100, 100, radius_px=2)
     assert vis.tolist() == [True, False, True]
+
+
+def test_pnp_refuses_inliers_bunched_on_one_pixel():
+    rng = np.random.default_rng(3)
+    _, xyz, _ = _scene(rng, 60)
+    uv = np.tile([[300.0, 200.0]], (60, 1)) + rng.normal(scale=0.01, size=(60, 2))
+    res = solve_pnp_ransac(xyz, uv, CAM)
+    assert not res.success and "degenerate" in res.message

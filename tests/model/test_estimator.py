@@ -52,3 +52,13 @@ def test_bad_inputs_raise_input_error(estimator):
         estimator.correspondences(np.zeros((60, 100, 3), np.uint8), cam, _cloud()[0], None)
     with pytest.raises(InputError, match="N >= 100"):
         estimator.correspondences(np.zeros((50, 100, 3), np.uint8), cam, np.zeros((10, 3), np.float32), None)
+
+
+def test_paper_encoders_run_at_tiny_size():
+    """The paper config's DGCNN and bottleneck ResNet, shrunk: same code path, seconds not minutes."""
+    cfg = get_config("tiny", point_encoder="dgcnn", image_block="bottleneck", sa_k=8)
+    net = build_network(cfg).eval()
+    xyz, inten = _cloud(cfg.num_points)
+    K = torch.tensor([[100.0, 0, 96], [0, 100.0, 32], [0, 0, 1]])
+    idx, uv, w = net.predict(torch.randn(1, 3, 64, 192), K, torch.from_numpy(xyz), torch.from_numpy(inten / 255))
+    assert idx.shape[0] == uv.shape[0] == w.shape[0] > 0

@@ -4,7 +4,13 @@ import numpy as np
 import pytest
 
 from calib.geometry.camera import project_points
-from calib.model.preprocess import network_size, normalize_intensity, resize_image, sample_points, uv_net_to_original
+from calib.model.preprocess import (
+    network_size,
+    normalize_intensity,
+    resize_image,
+    sample_points,
+    uv_net_to_original,
+)
 from calib.types import CameraModel
 
 

@@ -57,7 +57,7 @@ def test_beam_layouts_match_the_datasheets() -> None:
     # livox: forward cone, non-repetitive (the next sweep covers other directions)
     a, _, _ = beam_directions(m["livox"], 0)
     b, _, _ = beam_directions(m["livox"], 1)
-    assert np.all(a[:, 0] > np.cos(np.deg2rad(36))) and not np.allclose(a, b)
+    assert np.all(a[:, 0] > np.cos(np.deg2rad(38))) and not np.allclose(a, b)
 
 
 def test_torch_dataset_batches() -> None:
