@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from calib.errors import InputError, PipelineError
+from calib.errors import GeometryError, InputError, PipelineError
 from calib.fuse import FrameEstimate, FusionResult, fuse_estimates
 from calib.geometry.pnp import solve_pnp_ransac
 from calib.geometry.se3 import T_CAM_LIDAR_FORWARD, delta_between, invert, make_T, so3_exp, transform_points
@@ -259,11 +259,14 @@ def run_camera(
     # 4. Refine over all selected frames, bounded, kept only if held-out frames agree better.
     refine, T_final = None, fusion.T_cam_lidar
     if config.refine:
-        refine = refine_extrinsic(
-            [(f.image.pixels, f.camera, f.cloud.xyz, f.cloud.intensity) for f in got.frames],
-            fusion.T_cam_lidar, max_rot_deg=config.refine_max_rot_deg, max_trans_m=config.refine_max_trans_m,
-        )
-        if refine.accepted:
+        try:
+            refine = refine_extrinsic(
+                [(f.image.pixels, f.camera, f.cloud.xyz, f.cloud.intensity) for f in got.frames],
+                fusion.T_cam_lidar, max_rot_deg=config.refine_max_rot_deg, max_trans_m=config.refine_max_trans_m,
+            )
+        except GeometryError as err:  # e.g. no depth edges in view: the fused answer stands
+            got.notes.append(f"refinement skipped: {err}")
+        if refine is not None and refine.accepted:
             T_final = refine.T_cam_lidar
     t_refine = time.perf_counter()
 
@@ -272,7 +275,7 @@ def run_camera(
     heldout = heldout_rmse_px(got.estimates, fusion)
     verdict = judge(fusion, refine, covariance, prior_T=prior_T, heldout_rmse=heldout,
                     frames_total=len(got.frames))
-    verdict.reasons += [n for n in got.notes if n.startswith("!")]
+    _edge_check(verdict, refine, config)
     t_judge = time.perf_counter()
     return CameraRun(
         camera_topic=plan.camera_topic,
@@ -294,6 +297,27 @@ def run_camera(
         timings={"network_s": t_net - t0, "fuse_s": t_fuse - t_net, "refine_s": t_refine - t_fuse,
                  "judge_s": t_judge - t_refine, "total_s": t_judge - t0, "frames": len(got.frames)},
     )
+
+
+EDGE_BOUND_FRACTION = 0.9  # the edge objective pushing this close to its bound means the optimum lies beyond
+
+
+def _edge_check(verdict: Verdict, refine, config: RunConfig) -> None:
+    """Independent evidence: image edges should agree with the fused answer, not pull it to the bound.
+
+    A network that leans on its prior could agree with itself over every frame (low spread, PASS) and
+    still be wrong; the edge objective does not use the network at all.
+    """
+    if refine is None:
+        return
+    dr, dt = np.degrees(np.linalg.norm(refine.delta[:3])), float(np.linalg.norm(refine.delta[3:]))
+    if dr >= EDGE_BOUND_FRACTION * config.refine_max_rot_deg or dt >= EDGE_BOUND_FRACTION * config.refine_max_trans_m:
+        verdict.reasons.append(
+            f"image edges pull the answer to the refinement bound ({dr:.2f} deg, {dt:.3f} m): the network's answer "
+            "may be off by more; check the overlays"
+        )
+        if verdict.verdict == "PASS":
+            verdict.verdict = "WARN"
 
 
 def _thin_frame(frame: Frame, max_points: int, rng) -> Frame:

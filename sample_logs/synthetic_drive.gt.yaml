@@ -1,7 +1,7 @@
 # calib calibration result (calib_version 1). T_a_b maps points from frame b into frame a;
 # the camera frame is the optical frame (x right, y down, z forward).
 calib_version: 1
-created: '2026-12-14T20:40:01Z'
+created: '2026-12-14T20:55:25Z'
 log: synthetic_drive.mcap
 camera:
   topic: /camera/image_raw

@@ -15,7 +15,7 @@ API (for calib/train and anyone who needs synthetic data)::
             "camera" CameraModel, "scene" int, "T_world_lidar" (4, 4),
             "depth" (H, W) f32 camera z-depth in m (inf = sky) when return_depth=True
 
-A scene (one procedural street, ~40 ms CPU to build) is reused for ``views_per_scene`` consecutive
+A scene (one procedural street, 40-70 ms CPU to build) is reused for ``views_per_scene`` consecutive
 indices; per view the vehicle pose, rig (LiDAR mount, camera pose), LiDAR model, lighting and imaging
 artefacts are all redrawn; the intrinsics (FOV 40-120 deg, none / plumb_bob / equidistant distortion)
 come from a pool of ``cameras_per_scene`` cameras per scene (None: new ones every view). Rendering uses
