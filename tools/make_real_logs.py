@@ -22,8 +22,8 @@ import yaml
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from calib.evaluate.data import frames_index  # noqa: E402
 from calib.io import write_log  # noqa: E402
+from calib.io.datasets import frames_index  # noqa: E402
 from calib.types import Frame, Image, PointCloud  # noqa: E402
 
 LOGS = {
