@@ -6,7 +6,7 @@
 Per frame 10 fixed seeded perturbations (calib.train.protocols.fixed_inits, seed = frame number) for each
 protocol. Metrics are design.md's; a frame where PnP fails (or keeps fewer than calib eval's 12 inliers)
 keeps the initial guess and counts as a failure at every threshold (never skipped). The prior's own error (no network) is reported beside it.
-Writes OUT/validation.json (per sample and aggregated), OUT/validation.md (tables), OUT/overlay_*.png.
+Writes OUT/validation.json (per sample and aggregated), OUT/validation.md (tables), OUT/overlay_*.jpg.
 """
 
 from __future__ import annotations
@@ -34,6 +34,7 @@ from calib.train.protocols import fixed_inits  # noqa: E402
 
 TAUS = (1, 3, 5, 10)
 SUCCESS = ((1.0, 0.025), (2.0, 0.05), (5.0, 0.5), (10.0, 5.0))
+OVERLAY_FRAMES = (0, 5, 11)  # data/real: KITTI 000000, nuScenes CAM_FRONT, PJLab auto_calib (three rigs)
 
 
 def run_sample(est, s, T_init: np.ndarray) -> tuple[dict, np.ndarray]:
@@ -90,7 +91,8 @@ def overlay(s, T: np.ndarray, path: Path, title: str) -> None:
         panels.append(p)
     out = np.concatenate(panels, 0)
     scale = min(1.0, 1280 / out.shape[1])
-    cv2.imwrite(str(path), cv2.resize(out, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA))
+    cv2.imwrite(str(path), cv2.resize(out, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA),
+                [cv2.IMWRITE_JPEG_QUALITY, 85])
 
 
 def table(name: str, agg: dict) -> str:
@@ -141,8 +143,8 @@ def main() -> None:
                     row, T = run_sample(est, s, T_init)
                     row.update(protocol=proto, perturbation=pi, seed=fi)
                     frame_rows.append(row)
-                    if set_name == "real" and proto == "calib-prior" and pi == 0 and n_overlay < a.overlays and fi % 5 == 0:
-                        overlay(s, T, out / f"overlay_{n_overlay}.png",
+                    if set_name == "real" and proto == "calib-prior" and pi == 0 and n_overlay < a.overlays and fi in OVERLAY_FRAMES:
+                        overlay(s, T, out / f"overlay_{n_overlay}.jpg",
                                 f"{s.key} rot {row['rot_deg']:.1f} deg, t {row['trans_m']:.2f} m")
                         n_overlay += 1
                 rows += frame_rows

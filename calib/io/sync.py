@@ -238,7 +238,7 @@ def _check_plan(plan: SyncPlan) -> None:
                             "images: record both sensors")
         clock = "receive" if plan.use_receive_time else "header"
         raise SyncError(f"no scan on {plan.lidar_topic} has an image on {plan.camera_topic} within "
-                        f"{plan.tolerance_ns / 1e6:.1f} ms ({clock} stamps): raise the sync tolerance or "
+                        f"{plan.tolerance_ns / 1e6:.1f} ms ({clock} stamps): raise --sync-tolerance-ms or "
                         f"{'drop' if plan.use_receive_time else 'pass'} --receive-time")
 
 

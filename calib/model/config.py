@@ -38,7 +38,9 @@ class NetConfig:
     fine_window: int = 3  # fine search window, in coarse cells per side, centred on the matched cell
     coarse_temp: float = 0.1  # dual-softmax temperature
     tau: float = 0.1  # NT-Xent temperature (Eq. 1, 5)
-    top_k: int = 128  # superpoints kept as matches at inference
+    top_k: int = 128  # at most this many superpoints kept as matches at inference ...
+    inview_threshold: float = 0.5  # ... those with in-view probability above this ...
+    min_matches: int = 16  # ... but never fewer than this many (by score)
     prior_inview: bool = True  # in-view score also sees where the prior projects the superpoint
     direction_prior: bool = True  # coarse similarity += g * cos(superpoint direction, superpixel ray), g learned
     # --- ablations ---

@@ -57,7 +57,7 @@ def solve_lm(xyz, uv, w, K, D, T0: torch.Tensor, iters: int = 50, tol: float = 1
     from T0 (4, 4); no graph; float64. Returns T (4, 4)."""
     R, t = T0[:3, :3].clone(), T0[:3, 3].clone()
     w2 = w.repeat_interleave(2)
-    zero = torch.zeros(6, dtype=xyz.dtype)
+    zero = torch.zeros(6, dtype=xyz.dtype, device=xyz.device)
     lam = 1e-3
     r = _residuals(zero, R, t, xyz, uv, K, D)
     E = float((w2 * r * r).sum())
@@ -89,7 +89,7 @@ def solve_lm(xyz, uv, w, K, D, T0: torch.Tensor, iters: int = 50, tol: float = 1
         lam = max(lam / 10, 1e-9)
         if float(step.norm()) < tol:
             break
-    T = torch.eye(4, dtype=xyz.dtype)
+    T = torch.eye(4, dtype=xyz.dtype, device=xyz.device)
     T[:3, :3], T[:3, 3] = R, t
     return T
 
@@ -115,25 +115,25 @@ def dpnp(
     with torch.no_grad():
         if T_init is None:
             T0 = torch.from_numpy(
-                _epnp_init(xyz.detach().numpy(), uv.detach().numpy(), w.detach().numpy(), K.detach().numpy(),
-                           None if D is None else D.detach().numpy())
-            )
+                _epnp_init(xyz.detach().cpu().numpy(), uv.detach().cpu().numpy(), w.detach().cpu().numpy(), K.detach().cpu().numpy(),
+                           None if D is None else D.detach().cpu().numpy())
+            ).to(xyz.device)
         else:
-            T0 = T_init.detach().to(dt)
+            T0 = T_init.detach().to(dt).to(xyz.device)
         T_star = solve_lm(xyz.detach(), uv.detach(), w.detach(), K.detach(), None if D is None else D.detach(), T0,
                           iters)
     R, t = T_star[:3, :3], T_star[:3, 3]
-    zero = torch.zeros(6, dtype=dt, requires_grad=True)
+    zero = torch.zeros(6, dtype=dt, device=xyz.device, requires_grad=True)
     with torch.enable_grad():
         g = torch.autograd.grad(_cost(zero, R, t, xyz, uv, w, K, D), zero, create_graph=True)[0]
     H = torch.autograd.functional.hessian(
         lambda d: _cost(d, R, t, xyz.detach(), uv.detach(), w.detach(), K.detach(), None if D is None else D.detach()),
-        torch.zeros(6, dtype=dt),
+        torch.zeros(6, dtype=dt, device=xyz.device),
     )
     delta = -torch.linalg.solve(H, g)  # value ~0 at the optimum; carries the implicit gradient
     Rn, tn = _apply_delta(R, t, delta)
     top = torch.cat([Rn, tn[:, None]], 1)
-    return torch.cat([top, torch.tensor([[0.0, 0.0, 0.0, 1.0]], dtype=dt)], 0)
+    return torch.cat([top, torch.tensor([[0.0, 0.0, 0.0, 1.0]], dtype=dt, device=xyz.device)], 0)
 
 
 def pose_loss(T: torch.Tensor, T_gt: torch.Tensor, lam_t: float) -> torch.Tensor:

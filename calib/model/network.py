@@ -124,8 +124,13 @@ class CrossI2PNet(nn.Module):
         out = self.forward(img, K, xyz, inten)
         top_k = top_k or self.cfg.top_k
         best, cell = out["prob"].max(dim=1)
-        score = torch.sigmoid(out["inview_logit"]) * (best / best.max().clamp_min(1e-12)).sqrt()
-        sel = torch.argsort(score, descending=True)[: min(top_k, score.shape[0])]
+        inview = torch.sigmoid(out["inview_logit"])
+        score = inview * (best / best.max().clamp_min(1e-12)).sqrt()
+        # superpoints the in-view head believes are in the image (a 360 deg scan is mostly outside it):
+        # RANSAC samples uniformly, so out-of-view matches cost far more than their weight says
+        n_in = int((inview >= self.cfg.inview_threshold).sum())
+        n_sel = max(min(top_k, n_in), min(self.cfg.min_matches, score.shape[0]))
+        sel = torch.argsort(score, descending=True)[:n_sel]
         if not self.cfg.two_stage:
             idx = out["fine_idx"][out["centre"][sel]]
             return idx, self.coarse_uv(out, sel), score[sel]

@@ -29,16 +29,16 @@ class GradNorm:
         norms = []
         for t in self.tasks:
             if t not in losses or not losses[t].requires_grad:
-                norms.append(torch.tensor(0.0))
+                norms.append(torch.tensor(0.0))  # CPU scalars: the weights live on the CPU
                 continue
             g = torch.autograd.grad(losses[t], shared, retain_graph=True, allow_unused=True)
-            norms.append(torch.sqrt(sum((x.detach() ** 2).sum() for x in g if x is not None) + 1e-20))
+            norms.append(torch.sqrt(sum((x.detach().float() ** 2).sum() for x in g if x is not None) + 1e-20).cpu())
         return torch.stack(norms)
 
     def step(self, losses: dict[str, torch.Tensor], gnorms: torch.Tensor, reduce=None) -> None:
         """Update the weights from this step's loss values and gradient norms (``reduce``: an all-reduce
         mean for multi-process training, so every process takes the same step)."""
-        L = torch.stack([losses[t].detach().float() if t in losses else torch.tensor(float("nan")) for t in self.tasks])
+        L = torch.stack([losses[t].detach().float().cpu() if t in losses else torch.tensor(float("nan")) for t in self.tasks])
         present = torch.isfinite(L) & (gnorms > 0)
         if reduce is not None:
             L, gnorms = reduce(torch.nan_to_num(L, nan=0.0)), reduce(gnorms)

@@ -53,7 +53,7 @@ def _tasks(cfg: NetConfig) -> list[str]:
     return [t for t in TASKS if (t != "contrast" or cfg.use_sl) and (t != "proj" or cfg.use_dpnp)]
 
 
-def _quick_val(net, val: list[dict]) -> dict:
+def _quick_val(net, val: list[dict], device: str = "cpu") -> dict:
     """Median rotation / translation error of RANSAC PnP on the network's correspondences."""
     from calib.geometry.camera import project_points  # noqa: F401  (geometry import check)
     from calib.geometry.metrics import pose_errors
@@ -63,8 +63,8 @@ def _quick_val(net, val: list[dict]) -> dict:
     net.eval()
     rot, tr = [], []
     for s in val:
-        b = to_torch(s, "cpu")
-        idx, uv, w = net.predict(b["img"][None], b["K"], b["xyz"], b["inten"])
+        b = to_torch(s, device)
+        idx, uv, w = (x.cpu() for x in net.predict(b["img"][None], b["K"], b["xyz"], b["inten"]))
         h, wd = s["img"].shape[1:]
         cam = CameraModel(s["K"], s["D"] if s["D"].size else np.zeros(5), wd, h, "plumb_bob" if s["D"].size else "none")
         r = solve_pnp_ransac(s["xyz"][idx.numpy()].astype(np.float64), uv.numpy().astype(np.float64), cam,
@@ -146,9 +146,9 @@ def train_main(
         lossmod = torch.nn.parallel.DistributedDataParallel(lossmod, find_unused_parameters=True)
 
     def reduce(x: torch.Tensor) -> torch.Tensor:
-        x = x.clone()
+        x = x.clone().to(device)  # nccl reduces device tensors only
         torch.distributed.all_reduce(x)
-        return x / world
+        return (x / world).cpu()
 
     if rank == 0:
         resolved = {"network": cfg.to_dict(), "train": dict(config=config_name, data=data, protocol=protocol,
@@ -174,7 +174,7 @@ def train_main(
         nonlocal best
         if rank != 0:
             return
-        v = _quick_val(net, val) if val else {}
+        v = _quick_val(net, val, device) if val else {}
         if v and v["val_rot_med_deg"] < best:
             best = v["val_rot_med_deg"]
             torch.save({"config": cfg.to_dict(), "model": net.state_dict(), "step": step, **v}, out / "best.pt")

@@ -15,9 +15,9 @@ from calib.model.network import COARSE_STRIDE, CrossI2PNet
 from calib.model.sl import contrast_loss
 
 
-def _random_rigid(rng: np.random.Generator, dtype) -> tuple[torch.Tensor, torch.Tensor]:
-    w = torch.tensor(rng.normal(0, 0.15, 3), dtype=dtype)  # ~9 deg per axis: views of one scene
-    return so3_exp_t(w), torch.tensor(rng.normal(0, 0.5, 3), dtype=dtype)
+def _random_rigid(rng: np.random.Generator, like: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    w = torch.tensor(rng.normal(0, 0.15, 3), dtype=like.dtype, device=like.device)  # ~9 deg per axis
+    return so3_exp_t(w), torch.tensor(rng.normal(0, 0.5, 3), dtype=like.dtype, device=like.device)
 
 
 def sample_losses(net: CrossI2PNet, b: dict, rng: np.random.Generator) -> tuple[dict, dict]:
@@ -71,11 +71,11 @@ def sample_losses(net: CrossI2PNet, b: dict, rng: np.random.Generator) -> tuple[
 
     # --- L_contrast (Eq. 1-7): the cloud under t1 (as given) and t2 (another rigid motion) ----------
     if cfg.use_sl:
-        R2, t2 = _random_rigid(rng, xyz.dtype)
+        R2, t2 = _random_rigid(rng, xyz)
         _, sp2 = net.encode_points(xyz @ R2.T + t2, inten, out)
         z1, z2 = net.proj_p(out["sp_enc"]), net.proj_p(sp2)
         order = torch.cat([sel, torch.nonzero(~vis_c).flatten()])  # in-view superpoints first
-        h = torch.zeros(0, cfg.proj_dim, dtype=z1.dtype)
+        h = z1.new_zeros(0, cfg.proj_dim)
         if sel.numel() >= 2:
             # image features at the GT projections of the in-view superpoint centres (bilinear)
             q = out["q_enc"].T.reshape(1, -1, Hc, Wc)
@@ -90,7 +90,7 @@ def sample_losses(net: CrossI2PNet, b: dict, rng: np.random.Generator) -> tuple[
     # --- L_proj (Eq. 16-18) through D-PNP -----------------------------------------------------------
     if cfg.use_dpnp and corr is not None and corr[0].shape[0] >= 8:
         p3, uv, w, uv_true = corr
-        T_gt = torch.as_tensor(b["T_gt"], dtype=torch.float64)
+        T_gt = torch.as_tensor(b["T_gt"], dtype=torch.float64).to(xyz.device)
         D = b["D"] if b["D"].numel() else None
         try:
             # start at the truth: the implicit gradient depends only on the optimum reached, and this
