@@ -129,7 +129,9 @@ def run_from_cli(log: str, camera, lidar, intrinsics, init, max_frames, weights,
     from rich.console import Console
     from rich.table import Table
 
-    console = Console(stderr=True)
+    import sys
+
+    console = Console(stderr=True, width=None if sys.stderr.isatty() else 140)
     log_path = str(log)
     if not Path(log_path).exists():
         raise InputError(f"{log_path}: no such log file or folder")
@@ -187,7 +189,7 @@ def run_from_cli(log: str, camera, lidar, intrinsics, init, max_frames, weights,
             dr, dt = deviation(prior_T, run.T_final)
             console.print(f"{run.camera_topic}: {dr:.2f} deg and {dt:.3f} m from the --init prior")
         for reason in cal.reasons:
-            console.print(f"  {cal.verdict}: {reason}")
+            console.print(f"  - {reason}")
         worst = max(worst, {"PASS": 0, "WARN": 0, "FAIL": EXIT_FAIL_VERDICT}[cal.verdict])
     console.print(table)
     if spawn:
