@@ -78,6 +78,17 @@ def _quick_val(net, val: list[dict], device: str = "cpu") -> dict:
     return {"val_rot_med_deg": float(np.median(rot)), "val_t_med_m": float(np.median(tr))}
 
 
+def _next_sample(source, index: int, cfg, rng, proto, device, attempts: int = 8):
+    """The training sample at ``index``; a view with no usable points (a camera facing a wall the LiDAR
+    cannot see, an empty scan) is replaced by a later one, so every process still takes one step."""
+    for k in range(attempts):
+        try:
+            return to_torch(make_sample(source.get(index + k * 1_000_003), cfg, rng, proto), device)
+        except ValueError:
+            continue
+    raise RuntimeError(f"{attempts} training samples in a row had no usable points (from index {index})")
+
+
 def train_main(
     config_name: str = "cpu",
     data: str = "sim",
@@ -187,8 +198,7 @@ def train_main(
         print(f"[ckpt] step {step} {v}", file=log, flush=True)
 
     while step < max_steps and (time.time() - t_start) / 60 < max_minutes:
-        raw = source.get(step * world + rank)
-        b = to_torch(make_sample(raw, cfg, rng, proto), device)
+        b = _next_sample(source, step * world + rank, cfg, rng, proto, device)
         with torch.autocast("cuda", dtype=torch.bfloat16, enabled=use_amp):
             losses, logs = lossmod(b, rng)
         losses = {k: v.float() for k, v in losses.items()}

@@ -51,3 +51,14 @@ def test_sample_points_range_and_count():
     assert pts.shape == (2048, 3) and inten.shape == (2048,)
     assert np.all(np.linalg.norm(pts, axis=1) < 80.0)
     assert np.array_equal(pts, xyz[idx])
+
+
+def test_empty_scan_is_a_clear_value_error_not_a_crash():
+    import numpy as np
+    import pytest
+
+    from calib.model.preprocess import normalize_intensity, sample_points
+
+    assert normalize_intensity(np.zeros(0), 0).shape == (0,)
+    with pytest.raises(ValueError, match="no finite points"):
+        sample_points(np.zeros((0, 3)), np.zeros(0), 128, 0.2, 80.0, np.random.default_rng(0))
