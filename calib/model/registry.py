@@ -13,7 +13,7 @@ DEFAULT_WEIGHTS = "crossi2p-cpu-v1"
 
 REGISTRY: dict[str, dict] = {
     # trained by the command in docs/network.md; sha256 of the shipped file
-    "crossi2p-cpu-v1": {"file": "crossi2p-cpu-v1.pt", "version": 1, "config": "cpu", "sha256": "PENDING"},
+    "crossi2p-cpu-v1": {"file": "crossi2p-cpu-v1.pt", "version": 1, "config": "cpu", "sha256": "15fb6a97b51dd4a5851eb9bdb3d5a39a99261a7de112cbfc8c645c8d1d22ddc2"},
 }
 
 

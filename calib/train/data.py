@@ -1,14 +1,13 @@
 """Training data: sources (synthetic world, KITTI odometry, nuScenes, frames.json), perturbation,
 augmentation and the ground truth the losses need.
 
-Every source yields *raw* samples shaped like ``calib.sim.sampler.SimSampler.sample``: image uint8
+Files are read by calib.io.datasets only. Every source yields *raw* samples shaped like ``calib.sim.sampler.SimSampler.sample``: image uint8
 (H, W, 3) RGB, xyz float32 (N, 3) LiDAR frame, intensity (N,), K (3, 3), D, distortion_model,
 T_cam_lidar (4, 4). ``make_sample`` turns one into network input plus labels.
 """
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import cv2
@@ -49,146 +48,46 @@ class SimSource:
         return s.sample(index // len(self.samplers))
 
 
-def _read_points(path: Path, fmt: str) -> tuple[np.ndarray, np.ndarray]:
-    if fmt == "kitti_bin_xyzi":
-        a = np.fromfile(path, np.float32).reshape(-1, 4)
-        return a[:, :3], a[:, 3]
-    if fmt == "nuscenes_bin_xyzir":
-        a = np.fromfile(path, np.float32).reshape(-1, 5)
-        return a[:, :3], a[:, 3]
-    if fmt == "pcd":
-        from calib._open3d import open3d
+class RefSource:
+    """Real frames through calib.io.datasets (the only place that reads dataset files): frames.json
+    indexes, KITTI odometry, nuScenes (optional nuscenes-devkit)."""
 
-        o3d = open3d()
-        pc = o3d.t.io.read_point_cloud(str(path))
-        xyz = pc.point.positions.numpy().astype(np.float32)
-        inten = pc.point.intensity.numpy().reshape(-1).astype(np.float32) if "intensity" in pc.point else None
-        return xyz, inten
-    raise InputError(f"unknown points_format {fmt!r} in frames.json: use kitti_bin_xyzi, nuscenes_bin_xyzir or pcd")
-
-
-class FramesJsonSource:
-    """Frames listed in a frames.json index (the format of data/real/frames.json)."""
-
-    def __init__(self, path: str | Path):
-        self.path = Path(path)
-        if not self.path.is_file():
-            raise InputError(f"no frames.json at {self.path}: pass the index file of a frames folder")
-        self.frames = json.loads(self.path.read_text())
+    def __init__(self, refs: list):
+        if not refs:
+            raise InputError("the training data holds no frames: check the path")
+        self.refs = refs
 
     def __len__(self) -> int:
-        return len(self.frames)
+        return len(self.refs)
 
     def get(self, index: int) -> dict:
-        f = self.frames[index % len(self.frames)]
-        root = self.path.parent
-        img = cv2.imread(str(root / f["image"]), cv2.IMREAD_COLOR)
-        if img is None:
-            raise InputError(f"cannot read image {root / f['image']}")
-        xyz, inten = _read_points(root / f["points"], f["points_format"])
-        D = np.asarray(f.get("dist") or [], np.float64)
-        return {"image": cv2.cvtColor(img, cv2.COLOR_BGR2RGB), "xyz": xyz, "intensity": inten,
-                "K": np.asarray(f["K"], np.float64), "D": D, "distortion_model": "plumb_bob" if D.size else "none",
-                "T_cam_lidar": np.asarray(f["T_lidar_to_cam"], np.float64), "name": f"{f['source']}/{f['frame_id']}"}
-
-
-class KittiOdometrySource:
-    """KITTI odometry layout: <root>/sequences/<seq>/{image_2/*.png, velodyne/*.bin, calib.txt}."""
-
-    def __init__(self, root: str | Path, sequences: tuple[str, ...] = ("00", "01", "02", "03", "04", "05", "06", "07")):
-        self.items = []
-        for seq in sequences:
-            d = Path(root) / "sequences" / seq
-            if not (d / "calib.txt").is_file():
-                continue
-            K, T = self._calib(d / "calib.txt")
-            for b in sorted((d / "velodyne").glob("*.bin")):
-                self.items.append((d / "image_2" / (b.stem + ".png"), b, K, T))
-        if not self.items:
-            raise InputError(f"no KITTI odometry sequences under {root}: expected sequences/<nn>/calib.txt")
-
-    @staticmethod
-    def _calib(path: Path) -> tuple[np.ndarray, np.ndarray]:
-        rows = {}
-        for line in path.read_text().splitlines():
-            if ":" in line:
-                k, v = line.split(":", 1)
-                rows[k.strip()] = np.array([float(x) for x in v.split()])
-        P2 = rows["P2"].reshape(3, 4)
-        Tr = np.eye(4)
-        Tr[:3] = rows["Tr"].reshape(3, 4)
-        K = P2[:, :3]
-        T = np.eye(4)
-        T[:3, 3] = np.linalg.solve(K, P2[:, 3])  # camera-2 baseline (odometry images are rectified)
-        return K, T @ Tr
-
-    def __len__(self) -> int:
-        return len(self.items)
-
-    def get(self, index: int) -> dict:
-        img_p, bin_p, K, T = self.items[index % len(self.items)]
-        a = np.fromfile(bin_p, np.float32).reshape(-1, 4)
-        img = cv2.cvtColor(cv2.imread(str(img_p), cv2.IMREAD_COLOR), cv2.COLOR_BGR2RGB)
-        return {"image": img, "xyz": a[:, :3], "intensity": a[:, 3], "K": K, "D": np.zeros(0),
-                "distortion_model": "none", "T_cam_lidar": T}
-
-
-class NuScenesSource:
-    """nuScenes through nuscenes-devkit (optional extra), front camera with the LiDAR top sweep."""
-
-    def __init__(self, dataroot: str, version: str = "v1.0-trainval", camera: str = "CAM_FRONT"):
-        try:
-            from nuscenes.nuscenes import NuScenes
-        except ImportError as err:
-            raise InputError("nuScenes needs nuscenes-devkit: pip install nuscenes-devkit") from err
-        self.nusc = NuScenes(version=version, dataroot=dataroot, verbose=False)
-        self.camera = camera
-        self.samples = self.nusc.sample
-
-    def __len__(self) -> int:
-        return len(self.samples)
-
-    def get(self, index: int) -> dict:
-        from pyquaternion import Quaternion  # a nuscenes-devkit dependency
-
-        n = self.nusc
-        s = self.samples[index % len(self.samples)]
-        cam, lid = n.get("sample_data", s["data"][self.camera]), n.get("sample_data", s["data"]["LIDAR_TOP"])
-
-        def T_of(rec):
-            T = np.eye(4)
-            T[:3, :3] = Quaternion(rec["rotation"]).rotation_matrix
-            T[:3, 3] = rec["translation"]
-            return T
-
-        cs_c, cs_l = n.get("calibrated_sensor", cam["calibrated_sensor_token"]), n.get("calibrated_sensor", lid["calibrated_sensor_token"])
-        ep_c, ep_l = n.get("ego_pose", cam["ego_pose_token"]), n.get("ego_pose", lid["ego_pose_token"])
-        # motion compensated: lidar -> ego(t_lidar) -> global -> ego(t_cam) -> camera
-        T = invert(T_of(cs_c)) @ invert(T_of(ep_c)) @ T_of(ep_l) @ T_of(cs_l)
-        a = np.fromfile(Path(n.dataroot) / lid["filename"], np.float32).reshape(-1, 5)
-        img = cv2.cvtColor(cv2.imread(str(Path(n.dataroot) / cam["filename"])), cv2.COLOR_BGR2RGB)
-        return {"image": img, "xyz": a[:, :3], "intensity": a[:, 3], "K": np.asarray(cs_c["camera_intrinsic"]),
-                "D": np.zeros(0), "distortion_model": "none", "T_cam_lidar": T}
+        s = self.refs[index % len(self.refs)].load()
+        cam = s.camera
+        return {"image": s.image, "xyz": s.xyz, "intensity": s.intensity, "K": cam.K, "D": cam.D,
+                "distortion_model": cam.distortion_model, "T_cam_lidar": s.T_cam_lidar_gt, "name": s.key}
 
 
 def make_source(data: str, seed: int):
-    """``sim`` | ``sim:HxW`` | ``frames:INDEX`` or a frames.json path | ``kitti:ROOT`` or a root | a KITTI odometry root | ``nuscenes:<dataroot>``."""
+    """``sim`` | ``sim:HxW`` | ``frames:INDEX`` or a frames.json path | ``kitti:ROOT`` or a root |
+    ``nuscenes:DATAROOT``."""
+    from calib.io import datasets
+
     if data in ("sim", "synthetic"):
         return SimSource(seed)
     if data.startswith("sim:"):  # sim:HxW renders at one size (tests, quick runs)
         h, w = (int(v) for v in data[4:].lower().split("x"))
         return SimSource(seed, sizes=((h, w),))
     if data.startswith("nuscenes:"):
-        return NuScenesSource(data.split(":", 1)[1])
+        return RefSource(datasets.nuscenes(data.split(":", 1)[1]))
     if data.startswith("kitti:"):
-        return KittiOdometrySource(data.split(":", 1)[1])
+        return RefSource(datasets.kitti_odometry(data.split(":", 1)[1]))
     if data.startswith("frames:"):
-        return FramesJsonSource(data.split(":", 1)[1])
+        return RefSource(datasets.frames_index(data.split(":", 1)[1]))
     p = Path(data)
     if p.suffix == ".json":
-        return FramesJsonSource(p)
+        return RefSource(datasets.frames_index(p))
     if (p / "sequences").is_dir():
-        return KittiOdometrySource(p)
+        return RefSource(datasets.kitti_odometry(p))
     raise InputError(f"unknown training data {data!r}: use sim, frames:INDEX, kitti:PATH or nuscenes:PATH")
 
 
