@@ -9,8 +9,7 @@ the hand-over between stages.
 from __future__ import annotations
 
 import time
-from dataclasses import asdict, dataclass, field
-from pathlib import Path
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -349,8 +348,4 @@ def deviation(T_ref: np.ndarray, T: np.ndarray) -> tuple[float, float]:
     return float(np.degrees(np.linalg.norm(d[:3]))), float(np.linalg.norm(d[3:]))
 
 
-def config_dict(config: RunConfig) -> dict:
-    return asdict(config)
-
-
-__all__ = ["RunConfig", "CameraRun", "FrameRecord", "run_camera", "estimate_frame", "deviation", "Path"]
+__all__ = ["RunConfig", "CameraRun", "FrameRecord", "run_camera", "estimate_frame", "deviation"]

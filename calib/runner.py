@@ -126,10 +126,10 @@ def _prior(spec, log_path, camera_topic, lidar_topic):
 def run_from_cli(log: str, camera, lidar, intrinsics, init, max_frames, weights, device, out_dir, write_rerun,
                  spawn, config_path, receive_time, sync_tolerance_ms=None) -> int:
     """`calib run`; returns the exit code (0 PASS/WARN, 2 FAIL)."""
+    import sys
+
     from rich.console import Console
     from rich.table import Table
-
-    import sys
 
     console = Console(stderr=True, width=None if sys.stderr.isatty() else 140)
     log_path = str(log)
