@@ -151,7 +151,7 @@ def run_from_cli(log: str, camera, lidar, intrinsics, init, max_frames, weights,
               "stages": ["network", "fuse"] + (["refine"] if config.refine else []),
               "config": dataclasses.asdict(config)}
     topics = _camera_topics(log_path, camera)
-    results = []
+    results, failed = [], []
     for topic in topics:
         prior_T = _prior(init, log_path, topic, lidar)
         name = _camera_name(topic) if topic else None
@@ -162,7 +162,15 @@ def run_from_cli(log: str, camera, lidar, intrinsics, init, max_frames, weights,
                 bar.update(_task, completed=done, total=max(total, done), note=note)
 
             tol = None if sync_tolerance_ms is None else int(sync_tolerance_ms * 1e6)
-            run = run_camera(log_path, topic, lidar, intrinsics, prior_T, estimator, config, progress, receive_time, tol)
+            try:
+                run = run_camera(log_path, topic, lidar, intrinsics, prior_T, estimator, config, progress,
+                                 receive_time, tol)
+            except PipelineError as err:
+                if len(topics) == 1:
+                    raise
+                failed.append(f"{topic}: {err}")  # one camera failing must not lose the others
+                console.print(f"{topic}: no calibration: {err}")
+                continue
             bar.update(task, total=len(run.all_frames), completed=len(run.all_frames))
         name = name or _camera_name(run.camera_topic)
         cam_out = base_out / name if len(topics) > 1 else base_out
@@ -191,6 +199,11 @@ def run_from_cli(log: str, camera, lidar, intrinsics, init, max_frames, weights,
         for reason in cal.reasons:
             console.print(f"  - {reason}")
         worst = max(worst, {"PASS": 0, "WARN": 0, "FAIL": EXIT_FAIL_VERDICT}[cal.verdict])
+    if not results:
+        raise PipelineError("no camera could be calibrated: " + "; ".join(failed))
+    for line in failed:
+        console.print(f"[bold red]no calibration[/] for {line}")
+        worst = max(worst, 1)
     console.print(table)
     if spawn:
         from calib.viz.rerun import view_run
