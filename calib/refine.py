@@ -9,8 +9,8 @@ Why this objective and not a naive one (image gradient magnitude vs LiDAR range 
 range jump sits next to, not on, the silhouette the camera sees, and (b) gradient magnitude rewards
 moving points onto strong texture. So here:
 
-- LiDAR edges are found along each scan line (ring) from neighbour range jumps and ONLY the foreground
-  point of a jump is kept: it lies on the occluding contour, which is exactly where the image edge is.
+- LiDAR edges (calib/geometry/lidar_edges.py) are found along each scan line (ring) from range jumps,
+  and ONLY the foreground point of a jump is kept: it lies on the occluding contour, where the image edge is.
 - The image term is a truncated distance transform of Canny edges (Levinson & Thrun, RSS 2013 use an
   inverse distance transform for the same reason): every edge pulls equally, whatever its contrast.
 - Points hidden from the camera (the LiDAR sees around the corner the camera cannot) are culled with a
@@ -29,6 +29,7 @@ from scipy.optimize import minimize
 
 from calib.errors import GeometryError, InputError
 from calib.geometry.camera import project_points
+from calib.geometry.lidar_edges import depth_edges, scan_lines
 from calib.geometry.se3 import check_rigid, perturb, transform_points
 from calib.geometry.visibility import zbuffer_visible
 from calib.types import CameraModel
@@ -36,8 +37,6 @@ from calib.types import CameraModel
 # Defaults, each with why (tuned on synthetic drives only; never on the real validation frames).
 REF_WIDTH = 1242.0  # pixel constants below are for a KITTI-width image and scale with the image width
 SCALES = ((30.0, 3.0), (10.0, 1.0))  # (truncation px, blur sigma px): capture ~3 deg, then sharpen
-JUMP_MIN_M = 0.3  # a range jump smaller than this is surface relief or noise, not an occlusion
-JUMP_REL = 0.1  # ... or smaller than 10 % of the near range (grazing surfaces step by r * dtheta / tan)
 MAX_EDGE_POINTS = 1500  # per frame: enough to pin 6 DoF
 MAX_EDGE_TOTAL = 20000  # over all frames: ~2 ms per objective evaluation, so ~50 frames refine in ~10-20 s
 MAX_NID_POINTS = 1500  # per frame, for the intensity histogram
@@ -70,136 +69,6 @@ class RefineResult:
     heldout_after: float
     delta: np.ndarray = field(default_factory=lambda: np.zeros(6))
     per_frame: list[dict] = field(default_factory=list)
-
-
-# ---------------------------------------------------------------- LiDAR side
-
-def scan_lines(xyz: np.ndarray) -> np.ndarray:
-    """Ring id (N,) for each point of a spinning-LiDAR scan (-1: unassigned).
-
-    Clouds stored ring by ring (KITTI .bin, Ouster, most organised clouds) show a backwards jump of the
-    azimuth at each new ring; that split is used when it gives plausible rings (8-256 of them, each
-    narrow in elevation). Otherwise rings are recovered by clustering elevation angles (peaks of a fine
-    histogram), which works for sensors with well separated beams.
-    """
-    xyz = np.asarray(xyz, dtype=np.float64)
-    n = len(xyz)
-    if n < 10:
-        return np.full(n, -1)
-    az = np.arctan2(xyz[:, 1], xyz[:, 0])
-    elev = np.arctan2(xyz[:, 2], np.hypot(xyz[:, 0], xyz[:, 1]))
-    d = np.diff(az)
-    step = np.median(np.abs(d))
-    ring = np.r_[0, np.cumsum(d < -np.pi / 4)]
-    nr = int(ring[-1]) + 1
-    if 8 <= nr <= 256 and step < np.deg2rad(1.0):
-        # storage-order rings are contiguous: elevation spread per ring from reduceat over the splits
-        starts = np.r_[0, np.flatnonzero(np.diff(ring)) + 1]
-        spread = np.maximum.reduceat(elev, starts) - np.minimum.reduceat(elev, starts)
-        if np.median(spread) < np.deg2rad(2.0):
-            return ring
-    # elevation clustering: histogram at 0.05 deg, peaks separated by empty-ish valleys
-    bins = np.arange(elev.min() - 1e-3, elev.max() + np.deg2rad(0.05), np.deg2rad(0.05))
-    h, e = np.histogram(elev, bins=bins)
-    hs = np.convolve(h, np.ones(3) / 3, mode="same")
-    peaks = np.flatnonzero((hs > np.r_[hs[1:], 0]) & (hs >= np.r_[0, hs[:-1]]) & (hs > 0.2 * np.median(hs[hs > 0])))
-    if len(peaks) < 2:
-        return np.zeros(n, dtype=np.int64)
-    centres = 0.5 * (e[peaks] + e[peaks + 1])  # ascending
-    j = np.clip(np.searchsorted(centres, elev), 1, len(centres) - 1)
-    return np.where(elev - centres[j - 1] < centres[j] - elev, j - 1, j)
-
-
-def range_image(xyz: np.ndarray, ring: np.ndarray) -> tuple[np.ndarray, float]:
-    """(H, W) int64 grid of point indices (-1: empty): rows = rings by elevation, columns = azimuth bins.
-
-    The azimuth bin is the median azimuth step within rings, so each cell holds about one return; when
-    two land in one cell the nearer is kept (it is the one the camera can see). Returns (grid, step rad).
-    """
-    az = np.arctan2(xyz[:, 1], xyz[:, 0])
-    elev = np.arctan2(xyz[:, 2], np.hypot(xyz[:, 0], xyz[:, 1]))
-    ok = ring >= 0
-    ids = np.unique(ring[ok])
-    if len(ids) == 0:
-        return np.full((0, 0), -1, dtype=np.int64), 0.0
-    ri = np.searchsorted(ids, ring[ok])
-    med = np.bincount(ri, elev[ok], minlength=len(ids)) / np.maximum(np.bincount(ri, minlength=len(ids)), 1)
-    row_of = np.full(int(ids.max()) + 1, -1)
-    row_of[ids[np.argsort(-med)]] = np.arange(len(ids))  # row 0 = highest beam
-    order = np.lexsort((az, ring))
-    same = np.diff(ring[order]) == 0  # (mean elevation above: rows only need the beams' order)
-    daz = np.diff(az[order])[same]
-    daz = daz[daz > 1e-6]
-    step = float(np.median(daz)) if len(daz) else np.deg2rad(0.2)
-    w = max(int(round(2 * np.pi / step)), 1)
-    rows = row_of[ring[ok]]
-    cols = np.floor((az[ok] + np.pi) / (2 * np.pi) * w).astype(np.int64) % w
-    r = np.linalg.norm(xyz[ok], axis=1)
-    grid = np.full((len(ids), w), -1, dtype=np.int64)
-    pts = np.flatnonzero(ok)
-    far_first = np.argsort(-r)  # later writes win: the nearest return of a cell is written last
-    grid[rows[far_first], cols[far_first]] = pts[far_first]
-    return grid, 2 * np.pi / w
-
-
-def depth_edges(xyz: np.ndarray, ring: np.ndarray | None = None) -> np.ndarray:
-    """(E, 3) LiDAR-frame points on occluding contours, from range jumps in the range image.
-
-    A jump between neighbouring cells (along a ring, and between adjacent rings) is an occlusion when
-    r_far - r_near > max(JUMP_MIN_M, JUMP_REL * r_near) AND the far return lies behind the continuation of
-    the near surface: on any plane the inverse range is linear in the ray direction, so the near cell and
-    the one behind it predict where the near surface would be on the far ray. Ground seen by two rings or
-    a wall at grazing incidence follows the prediction; a concave crease (ground meeting a wall) returns
-    in front of it; neither is an occluding contour. Only the foreground side is kept (the background side
-    sits beside the silhouette the camera sees, not on it), and the point is placed on the ray midway
-    between the two cells at the foreground range: the true contour lies anywhere between the two rays,
-    so the midpoint is unbiased where the last foreground ray alone sits half a step inside the object
-    (for the ~0.4 deg ring spacing that is a systematic pitch bias, since object tops dominate).
-    """
-    xyz = np.asarray(xyz, dtype=np.float64)
-    if ring is None:
-        ring = scan_lines(xyz)
-    if len(xyz) < 3:
-        return np.zeros((0, 3))
-    grid, _ = range_image(xyz, ring)
-    if grid.size == 0:
-        return np.zeros((0, 3))
-    rng = np.linalg.norm(xyz, axis=1)
-    R = np.where(grid >= 0, rng[np.maximum(grid, 0)], np.nan)
-    unit = xyz / np.maximum(rng, 1e-9)[:, None]
-    out = []
-    for axis in (1, 0):  # along rings, then across rings
-        Rp = np.moveaxis(R, axis, 0)
-        G = np.moveaxis(grid, axis, 0)
-        wrap = axis == 1  # azimuth wraps around; elevation does not
-        for sgn in (1, -1):  # the near cell is before / after the far one
-            near = Rp[:-1] if sgn == 1 else Rp[1:]
-            far = Rp[1:] if sgn == 1 else Rp[:-1]
-            # the cell behind the near one (continuing away from the far cell)
-            behind = np.full_like(near, np.nan)
-            if sgn == 1:
-                behind[1:] = Rp[:-2]
-                if wrap:
-                    behind[0] = Rp[-1]
-            else:
-                behind[:-1] = Rp[2:]
-                if wrap:
-                    behind[-1] = Rp[0]
-            with np.errstate(invalid="ignore", divide="ignore"):
-                jump = (far - near) > np.maximum(JUMP_MIN_M, JUMP_REL * near)
-                pred = 2.0 / near - 1.0 / behind  # planar continuation of the near surface, in 1/r
-                # occluding only if the far return lies clearly BEHIND that continuation; in front of it
-                # (or level with it) is a crease or the same surface at grazing incidence
-                behind_it = 1.0 / far < pred - JUMP_REL / near
-                edge = jump & (~np.isfinite(behind) | behind_it)
-            gi_near = G[:-1] if sgn == 1 else G[1:]
-            gi_far = G[1:] if sgn == 1 else G[:-1]
-            i, j = np.nonzero(edge)
-            a, b = gi_near[i, j], gi_far[i, j]
-            mid = unit[a] + unit[b]
-            mid /= np.linalg.norm(mid, axis=1, keepdims=True)
-            out.append(mid * rng[a][:, None])
-    return np.concatenate(out) if out else np.zeros((0, 3))
 
 
 # ---------------------------------------------------------------- image side

@@ -7,9 +7,10 @@ import pytest
 
 from calib.errors import InputError
 from calib.geometry.camera import resize_camera
+from calib.geometry.lidar_edges import depth_edges, scan_lines
 from calib.geometry.metrics import pose_errors
 from calib.geometry.se3 import delta_between, perturb
-from calib.refine import depth_edges, refine_extrinsic, scan_lines
+from calib.refine import refine_extrinsic
 from calib.sim.rig import Rig, kitti_like
 from calib.sim.sampler import SimSampler
 

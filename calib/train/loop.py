@@ -221,12 +221,13 @@ def train_main(
         if rank == 0 and step % log_every == 0:
             rate = n_rate / max(time.time() - t_rate, 1e-9)
             t_rate, n_rate = time.time(), 0
-            rec = {"step": step, "total": float(total.detach()), **{k: float(v) for k, v in losses.items()},
+            rec = {"step": step, "total": float(total.detach()),
+                   **{k: float(v.detach()) for k, v in losses.items()},
                    **{f"lambda_{k}": v for k, v in lam.items()}, **logs, "steps_per_s": rate,
                    "minutes": (time.time() - t_start) / 60}
             metrics.write(json.dumps(rec) + "\n")
             metrics.flush()
-            print(f"step {step:6d} total {float(total):.3f} " + " ".join(f"{k} {float(v):.3f}" for k, v in losses.items())
+            print(f"step {step:6d} total {rec['total']:.3f} " + " ".join(f"{k} {rec[k]:.3f}" for k in losses)
                   + " lambda " + ",".join(f"{v:.2f}" for v in lam.values()) + f" {rate:.2f} it/s", file=log, flush=True)
         if (time.time() - t_ckpt) / 60 >= ckpt_minutes:
             save()
