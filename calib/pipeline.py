@@ -17,7 +17,14 @@ from calib.errors import GeometryError, InputError, PipelineError
 from calib.fuse import FrameEstimate, FusionResult, fuse_estimates
 from calib.geometry.pnp import solve_pnp_ransac
 from calib.geometry.se3 import T_CAM_LIDAR_FORWARD, delta_between, invert, make_T, so3_exp, transform_points
-from calib.quality import Verdict, bootstrap_covariance, heldout_rmse_px, judge
+from calib.quality import (
+    Verdict,
+    bootstrap_covariance,
+    heldout_rmse_px,
+    jackknife_covariance,
+    judge,
+    judge_prior_refinement,
+)
 from calib.select import frame_quality, is_near_duplicate, select_from_stamps
 from calib.types import Frame
 
@@ -37,6 +44,7 @@ class RunConfig:
     refine_max_rot_deg: float = 3.0  # refinement bounds around the fused answer
     refine_max_trans_m: float = 0.2
     refine_points: int = 30000  # points kept per frame for the refinement
+    refine_from_prior: bool = True  # with --init: also refine from the prior; keep it if edges prefer it
     bootstrap: int = 40  # bootstrap replicates of the joint solve for the covariance
     seed: int = 0
 
@@ -85,6 +93,7 @@ class CameraRun:
     all_frames: list[Frame] = field(default_factory=list)
     notes: list[str] = field(default_factory=list)
     timings: dict = field(default_factory=dict)
+    refine_start: str = "fused"  # what the refinement that gave T_final started from: fused | prior
 
 
 # ------------------------------------------------------------------------------------------ stage 2
@@ -225,7 +234,6 @@ def run_camera(
 ) -> CameraRun:
     """Calibrate one camera against the LiDAR. ``progress(done, total, note)`` is called per frame."""
     from calib.io import iter_frames, open_log, plan_sync
-    from calib.refine import refine_extrinsic
 
     rng = np.random.default_rng(config.seed)
     t0 = time.perf_counter()
@@ -243,38 +251,34 @@ def run_camera(
         reasons = sorted({r.reason for r in got.records if r.reason})
         raise PipelineError(f"no frames left after selection ({len(got.records)} looked at): "
                             + ("; ".join(reasons[:3]) or "the log has no synchronized frames"))
-    if not got.estimates:
+    frames_r = [(f.image.pixels, f.camera, f.cloud.xyz, f.cloud.intensity) for f in got.frames]
+    if not got.estimates and (prior_T is None or not (config.refine and config.refine_from_prior)):
         raise PipelineError(f"PnP failed on every one of {len(got.frames)} frames; check the camera topic, "
                             "the intrinsics and the --init prior")
     t_net = time.perf_counter()
 
     # 3. Fuse: consensus over frames, then one joint PnP over the pooled inliers.
-    fusion = fuse_estimates(got.estimates, seed=config.seed)
+    fusion = fuse_estimates(got.estimates, seed=config.seed) if got.estimates else None
     for rec in got.records:
-        if rec.index in fusion.rejected:
+        if fusion is not None and rec.index in fusion.rejected:
             rec.status, rec.reason = "rejected", fusion.rejected[rec.index]
     t_fuse = time.perf_counter()
 
-    # 4. Refine over all selected frames, bounded, kept only if held-out frames agree better.
-    refine, T_final = None, fusion.T_cam_lidar
-    if config.refine:
-        try:
-            refine = refine_extrinsic(
-                [(f.image.pixels, f.camera, f.cloud.xyz, f.cloud.intensity) for f in got.frames],
-                fusion.T_cam_lidar, max_rot_deg=config.refine_max_rot_deg, max_trans_m=config.refine_max_trans_m,
-            )
-        except GeometryError as err:  # e.g. no depth edges in view: the fused answer stands
-            got.notes.append(f"refinement skipped: {err}")
-        if refine is not None and refine.accepted:
-            T_final = refine.T_cam_lidar
+    # 4. Refine over all selected frames, bounded, kept only if held-out frames agree better; with a prior
+    #    the prior is a second start, kept when image edges prefer it to the network's answer.
+    refine, T_final, start, why = refine_stage(frames_r, fusion, prior_T, config, got.notes)
     t_refine = time.perf_counter()
 
     # 5. Judge: spread over frames, held-out reprojection, verdict with reasons.
-    covariance = bootstrap_covariance(got.estimates, fusion, n_boot=config.bootstrap, seed=config.seed)
-    heldout = heldout_rmse_px(got.estimates, fusion)
-    verdict = judge(fusion, refine, covariance, prior_T=prior_T, heldout_rmse=heldout,
-                    frames_total=len(got.frames))
-    _edge_check(verdict, refine, config)
+    if start == "prior":
+        covariance = jackknife_covariance(refine.fold_deltas)
+        verdict = judge_prior_refinement(refine, covariance, len(got.frames), why)
+    else:
+        covariance = bootstrap_covariance(got.estimates, fusion, n_boot=config.bootstrap, seed=config.seed)
+        heldout = heldout_rmse_px(got.estimates, fusion)
+        verdict = judge(fusion, refine, covariance, prior_T=prior_T, heldout_rmse=heldout,
+                        frames_total=len(got.frames))
+        _edge_check(verdict, refine)
     t_judge = time.perf_counter()
     return CameraRun(
         camera_topic=plan.camera_topic,
@@ -293,30 +297,82 @@ def run_camera(
         review_frames=_pick_review_frames(got.frames, 3),
         all_frames=got.frames,
         notes=got.notes,
+        refine_start=start,
         timings={"network_s": t_net - t0, "fuse_s": t_fuse - t_net, "refine_s": t_refine - t_fuse,
                  "judge_s": t_judge - t_refine, "total_s": t_judge - t0, "frames": len(got.frames)},
     )
 
 
-EDGE_BOUND_FRACTION = 0.9  # the edge objective pushing this close to its bound means the optimum lies beyond
+def refine_stage(frames: list[tuple], fusion: FusionResult | None, prior_T: np.ndarray | None, config: RunConfig,
+                 notes: list[str]) -> tuple:
+    """Stage 4: (RefineResult or None, T_final, start "fused" | "prior", why the network's answer lost or "").
+
+    The network's fused answer is refined first. With a prior that lies outside that refinement's bounds
+    (or no fused answer at all), the prior is refined too and wins when it converged inside its bounds, its
+    held-out frames agree, and its edge score over all frames beats the network's.
+    """
+    from calib.refine import edge_score
+
+    if not config.refine:
+        return None, fusion.T_cam_lidar, "fused", ""
+    refine = _refine_from(frames, fusion.T_cam_lidar, config, notes, "the fused answer") if fusion else None
+    T_net = None if fusion is None else (refine.T_cam_lidar if refine is not None and refine.accepted
+                                         else fusion.T_cam_lidar)
+    if prior_T is None or not config.refine_from_prior:
+        return refine, T_net, "fused", ""
+    if fusion is not None:
+        dr, dt = deviation(prior_T, fusion.T_cam_lidar)
+        if dr <= config.refine_max_rot_deg and dt <= config.refine_max_trans_m:
+            return refine, T_net, "fused", ""  # the prior is inside the fused answer's box: nothing new
+    alt = _refine_from(frames, prior_T, config, notes, "the --init prior")
+    usable = alt is not None and alt.accepted and not alt.at_bound
+    if fusion is None:
+        if not usable:
+            raise PipelineError(
+                f"PnP failed on every one of {len(frames)} frames, and edge refinement from the --init prior did "
+                f"not converge ({alt.reason if alt else 'no depth edges in view'}); check the camera topic, "
+                "the intrinsics and the prior")
+        return alt, alt.T_cam_lidar, "prior", f"PnP failed on every one of {len(frames)} frames"
+    if not usable:
+        notes.append("edge refinement from the --init prior was tried and not used: "
+                     + (("ran to its bounds; " if alt.at_bound else "") + alt.reason if alt else "no depth edges"))
+        return refine, T_net, "fused", ""
+    s_net, s_prior = edge_score(frames, T_net), edge_score(frames, alt.T_cam_lidar)
+    if s_prior < s_net:
+        return alt, alt.T_cam_lidar, "prior", (
+            f"its answer ({dr:.1f} deg, {dt:.2f} m from the prior) fits image edges worse than the refined prior "
+            f"(edge score {s_net:.4f} vs {s_prior:.4f}, lower is better)")
+    notes.append(f"edge refinement from the --init prior scored {s_prior:.4f} on image edges, the network's answer "
+                 f"{s_net:.4f}: kept the network's")
+    return refine, T_net, "fused", ""
 
 
-def _edge_check(verdict: Verdict, refine, config: RunConfig) -> None:
+def _refine_from(frames: list[tuple], T_start: np.ndarray, config: RunConfig, notes: list[str], what: str):
+    from calib.refine import refine_extrinsic
+
+    try:
+        return refine_extrinsic(frames, T_start, max_rot_deg=config.refine_max_rot_deg,
+                                max_trans_m=config.refine_max_trans_m)
+    except GeometryError as err:  # e.g. no depth edges in view: the start stands
+        notes.append(f"refinement from {what} skipped: {err}")
+        return None
+
+
+def _edge_check(verdict: Verdict, refine) -> None:
     """Independent evidence: image edges should agree with the fused answer, not pull it to the bound.
 
     A network that leans on its prior could agree with itself over every frame (low spread, PASS) and
     still be wrong; the edge objective does not use the network at all.
     """
-    if refine is None:
+    if refine is None or not refine.at_bound:
         return
     dr, dt = np.degrees(np.linalg.norm(refine.delta[:3])), float(np.linalg.norm(refine.delta[3:]))
-    if dr >= EDGE_BOUND_FRACTION * config.refine_max_rot_deg or dt >= EDGE_BOUND_FRACTION * config.refine_max_trans_m:
-        verdict.reasons.append(
-            f"image edges pull the answer to the refinement bound ({dr:.2f} deg, {dt:.3f} m): the network's answer "
-            "may be off by more; check the overlays"
-        )
-        if verdict.verdict == "PASS":
-            verdict.verdict = "WARN"
+    verdict.reasons.append(
+        f"image edges pull the answer to the refinement bound ({dr:.2f} deg, {dt:.3f} m): the network's answer "
+        "may be off by more; check the overlays"
+    )
+    if verdict.verdict == "PASS":
+        verdict.verdict = "WARN"
 
 
 def _thin_frame(frame: Frame, max_points: int, rng) -> Frame:
@@ -348,4 +404,4 @@ def deviation(T_ref: np.ndarray, T: np.ndarray) -> tuple[float, float]:
     return float(np.degrees(np.linalg.norm(d[:3]))), float(np.linalg.norm(d[3:]))
 
 
-__all__ = ["RunConfig", "CameraRun", "FrameRecord", "run_camera", "estimate_frame", "deviation"]
+__all__ = ["RunConfig", "CameraRun", "FrameRecord", "run_camera", "estimate_frame", "refine_stage", "deviation"]

@@ -127,6 +127,14 @@ def heldout_rmse_px(estimates: list[FrameEstimate], fusion: FusionResult, folds:
     return float(np.sqrt(sq / cnt)) if cnt else float("inf")
 
 
+def sigmas(covariance: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """1-sigma per axis from a (6, 6) covariance: (rotation deg (3,), translation m (3,)); inf where unknown."""
+    var = np.diag(np.asarray(covariance, dtype=np.float64).reshape(6, 6))
+    sig_r = np.rad2deg(np.sqrt(np.clip(var[:3], 0, None))) if np.all(np.isfinite(var[:3])) else np.full(3, np.inf)
+    sig_t = np.sqrt(np.clip(var[3:], 0, None)) if np.all(np.isfinite(var[3:])) else np.full(3, np.inf)
+    return sig_r, sig_t
+
+
 def judge(
     fusion: FusionResult,
     refine: object | None,
@@ -169,10 +177,7 @@ def judge(
     if n_total and (n_total - n_used) / n_total > REJECTED_FRACTION_WARN:
         warns.append(f"{n_total - n_used} of {n_total} frames disagree with the consensus")
 
-    cov = np.asarray(covariance, dtype=np.float64).reshape(6, 6)
-    var = np.diag(cov)
-    sig_r = np.rad2deg(np.sqrt(np.clip(var[:3], 0, None))) if np.all(np.isfinite(var[:3])) else np.full(3, np.inf)
-    sig_t = np.sqrt(np.clip(var[3:], 0, None)) if np.all(np.isfinite(var[3:])) else np.full(3, np.inf)
+    sig_r, sig_t = sigmas(covariance)
     r_max, t_max = float(np.max(sig_r)), float(np.max(sig_t))
     if r_max > sigma_rot_fail_deg:
         fails.append(f"high rotation spread over frames: 1-sigma {r_max:.2f} deg (limit {sigma_rot_fail_deg:g})")
@@ -207,3 +212,48 @@ def judge(
         inlier_ratio=float(ratio), reprojection_rmse_px=float(fusion.joint_rmse_px),
         heldout_rmse_px=float(heldout_rmse), sigma_rot_deg=sig_r, sigma_trans_m=sig_t,
     )
+
+
+def jackknife_covariance(fold_deltas: np.ndarray) -> np.ndarray:
+    """(6, 6) delete-a-group jackknife covariance from the refinement's k fold optima (k, 6).
+
+    Fold f optimises on every frame group but f, so its optimum is a leave-one-group-out replicate:
+    cov = (k - 1) / k * sum_f (d_f - mean)(d_f - mean)^T. With k = 2-3 folds it is a rough spread; inf
+    with fewer than 2 folds.
+    """
+    d = np.asarray(fold_deltas, dtype=np.float64).reshape(-1, 6)
+    k = len(d)
+    if k < 2:
+        return np.full((6, 6), np.inf)
+    c = d - d.mean(0)
+    return (k - 1) / k * (c.T @ c)
+
+
+def judge_prior_refinement(refine, covariance: np.ndarray, frames_total: int, why_not_network: str,
+                           min_frames_fail: int = MIN_FRAMES_FAIL, min_frames_warn: int = MIN_FRAMES_WARN) -> Verdict:
+    """Verdict when the answer is the user's prior refined on image edges (the network's answer lost).
+
+    Never PASS: one source of evidence (edge alignment), started at the user's own guess. FAIL when the
+    refinement was not kept, sits at its bounds, or its folds disagree beyond the spread limits of judge().
+    """
+    fails: list[str] = []
+    warns = [f"the network's answer was not used: {why_not_network}",
+             "the answer is your --init prior refined on image edges alone "
+             f"({refine.reason}); check the overlays"]
+    if not refine.accepted:
+        fails.append("edge refinement from the prior was not kept by the held-out frames")
+    if refine.at_bound:
+        fails.append("edge refinement from the prior ran to its bounds: the prior is further off than it can correct")
+    if frames_total < min_frames_fail:
+        fails.append(f"too few frames: {frames_total} (need at least {min_frames_fail}; {min_frames_warn}+ advised)")
+    elif frames_total < min_frames_warn:
+        warns.append(f"few frames: {frames_total} ({min_frames_warn}+ advised): record a longer drive")
+    sig_r, sig_t = sigmas(covariance)
+    r_max, t_max = float(np.max(sig_r)), float(np.max(sig_t))
+    if r_max > SIGMA_ROT_FAIL_DEG or t_max > SIGMA_TRANS_FAIL_M:
+        fails.append(f"refinement folds disagree: 1-sigma {r_max:.2f} deg, {t_max:.3f} m")
+    elif r_max > SIGMA_ROT_WARN_DEG or t_max > SIGMA_TRANS_WARN_M:
+        warns.append(f"refinement folds spread: 1-sigma {r_max:.2f} deg, {t_max:.3f} m")
+    return Verdict(verdict="FAIL" if fails else "WARN", reasons=fails + warns, frames_total=int(frames_total),
+                   frames_used=int(frames_total), inlier_ratio=0.0, reprojection_rmse_px=float("nan"),
+                   heldout_rmse_px=float("nan"), sigma_rot_deg=sig_r, sigma_trans_m=sig_t)

@@ -49,6 +49,7 @@ NID_WEIGHT = 0.5  # the NID term is weaker evidence than edges (intensity and gr
 MARGIN_PX = 10.0  # edge points must project this far inside the image at the start
 FOLDS_SMALL, FOLDS_LARGE = 2, 3  # cross-validation folds below / from 6 frames
 MIN_IMPROVEMENT = 1e-4  # held-out score must drop by at least this (relative) to accept the refinement
+AT_BOUND = 0.9  # a move this close to a bound means the objective's minimum lies at or beyond it
 
 
 @dataclass
@@ -69,6 +70,8 @@ class RefineResult:
     heldout_after: float
     delta: np.ndarray = field(default_factory=lambda: np.zeros(6))
     per_frame: list[dict] = field(default_factory=list)
+    fold_deltas: np.ndarray = field(default_factory=lambda: np.zeros((0, 6)))  # (k, 6) each fold's optimum
+    at_bound: bool = False  # the optimum sits at the bounds: the objective's minimum lies beyond them
 
 
 # ---------------------------------------------------------------- image side
@@ -372,20 +375,39 @@ def refine_extrinsic(
         return RefineResult(T_init, False, "needs at least 2 frames to cross-validate; kept the start",
                             before, after, float("nan"), float("nan"), d_all, per_frame)
     k = FOLDS_SMALL if n < 6 else FOLDS_LARGE
-    ho_before, ho_after, wins = 0.0, 0.0, 0
+    ho_before, ho_after, wins, fold_deltas = 0.0, 0.0, 0, []
     for f in range(k):
         test = sub([i for i in range(n) if i % k == f])
         train = sub([i for i in range(n) if i % k != f])
-        T_f = perturb(T_init, _optimise(train, T_init, max_rot, max_trans_m, nid_weight))
+        fold_deltas.append(_optimise(train, T_init, max_rot, max_trans_m, nid_weight))
+        T_f = perturb(T_init, fold_deltas[-1])
         b, a = score(T_init, test), score(T_f, test)
         ho_before += b / k
         ho_after += a / k
         wins += a < b
     improved = ho_after < ho_before * (1 - MIN_IMPROVEMENT) and wins > k // 2
     dr, dt = np.rad2deg(np.linalg.norm(d_all[:3])), np.linalg.norm(d_all[3:])
+    at_bound = bool(dr >= AT_BOUND * max_rot_deg or dt >= AT_BOUND * max_trans_m)
+    extra = dict(fold_deltas=np.asarray(fold_deltas), at_bound=at_bound)
     if improved:
         reason = f"held-out score {ho_before:.4f} -> {ho_after:.4f} ({wins}/{k} folds better); moved {dr:.2f} deg, {dt:.3f} m"
-        return RefineResult(T_all, True, reason, before, after, ho_before, ho_after, d_all, per_frame)
+        return RefineResult(T_all, True, reason, before, after, ho_before, ho_after, d_all, per_frame, **extra)
     reason = f"held-out frames did not agree better ({ho_before:.4f} -> {ho_after:.4f}, {wins}/{k} folds); kept the start"
-    return RefineResult(T_init, False, reason, before, after, ho_before, ho_after, d_all, per_frame)
+    return RefineResult(T_init, False, reason, before, after, ho_before, ho_after, d_all, per_frame, **extra)
+
+
+def edge_score(frames: list[tuple], T_cam_lidar: np.ndarray, seed: int = 0) -> float:
+    """The fine-scale edge objective of ``T_cam_lidar`` over ``frames`` (as refine_extrinsic), lower is better.
+
+    Self-consistent: the depth-edge points are culled for occlusion at T_cam_lidar itself, so two candidate
+    extrinsics far apart (the network's answer and a user's prior) can be compared on the same frames.
+    1.0 (the truncation value) when no depth edge is in view.
+    """
+    T = check_rigid(np.asarray(T_cam_lidar, dtype=np.float64), "T_cam_lidar")
+    if not frames:
+        raise InputError("edge_score got no frames")
+    rng = np.random.default_rng(seed)
+    per_edge = min(MAX_EDGE_POINTS, MAX_EDGE_TOTAL // len(frames))
+    groups = _groups([_prepare(f, T, rng, False, per_edge, 0) for f in frames])
+    return _objective(T, groups, len(SCALES) - 1, 0.0)
 

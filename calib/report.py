@@ -118,7 +118,8 @@ def write_report(out_dir, run, calibration, log_name: str, extra_notes: list[str
         stages["consensus"] = run.fusion.consensus_T
         stages["fused"] = run.fusion.T_cam_lidar
     if run.refine is not None:
-        stages["refined" if run.refine.accepted else "refined (not kept)"] = run.refine.T_cam_lidar
+        label = "refined" + (" from the prior" if run.refine_start == "prior" else "")
+        stages[label if run.refine.accepted else f"{label} (not kept)"] = run.refine.T_cam_lidar
     atomic_write_bytes(out / "plots" / "stages.png", _stage_plot(stages, run.T_final))
     overlays = []
     for k, fr in enumerate(run.review_frames):
@@ -163,7 +164,8 @@ def write_report(out_dir, run, calibration, log_name: str, extra_notes: list[str
     ]
     if run.refine is not None:
         r = run.refine
-        lines.append(f"- refinement: {'kept' if r.accepted else 'not kept'} ({r.reason})")
+        start = "the --init prior" if run.refine_start == "prior" else "the fused answer"
+        lines.append(f"- refinement from {start}: {'kept' if r.accepted else 'not kept'} ({r.reason})")
     lines += [f"- {n}" for n in extra_notes]
     lines += [
         f"- time: {run.timings.get('total_s', 0):.1f} s for {run.timings.get('frames', 0)} frames "

@@ -61,6 +61,8 @@ def build_calibration(run: CameraRun, log_name: str, method: dict):
 
     frame = run.all_frames[0]
     v = run.verdict
+    if run.refine_start == "prior":  # the network's answer lost to the prior refined on image edges
+        method = {**method, "stages": ["network (not used)", "refine from the --init prior"]}
     return CalibrationResult(
         T_cam_lidar=run.T_final, camera=frame.camera, camera_topic=run.camera_topic,
         camera_frame_id=frame.image.frame_id, lidar_topic=run.lidar_topic, lidar_frame_id=frame.cloud.frame_id,

@@ -118,3 +118,46 @@ def test_crash_while_writing_leaves_no_calibration_yaml(small_log, tmp_path, mon
         write_outputs(tmp_path, run, cal, config, False, "camera", log.name)
     assert not (tmp_path / "calibration.yaml").exists()
     assert not list(tmp_path.glob(".*.tmp"))
+
+
+class _Blind:
+    """An estimator that finds nothing (the network failing on every frame)."""
+
+    def correspondences(self, image, camera, xyz, intensity):
+        return Correspondences(np.zeros((0, 3)), np.zeros((0, 2)), np.zeros(0))
+
+
+def _near(T_gt, deg=0.8, m=0.04):
+    return make_T(so3_exp(np.radians(deg) * np.array([0.0, 0.6, 0.8])) @ T_gt[:3, :3], T_gt[:3, 3] + [0, m, 0])
+
+
+def test_a_good_prior_refined_on_edges_beats_a_confidently_wrong_network(small_log):
+    log, T_gt = small_log
+    prior = _near(T_gt)
+    wrong = _prior(T_gt, deg=8.0, m=0.4)  # every frame agrees on this wrong answer (low spread)
+    matcher = GroundTruthMatcher(wrong, prior, outliers=0.0)
+    run = run_camera(str(log), None, None, None, prior, matcher, RunConfig(max_frames=8, bootstrap=5),
+                     lambda *a: None)
+    assert run.refine_start == "prior", run.notes
+    # the network's answer is 8 deg off; the answer is the prior (0.8 deg / 4 cm) refined closer still
+    # (320x240 images with a 160 px focal: one pixel is 0.36 deg)
+    e, e0 = pose_errors(T_gt, run.T_final), pose_errors(T_gt, prior)
+    assert e["rot_deg"] < 0.75 * e0["rot_deg"] and e["trans_m"] < e0["trans_m"], (e, e0)
+    assert run.verdict.verdict == "WARN" and any("not used" in r for r in run.verdict.reasons), run.verdict
+    assert np.all(np.isfinite(run.covariance))
+
+
+def test_network_failing_everywhere_falls_back_to_the_prior_refined(small_log):
+    log, T_gt = small_log
+    run = run_camera(str(log), None, None, None, _near(T_gt), _Blind(), RunConfig(max_frames=8), lambda *a: None)
+    assert run.refine_start == "prior" and run.fusion is None
+    assert any("PnP failed on every" in r for r in run.verdict.reasons)
+    e, e0 = pose_errors(T_gt, run.T_final), pose_errors(T_gt, _near(T_gt))
+    assert e["rot_deg"] < 0.75 * e0["rot_deg"] and e["trans_m"] < e0["trans_m"], (e, e0)
+
+
+def test_a_prior_too_far_to_refine_is_one_clear_error_when_the_network_fails(small_log):
+    log, T_gt = small_log
+    far = _prior(T_gt, deg=12.0, m=0.5)
+    with pytest.raises(PipelineError, match="did not converge"):
+        run_camera(str(log), None, None, None, far, _Blind(), RunConfig(max_frames=4), lambda *a: None)

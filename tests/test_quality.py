@@ -8,7 +8,15 @@ import numpy as np
 
 from calib.fuse import fuse_estimates
 from calib.geometry.se3 import perturb
-from calib.quality import bootstrap_covariance, heldout_rmse_px, hessian_covariance, judge
+from calib.quality import (
+    bootstrap_covariance,
+    heldout_rmse_px,
+    hessian_covariance,
+    jackknife_covariance,
+    judge,
+    judge_prior_refinement,
+)
+from calib.refine import RefineResult
 from tests.test_fuse import T_GT, make_frame, planted_set
 
 
@@ -80,3 +88,26 @@ def test_rejected_majority_warns():
     fus = dataclasses.replace(fus, rejected={100 + i: "planted" for i in range(8)})
     v = judge(fus, None, np.diag([1e-8] * 3 + [1e-6] * 3))
     assert v.verdict == "WARN" and any("disagree" in r for r in v.reasons)
+
+
+def test_jackknife_covariance_matches_the_hand_formula():
+    d = np.array([[0.0, 0, 0, 0.01, 0, 0], [0.0, 0, 0, 0.03, 0, 0], [0.0, 0, 0, 0.02, 0, 0]])
+    cov = jackknife_covariance(d)
+    # (k - 1) / k * sum (x - mean)^2 = 2/3 * (1e-4 + 1e-4 + 0)
+    assert np.isclose(cov[3, 3], 2 / 3 * 2e-4) and np.count_nonzero(cov) == 1
+    assert np.all(np.isinf(jackknife_covariance(d[:1])))
+
+
+def _refined(accepted=True, at_bound=False):
+    return RefineResult(np.eye(4), accepted, "held-out score 0.3 -> 0.2", 0.3, 0.2, 0.3, 0.2, np.zeros(6),
+                        fold_deltas=np.zeros((3, 6)), at_bound=at_bound)
+
+
+def test_prior_refinement_is_never_a_pass_and_fails_at_its_bound():
+    small = np.diag([1e-6] * 3 + [1e-5] * 3)
+    ok = judge_prior_refinement(_refined(), small, 8, "PnP failed on every one of 8 frames")
+    assert ok.verdict == "WARN" and "PnP failed" in ok.reasons[0]
+    assert judge_prior_refinement(_refined(at_bound=True), small, 8, "x").verdict == "FAIL"
+    assert judge_prior_refinement(_refined(accepted=False), small, 8, "x").verdict == "FAIL"
+    spread = np.diag([np.radians(2.0) ** 2] * 3 + [1e-5] * 3)
+    assert judge_prior_refinement(_refined(), spread, 8, "x").verdict == "FAIL"

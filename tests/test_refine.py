@@ -123,3 +123,20 @@ def test_refine_rejects_bad_input(drive):
         refine_extrinsic([], T_gt)
     res = refine_extrinsic(frames[:1], perturb(T_gt, np.r_[0.01, 0, 0, 0, 0, 0]))
     assert not res.accepted and "2 frames" in res.reason
+
+
+def test_edge_score_prefers_the_truth_to_a_pose_two_degrees_off(drive):
+    from calib.refine import edge_score
+
+    frames, T_gt, _ = drive
+    off = perturb(T_gt, _offset(np.random.default_rng(4), 2.0, 0.1))
+    assert edge_score(frames, T_gt) < edge_score(frames, off) - 0.02
+
+
+def test_refine_reports_fold_optima_and_the_bound(drive):
+    frames, T_gt, _ = drive
+    far = perturb(T_gt, _offset(np.random.default_rng(5), 6.0, 0.0))  # twice the 3 deg bound away
+    res = refine_extrinsic(frames, far, max_rot_deg=3.0)
+    assert res.at_bound and res.fold_deltas.shape == (3, 6)
+    near = refine_extrinsic(frames, perturb(T_gt, _offset(np.random.default_rng(6), 0.5, 0.02)))
+    assert not near.at_bound and near.accepted
