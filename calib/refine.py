@@ -396,12 +396,13 @@ def refine_extrinsic(
     return RefineResult(T_init, False, reason, before, after, ho_before, ho_after, d_all, per_frame, **extra)
 
 
-def edge_score(frames: list[tuple], T_cam_lidar: np.ndarray, seed: int = 0) -> float:
+def edge_score(frames: list[tuple], T_cam_lidar: np.ndarray, seed: int = 0, scale: int = -1) -> float:
     """The fine-scale edge objective of ``T_cam_lidar`` over ``frames`` (as refine_extrinsic), lower is better.
 
     Self-consistent: the depth-edge points are culled for occlusion at T_cam_lidar itself, so two candidate
     extrinsics far apart (the network's answer and a user's prior) can be compared on the same frames.
-    1.0 (the truncation value) when no depth edge is in view.
+    1.0 (the truncation value) when no depth edge is in view. scale: index into SCALES (-1: the sharpest;
+    0: the widest, which ranks poses degrees apart).
     """
     T = check_rigid(np.asarray(T_cam_lidar, dtype=np.float64), "T_cam_lidar")
     if not frames:
@@ -409,5 +410,5 @@ def edge_score(frames: list[tuple], T_cam_lidar: np.ndarray, seed: int = 0) -> f
     rng = np.random.default_rng(seed)
     per_edge = min(MAX_EDGE_POINTS, MAX_EDGE_TOTAL // len(frames))
     groups = _groups([_prepare(f, T, rng, False, per_edge, 0) for f in frames])
-    return _objective(T, groups, len(SCALES) - 1, 0.0)
+    return _objective(T, groups, scale % len(SCALES), 0.0)
 

@@ -3,9 +3,10 @@
     .venv/bin/python tools/bench_run.py                       # synthetic 77-frame drive + real logs
     .venv/bin/python tools/bench_run.py --logs my.mcap:my.gt.yaml --max-frames 30
 
-For each log and each start (no prior; a prior 10 deg / 0.3 m off the truth) it prints the error of
-the network's median single frame, the fused answer and the refined answer, the verdict, seconds per
-frame and the peak RSS. Logs it needs are made on first use (synthetic via calib.sim, real via
+For each log and each start (--priors: by default no prior, a rough prior 10 deg / 0.3 m off the truth
+and a CAD-grade prior 1 deg / 5 cm off) it prints the error of the network's median single frame, the
+fused answer and the final answer, which start the kept refinement came from (fused answer or the
+prior), the verdict, seconds per frame and the peak RSS. Logs it needs are made on first use (synthetic via calib.sim, real via
 tools/make_real_logs.py from ../shared/data/real).
 """
 
@@ -66,21 +67,20 @@ def default_logs() -> list[tuple[Path, Path]]:
     return logs
 
 
-def bench_one(log: Path, topic: str | None, T_gt: np.ndarray, prior, estimator, config: RunConfig) -> dict:
+def bench_one(log: Path, topic: str | None, T_gt: np.ndarray, prior, label: str, estimator, config: RunConfig) -> dict:
     t0 = time.perf_counter()
     run = run_camera(str(log), topic, None, None, prior, estimator, config, lambda *a: None)
     dt = time.perf_counter() - t0
     per_frame = [pose_errors(T_gt, e.T_cam_lidar) for e in run.estimates]
     row = {
-        "log": log.stem, "camera": run.camera_topic, "prior": "none" if prior is None else "10deg/0.3m",
-        "frames": len(run.all_frames),
+        "log": log.stem, "camera": run.camera_topic, "prior": label, "frames": len(run.all_frames),
         "net_rot": float(np.median([p["rot_deg"] for p in per_frame])) if per_frame else float("nan"),
         "net_tr": float(np.median([p["trans_m"] for p in per_frame])) if per_frame else float("nan"),
-        "fused_rot": pose_errors(T_gt, run.fusion.T_cam_lidar)["rot_deg"],
-        "fused_tr": pose_errors(T_gt, run.fusion.T_cam_lidar)["trans_m"],
+        "fused_rot": pose_errors(T_gt, run.fusion.T_cam_lidar)["rot_deg"] if run.fusion else float("nan"),
+        "fused_tr": pose_errors(T_gt, run.fusion.T_cam_lidar)["trans_m"] if run.fusion else float("nan"),
         "final_rot": pose_errors(T_gt, run.T_final)["rot_deg"],
         "final_tr": pose_errors(T_gt, run.T_final)["trans_m"],
-        "refined": bool(run.refine is not None and run.refine.accepted),
+        "refined": (run.refine_start if run.refine is not None and run.refine.accepted else "no"),
         "verdict": run.verdict.verdict,
         "s_per_frame": dt / max(len(run.all_frames), 1),
     }
@@ -93,6 +93,8 @@ def main() -> None:
     ap.add_argument("--max-frames", type=int, default=50)
     ap.add_argument("--weights", default=None)
     ap.add_argument("--no-prior-only", action="store_true")
+    ap.add_argument("--priors", default="none,10:0.3,1:0.05",
+                    help="comma list of starts: none, or DEG:M (a prior that far off the truth, fixed seed)")
     args = ap.parse_args()
     import torch
 
@@ -105,17 +107,16 @@ def main() -> None:
     rows = []
     for log, gt_path in logs:
         for topic, T_gt in ground_truth(gt_path).items():
-            priors = [None] if args.no_prior_only else [None, offset_prior(T_gt, 10.0, 0.3, seed=1)]
-            for prior in priors:
+            for label, prior in priors(T_gt, "none" if args.no_prior_only else args.priors):
                 try:
-                    rows.append(bench_one(log, topic, T_gt, prior, estimator, config))
+                    rows.append(bench_one(log, topic, T_gt, prior, label, estimator, config))
                 except Exception as err:  # a benchmark reports failures as rows
-                    rows.append({"log": log.stem, "camera": topic, "prior": "none" if prior is None else "10deg/0.3m",
+                    rows.append({"log": log.stem, "camera": topic, "prior": label,
                                  "error": f"{type(err).__name__}: {err}"})
                 print(_fmt(rows[-1]), flush=True)
     peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     print()
-    print("| log | camera | prior | frames | net median (deg / m) | fused (deg / m) | final (deg / m) | refined | verdict | s/frame |")
+    print("| log | camera | prior | frames | net median (deg / m) | fused (deg / m) | final (deg / m) | refined from | verdict | s/frame |")
     print("|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:
         print(_fmt(r))
@@ -127,7 +128,19 @@ def _fmt(r: dict) -> str:
         return f"| {r['log']} | {r['camera']} | {r['prior']} | - | {r['error']} | | | | | |"
     return (f"| {r['log']} | {r['camera']} | {r['prior']} | {r['frames']} | {r['net_rot']:.2f} / {r['net_tr']:.3f} | "
             f"{r['fused_rot']:.3f} / {r['fused_tr']:.3f} | {r['final_rot']:.3f} / {r['final_tr']:.3f} | "
-            f"{'yes' if r['refined'] else 'no'} | {r['verdict']} | {r['s_per_frame']:.2f} |")
+            f"{r['refined']} | {r['verdict']} | {r['s_per_frame']:.2f} |")
+
+
+def priors(T_gt: np.ndarray, spec: str) -> list[tuple[str, np.ndarray | None]]:
+    """[(label, prior)] from "none,10:0.3,1:0.05": DEG:M is a prior that far off the truth (seed 1)."""
+    out = []
+    for item in spec.split(","):
+        if item == "none":
+            out.append(("none", None))
+        else:
+            deg, m = (float(x) for x in item.split(":"))
+            out.append((f"{deg:g}deg/{m:g}m", offset_prior(T_gt, deg, m, seed=1)))
+    return out
 
 
 if __name__ == "__main__":
