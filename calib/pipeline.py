@@ -308,8 +308,9 @@ def refine_stage(frames: list[tuple], fusion: FusionResult | None, prior_T: np.n
     """Stage 4: (RefineResult or None, T_final, start "fused" | "prior", why the network's answer lost or "").
 
     The network's fused answer is refined first. With a prior that lies outside that refinement's bounds
-    (or no fused answer at all), the prior is refined too and wins when it converged inside its bounds, its
-    held-out frames agree, and its edge score over all frames beats the network's.
+    (or no fused answer at all), the prior is refined too. The prior side (its refinement when that was kept
+    and stayed inside its bounds, else the prior itself) wins when its edge score over all frames beats the
+    network's; judge_prior_refinement then gives WARN at best, FAIL when the refinement did not converge.
     """
     from calib.refine import edge_score
 
@@ -333,17 +334,17 @@ def refine_stage(frames: list[tuple], fusion: FusionResult | None, prior_T: np.n
                 f"not converge ({alt.reason if alt else 'no depth edges in view'}); check the camera topic, "
                 "the intrinsics and the prior")
         return alt, alt.T_cam_lidar, "prior", f"PnP failed on every one of {len(frames)} frames"
-    if not usable:
-        notes.append("edge refinement from the --init prior was tried and not used: "
-                     + (("ran to its bounds; " if alt.at_bound else "") + alt.reason if alt else "no depth edges"))
+    if alt is None:
         return refine, T_net, "fused", ""
+    # the prior side: its refinement when kept, else the prior itself (not usable: the verdict is FAIL)
     s_net, s_prior = edge_score(frames, T_net), edge_score(frames, alt.T_cam_lidar)
+    what = "refined prior" if alt.accepted else "prior"
     if s_prior < s_net:
-        return alt, alt.T_cam_lidar, "prior", (
-            f"its answer ({dr:.1f} deg, {dt:.2f} m from the prior) fits image edges worse than the refined prior "
-            f"(edge score {s_net:.4f} vs {s_prior:.4f}, lower is better)")
-    notes.append(f"edge refinement from the --init prior scored {s_prior:.4f} on image edges, the network's answer "
-                 f"{s_net:.4f}: kept the network's")
+        why = (f"its answer ({dr:.1f} deg, {dt:.2f} m from the prior) fits image edges worse than the {what} "
+               f"(edge score {s_net:.4f} vs {s_prior:.4f}, lower is better)")
+        return alt, alt.T_cam_lidar, "prior", why
+    notes.append(f"the {what} scored {s_prior:.4f} on image edges, the network's answer {s_net:.4f}: kept the "
+                 f"network's" + ("" if usable else f" (refinement from the prior: {alt.reason})"))
     return refine, T_net, "fused", ""
 
 

@@ -238,8 +238,8 @@ def judge_prior_refinement(refine, covariance: np.ndarray, frames_total: int, wh
     """
     fails: list[str] = []
     warns = [f"the network's answer was not used: {why_not_network}",
-             "the answer is your --init prior refined on image edges alone "
-             f"({refine.reason}); check the overlays"]
+             ("the answer is your --init prior refined on image edges alone" if refine.accepted else
+              "the written extrinsic is your --init prior unchanged") + f" ({refine.reason}); check the overlays"]
     if not refine.accepted:
         fails.append("edge refinement from the prior was not kept by the held-out frames")
     if refine.at_bound:
