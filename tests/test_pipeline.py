@@ -161,3 +161,14 @@ def test_a_prior_too_far_to_refine_is_one_clear_error_when_the_network_fails(sma
     far = _prior(T_gt, deg=12.0, m=0.5)
     with pytest.raises(PipelineError, match="did not converge"):
         run_camera(str(log), None, None, None, far, _Blind(), RunConfig(max_frames=4), lambda *a: None)
+
+
+def test_a_prior_the_refinement_cannot_reach_fails_rather_than_passing_the_network_answer(small_log):
+    log, T_gt = small_log
+    prior = _prior(T_gt, deg=6.0, m=0.1)  # twice the 3 deg refinement bound from the truth
+    matcher = GroundTruthMatcher(_prior(T_gt, deg=20.0, m=0.8), prior, outliers=0.0)  # consistent and wrong
+    run = run_camera(str(log), None, None, None, prior, matcher, RunConfig(max_frames=8, bootstrap=5),
+                     lambda *a: None)
+    assert run.verdict.verdict == "FAIL", run.verdict
+    if run.refine_start == "prior":  # the prior side fit edges better: it is written, and the reasons say why
+        assert any("bounds" in r or "not kept" in r for r in run.verdict.reasons), run.verdict.reasons
