@@ -8,8 +8,8 @@ only by the switch. Rows: full (all four modules, GradNorm on), no-SL, single-st
 stage), no-DPNP, no-DC (fixed lambda = 0.5: the shipped recipe). The weights land in
 OUT/<row>/last.pt; then
 
-    .venv/bin/python tools/eval_tables.py --real /work/shared/data/real/frames.json --synthetic 20 \
-        --weights "full=runs/ablation/full/last.pt,no-SL=...,..." --table3-only ...
+    calib eval --data synthetic:100 --protocol calib-prior --methods network \
+        --weights "full=runs/ablation/full/last.pt,no-SL=runs/ablation/no-SL/last.pt,..." --out runs/eval/table3
 
 makes the table. Progress: one line per finished run (steps/s, minutes), plus each run's train.log.
 This is a continuation ablation (every row fine-tuned from one trained model), not the paper's

@@ -259,10 +259,11 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--threads", type=int, default=None)
     p.add_argument("--val-samples", type=int, default=8)
     p.add_argument("--init-from", default=None, help="warm start: copy the fitting tensors of this checkpoint")
+    p.add_argument("--lr", type=float, default=None, help="Adam learning rate (default: the config's)")
     a = p.parse_args(argv)
     train_main(a.config, a.data, a.protocol, a.out, a.max_steps, a.max_minutes, a.resume, a.seed, a.no_sl,
                a.single_stage, a.no_dpnp, a.no_dc, a.ckpt_minutes, threads=a.threads, val_samples=a.val_samples,
-               init_from=a.init_from)
+               init_from=a.init_from, overrides=None if a.lr is None else {"lr": a.lr})
 
 
 if __name__ == "__main__":
