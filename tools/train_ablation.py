@@ -1,6 +1,6 @@
 """Train the Table 3 ablation models: one run per switch, same start, same data, same number of steps.
 
-    .venv/bin/python tools/train_ablation.py --steps 900 --out runs/ablation --parallel 2
+    .venv/bin/python tools/train_ablation.py --steps 1200 --out runs/ablation --parallel 2
 
 Every run warm-starts from the same weights (default: the shipped crossi2p-cpu-v1), sees the same
 seeded synthetic stream (--seed), and stops after exactly --steps optimiser steps, so the rows differ
@@ -39,7 +39,7 @@ def command(row: str, args) -> list[str]:
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--steps", type=int, default=900)
+    ap.add_argument("--steps", type=int, default=1200)
     ap.add_argument("--out", default="runs/ablation")
     ap.add_argument("--parallel", type=int, default=2, help="runs at once (one CPU thread each)")
     ap.add_argument("--seed", type=int, default=3)
