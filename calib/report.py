@@ -159,8 +159,10 @@ def write_report(out_dir, run, calibration, log_name: str, extra_notes: list[str
         "",
         f"- frames: {v.frames_used} used of {v.frames_total} estimated "
         f"({sum(r.status == 'skipped' for r in run.records)} skipped by selection)",
-        f"- pooled inlier ratio: {v.inlier_ratio:.2f}; joint reprojection RMSE: {v.reprojection_rmse_px:.2f} px; "
-        f"held-out RMSE: {v.heldout_rmse_px:.2f} px",
+        (f"- pooled inlier ratio: {v.inlier_ratio:.2f}; joint reprojection RMSE: {v.reprojection_rmse_px:.2f} px; "
+         f"held-out RMSE: {v.heldout_rmse_px:.2f} px") if run.refine_start == "fused" else
+        "- the network's matches are not part of this answer (see the verdict); the 1-sigma above is the "
+        "jackknife spread of the refinement's held-out folds",
     ]
     if run.refine is not None:
         r = run.refine

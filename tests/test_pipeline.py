@@ -147,13 +147,19 @@ def test_a_good_prior_refined_on_edges_beats_a_confidently_wrong_network(small_l
     assert np.all(np.isfinite(run.covariance))
 
 
-def test_network_failing_everywhere_falls_back_to_the_prior_refined(small_log):
+def test_network_failing_everywhere_falls_back_to_the_prior_refined(small_log, tmp_path):
     log, T_gt = small_log
-    run = run_camera(str(log), None, None, None, _near(T_gt), _Blind(), RunConfig(max_frames=8), lambda *a: None)
+    config = RunConfig(max_frames=8)
+    run = run_camera(str(log), None, None, None, _near(T_gt), _Blind(), config, lambda *a: None)
     assert run.refine_start == "prior" and run.fusion is None
     assert any("PnP failed on every" in r for r in run.verdict.reasons)
     e, e0 = pose_errors(T_gt, run.T_final), pose_errors(T_gt, _near(T_gt))
     assert e["rot_deg"] < 0.75 * e0["rot_deg"] and e["trans_m"] < e0["trans_m"], (e, e0)
+    cal = build_calibration(run, log.name, {"weights": "blind", "sha256": "", "stages": ["network", "fuse", "refine"]})
+    write_outputs(tmp_path, run, cal, config, False, "camera", log.name)
+    back = read_calibration(tmp_path / "calibration.yaml")
+    assert back.method["stages"][0] == "network (not used)" and back.verdict == "WARN"
+    assert "not part of this answer" in (tmp_path / "report.md").read_text()
 
 
 def test_a_prior_too_far_to_refine_is_one_clear_error_when_the_network_fails(small_log):
