@@ -156,9 +156,10 @@ def test_network_failing_everywhere_falls_back_to_the_prior_refined(small_log, t
     e, e0 = pose_errors(T_gt, run.T_final), pose_errors(T_gt, _near(T_gt))
     assert e["rot_deg"] < 0.75 * e0["rot_deg"] and e["trans_m"] < e0["trans_m"], (e, e0)
     cal = build_calibration(run, log.name, {"weights": "blind", "sha256": "", "stages": ["network", "fuse", "refine"]})
-    write_outputs(tmp_path, run, cal, config, False, "camera", log.name)
+    write_outputs(tmp_path, run, cal, config, True, "camera", log.name)
     back = read_calibration(tmp_path / "calibration.yaml")
     assert back.method["stages"][0] == "network (not used)" and back.verdict == "WARN"
+    assert (tmp_path / "run.rrd").stat().st_size > 1000
     assert "not part of this answer" in (tmp_path / "report.md").read_text()
 
 
