@@ -197,7 +197,15 @@ def train_main(
         metrics.flush()
         print(f"[ckpt] step {step} {v}", file=log, flush=True)
 
-    while step < max_steps and (time.time() - t_start) / 60 < max_minutes:
+    def time_is_up() -> bool:
+        """Rank 0's clock decides for everyone: a process that stopped on its own clock one step early
+        would leave the others blocked in the next gradient all-reduce (and lose the final checkpoint)."""
+        up = torch.tensor([float((time.time() - t_start) / 60 >= max_minutes)], device=device)
+        if world > 1:
+            torch.distributed.broadcast(up, src=0)
+        return bool(up.item())
+
+    while step < max_steps and not time_is_up():
         b = _next_sample(source, step * world + rank, cfg, rng, proto, device)
         with torch.autocast("cuda", dtype=torch.bfloat16, enabled=use_amp):
             losses, logs = lossmod(b, rng)
