@@ -362,18 +362,18 @@ def _refine_from(frames: list[tuple], T_start: np.ndarray, config: RunConfig, no
 def _edge_check(verdict: Verdict, refine) -> None:
     """Independent evidence: image edges should agree with the fused answer, not pull it to the bound.
 
-    A network that leans on its prior could agree with itself over every frame (low spread, PASS) and
-    still be wrong; the edge objective does not use the network at all.
+    A network that leans on its prior, or is wrong the same way on every frame, agrees with itself (low
+    spread, PASS) and is still wrong; the edge objective does not use the network at all. Its optimum at
+    or beyond the bound means the answer is off by about the bound or more (degrees, decimetres): FAIL.
     """
     if refine is None or not refine.at_bound:
         return
     dr, dt = np.degrees(np.linalg.norm(refine.delta[:3])), float(np.linalg.norm(refine.delta[3:]))
-    verdict.reasons.append(
+    verdict.reasons.insert(0,
         f"image edges pull the answer to the refinement bound ({dr:.2f} deg, {dt:.3f} m): the network's answer "
-        "may be off by more; check the overlays"
+        "is off by at least that much, whatever its spread over frames says; check the overlays"
     )
-    if verdict.verdict == "PASS":
-        verdict.verdict = "WARN"
+    verdict.verdict = "FAIL"
 
 
 def _thin_frame(frame: Frame, max_points: int, rng) -> Frame:

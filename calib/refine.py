@@ -16,7 +16,8 @@ moving points onto strong texture. So here:
 - Points hidden from the camera (the LiDAR sees around the corner the camera cannot) are culled with a
   z-buffer at the start pose; bounded moves do not change occlusion materially.
 - Coarse-to-fine: a wide, blurred distance map first (capture range), then a sharp one (accuracy).
-- The result is kept only if frames held out of the refinement score better (k-fold cross-validation).
+- The result is kept only if frames held out of the refinement score better (k-fold cross-validation)
+  and the optimum lies inside the bounds (a point on the bound only says the optimum is beyond it).
 """
 
 from __future__ import annotations
@@ -389,6 +390,10 @@ def refine_extrinsic(
     dr, dt = np.rad2deg(np.linalg.norm(d_all[:3])), np.linalg.norm(d_all[3:])
     at_bound = bool(dr >= AT_BOUND * max_rot_deg or dt >= AT_BOUND * max_trans_m)
     extra = dict(fold_deltas=np.asarray(fold_deltas), at_bound=at_bound)
+    if improved and at_bound:
+        reason = (f"ran to its bounds ({dr:.2f} deg, {dt:.3f} m; held-out score {ho_before:.4f} -> {ho_after:.4f}): "
+                  "the optimum lies beyond them, so the point on the bound means nothing; kept the start")
+        return RefineResult(T_init, False, reason, before, after, ho_before, ho_after, d_all, per_frame, **extra)
     if improved:
         reason = f"held-out score {ho_before:.4f} -> {ho_after:.4f} ({wins}/{k} folds better); moved {dr:.2f} deg, {dt:.3f} m"
         return RefineResult(T_all, True, reason, before, after, ho_before, ho_after, d_all, per_frame, **extra)

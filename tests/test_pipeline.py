@@ -179,3 +179,18 @@ def test_a_prior_the_refinement_cannot_reach_fails_rather_than_passing_the_netwo
     assert run.verdict.verdict == "FAIL", run.verdict
     if run.refine_start == "prior":  # the prior side fit edges better: it is written, and the reasons say why
         assert any("bounds" in r or "not kept" in r for r in run.verdict.reasons), run.verdict.reasons
+
+
+def test_edges_pulling_to_the_bound_fail_a_self_consistent_answer():
+    from calib.pipeline import _edge_check
+    from calib.quality import Verdict
+    from calib.refine import RefineResult
+
+    v = Verdict("PASS", [])
+    res = RefineResult(np.eye(4), False, "ran to its bounds", 0.3, 0.2, 0.3, 0.2, np.r_[0.05, 0, 0, 0, 0, 0],
+                       at_bound=True)
+    _edge_check(v, res)
+    assert v.verdict == "FAIL" and "refinement bound" in v.reasons[0]
+    ok = Verdict("PASS", [])
+    _edge_check(ok, RefineResult(np.eye(4), True, "", 0.3, 0.2, 0.3, 0.2, np.zeros(6), at_bound=False))
+    assert ok.verdict == "PASS" and not ok.reasons
