@@ -43,7 +43,7 @@ class RunConfig:
     refine: bool = True  # stage 4 on/off
     refine_max_rot_deg: float = 3.0  # refinement bounds around the fused answer
     refine_max_trans_m: float = 0.2
-    refine_points: int = 30000  # points kept per frame for the refinement
+    refine_points: int = 200000  # per frame for refinement; random thinning splits the scan lines edges need
     refine_from_prior: bool = True  # with --init: also refine from the prior; keep it if edges prefer it
     bootstrap: int = 40  # bootstrap replicates of the joint solve for the covariance
     seed: int = 0
