@@ -303,7 +303,7 @@ def run_camera(
     )
 
 
-def refine_stage(frames: list[tuple], fusion: FusionResult | None, prior_T: np.ndarray | None, config: RunConfig,
+def refine_stage(frames: list, fusion: FusionResult | None, prior_T: np.ndarray | None, config: RunConfig,
                  notes: list[str]) -> tuple:
     """Stage 4: (RefineResult or None, T_final, start "fused" | "prior", why the network's answer lost or "").
 
@@ -312,10 +312,11 @@ def refine_stage(frames: list[tuple], fusion: FusionResult | None, prior_T: np.n
     and stayed inside its bounds, else the prior itself) wins when its edge score over all frames beats the
     network's; judge_prior_refinement then gives WARN at best, FAIL when the refinement did not converge.
     """
-    from calib.refine import edge_score
+    from calib.refine import edge_score, prepare_frames
 
     if not config.refine:
         return None, fusion.T_cam_lidar, "fused", ""
+    frames = prepare_frames(frames)  # depth edges and edge maps once, for every start and score below
     refine = _refine_from(frames, fusion.T_cam_lidar, config, notes, "the fused answer") if fusion else None
     T_net = None if fusion is None else (refine.T_cam_lidar if refine is not None and refine.accepted
                                          else fusion.T_cam_lidar)
@@ -348,7 +349,7 @@ def refine_stage(frames: list[tuple], fusion: FusionResult | None, prior_T: np.n
     return refine, T_net, "fused", ""
 
 
-def _refine_from(frames: list[tuple], T_start: np.ndarray, config: RunConfig, notes: list[str], what: str):
+def _refine_from(frames: list, T_start: np.ndarray, config: RunConfig, notes: list[str], what: str):
     from calib.refine import refine_extrinsic
 
     try:

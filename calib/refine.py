@@ -125,38 +125,63 @@ def _visible(uv: np.ndarray, depth: np.ndarray, camera: CameraModel) -> tuple[np
     return zbuffer_visible(uv, depth, camera.width, camera.height), inside & (depth > 0.5)
 
 
-def _prepare(frame: tuple, T_init: np.ndarray, rng: np.random.Generator, want_nid: bool,
+@dataclass
+class SceneFrame:
+    """The pose-independent part of one frame (depth edges, edge cost maps, grey): computed once by
+    prepare_frames and shared by every start refine_extrinsic and edge_score are given."""
+
+    camera: CameraModel
+    cost_maps: list[np.ndarray]
+    grey: np.ndarray  # (H, W) float32 [0, 1]
+    xyz: np.ndarray  # (P, 3) finite points beyond 1 m, LiDAR frame
+    intensity: np.ndarray | None  # (P,) of those points
+    edge_xyz: np.ndarray  # (E, 3) every depth-edge point, before occlusion culling
+
+
+def prepare_frames(frames: list) -> list[SceneFrame]:
+    """frames: (image_rgb (H, W, 3) uint8, camera, xyz_lidar (N, 3), intensity (N,) or None) tuples, or
+    SceneFrames (returned as they are)."""
+    out = []
+    for frame in frames:
+        if isinstance(frame, SceneFrame):
+            out.append(frame)
+            continue
+        image, camera, xyz, intensity = frame
+        if np.asarray(image).shape[:2] != (camera.height, camera.width):
+            raise InputError(f"image is {np.asarray(image).shape[:2]} (H, W) but its camera is "
+                             f"{camera.height}x{camera.width}: pass the camera model of this image")
+        xyz = np.asarray(xyz, dtype=np.float64).reshape(-1, 3)
+        ok = np.all(np.isfinite(xyz), axis=1) & (np.linalg.norm(xyz, axis=1) > 1.0)
+        inten = None if intensity is None else np.asarray(intensity, dtype=np.float64).reshape(-1)[ok]
+        grey = cv2.cvtColor(np.asarray(image).astype(np.uint8), cv2.COLOR_RGB2GRAY).astype(np.float32) / 255.0
+        out.append(SceneFrame(camera, edge_cost_maps(image), grey, xyz[ok], inten,
+                              depth_edges(xyz[ok], scan_lines(xyz[ok]))))
+    return out
+
+
+def _prepare(frame: SceneFrame, T_init: np.ndarray, rng: np.random.Generator, want_nid: bool,
              max_edge: int = MAX_EDGE_POINTS, max_nid: int = MAX_NID_POINTS) -> _Prepared:
-    image, camera, xyz, intensity = frame
-    if np.asarray(image).shape[:2] != (camera.height, camera.width):
-        raise InputError(f"image is {np.asarray(image).shape[:2]} (H, W) but its camera is "
-                         f"{camera.height}x{camera.width}: pass the camera model of this image")
-    xyz = np.asarray(xyz, dtype=np.float64).reshape(-1, 3)
-    ok = np.all(np.isfinite(xyz), axis=1) & (np.linalg.norm(xyz, axis=1) > 1.0)
-    ring = scan_lines(xyz[ok])
-    edge_xyz = depth_edges(xyz[ok], ring)
-    idx_ok = np.flatnonzero(ok)
+    """The frame's points for the objective at T_init: occlusion culled, subsampled."""
+    edge_xyz, xyz = frame.edge_xyz, frame.xyz
     # occlusion culling at the start pose: z-buffer of the whole cloud, then the edge points against it
     ne = len(edge_xyz)
-    uv, depth = project_points(transform_points(T_init, np.r_[edge_xyz, xyz[ok]]), camera)
-    vis, inside = _visible(uv, depth, camera)
+    uv, depth = project_points(transform_points(T_init, np.r_[edge_xyz, xyz]), frame.camera)
+    vis, inside = _visible(uv, depth, frame.camera)
     keep = np.flatnonzero((vis & inside)[:ne])
     if len(keep) > max_edge:
         keep = rng.choice(keep, max_edge, replace=False)
-    edge_xyz = edge_xyz[keep]
-    grey = cv2.cvtColor(np.asarray(image).astype(np.uint8), cv2.COLOR_RGB2GRAY).astype(np.float32) / 255.0
     nid_xyz = np.zeros((0, 3))
     nid_int = np.zeros(0)
-    if want_nid and intensity is not None:
-        inten = np.asarray(intensity, dtype=np.float64).reshape(-1)
-        p_idx = idx_ok[(vis & inside)[ne:]]
+    if want_nid and frame.intensity is not None:
+        p_idx = np.flatnonzero((vis & inside)[ne:])
         if len(p_idx) > max_nid:
             p_idx = rng.choice(p_idx, max_nid, replace=False)
         if len(p_idx):
-            lo, hi = np.percentile(inten[p_idx], [1, 99])
+            inten = frame.intensity[p_idx]
+            lo, hi = np.percentile(inten, [1, 99])
             nid_xyz = xyz[p_idx]
-            nid_int = np.clip((inten[p_idx] - lo) / max(hi - lo, 1e-9), 0, 1)
-    return _Prepared(camera, edge_cost_maps(image), grey, edge_xyz, nid_xyz, nid_int)
+            nid_int = np.clip((inten - lo) / max(hi - lo, 1e-9), 0, 1)
+    return _Prepared(frame.camera, frame.cost_maps, frame.grey, edge_xyz[keep], nid_xyz, nid_int)
 
 
 def _soft_hist(a: np.ndarray, b: np.ndarray, bins: int) -> np.ndarray:
@@ -319,7 +344,7 @@ def _optimise(frames: list[_Group], T0: np.ndarray, max_rot: float, max_trans: f
 
 
 def refine_extrinsic(
-    frames: list[tuple[np.ndarray, CameraModel, np.ndarray, np.ndarray | None]],
+    frames: list,
     T_init: np.ndarray,
     max_rot_deg: float = 3.0,
     max_trans_m: float = 0.2,
@@ -329,7 +354,7 @@ def refine_extrinsic(
     """Refine T_cam_lidar over several frames; keep the result only if held-out frames agree better.
 
     frames: list of (image_rgb (H, W, 3) uint8, camera, xyz_lidar (N, 3) m in the LiDAR frame,
-    intensity (N,) or None). T_init: (4, 4) start (the fused estimate). The answer stays within
+    intensity (N,) or None), or their prepare_frames (to share that work between several starts). T_init: (4, 4) start (the fused estimate). The answer stays within
     max_rot_deg (geodesic) and max_trans_m of T_init. objective: "edges", "nid" or "edges+nid".
     """
     T_init = check_rigid(np.asarray(T_init, dtype=np.float64), "T_init")
@@ -344,7 +369,7 @@ def refine_extrinsic(
     nid_weight = NID_WEIGHT if want_nid else 0.0
     n = len(frames)
     per_edge, per_nid = min(MAX_EDGE_POINTS, MAX_EDGE_TOTAL // n), min(MAX_NID_POINTS, MAX_NID_TOTAL // n)
-    prep = [_prepare(f, T_init, rng, want_nid, per_edge, per_nid) for f in frames]
+    prep = [_prepare(f, T_init, rng, want_nid, per_edge, per_nid) for f in prepare_frames(frames)]
     if objective == "nid":  # no edge term: zero the edge points so only NID is scored
         prep = [_Prepared(p.camera, p.cost_maps, p.grey, np.zeros((0, 3)), p.nid_xyz, p.nid_int) for p in prep]
         nid_weight = 1.0
@@ -401,7 +426,7 @@ def refine_extrinsic(
     return RefineResult(T_init, False, reason, before, after, ho_before, ho_after, d_all, per_frame, **extra)
 
 
-def edge_score(frames: list[tuple], T_cam_lidar: np.ndarray, seed: int = 0, scale: int = -1) -> float:
+def edge_score(frames: list, T_cam_lidar: np.ndarray, seed: int = 0, scale: int = -1) -> float:
     """The fine-scale edge objective of ``T_cam_lidar`` over ``frames`` (as refine_extrinsic), lower is better.
 
     Self-consistent: the depth-edge points are culled for occlusion at T_cam_lidar itself, so two candidate
@@ -414,6 +439,6 @@ def edge_score(frames: list[tuple], T_cam_lidar: np.ndarray, seed: int = 0, scal
         raise InputError("edge_score got no frames")
     rng = np.random.default_rng(seed)
     per_edge = min(MAX_EDGE_POINTS, MAX_EDGE_TOTAL // len(frames))
-    groups = _groups([_prepare(f, T, rng, False, per_edge, 0) for f in frames])
+    groups = _groups([_prepare(f, T, rng, False, per_edge, 0) for f in prepare_frames(frames)])
     return _objective(T, groups, scale % len(SCALES), 0.0)
 

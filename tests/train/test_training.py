@@ -72,13 +72,18 @@ def test_ablation_switches_drop_their_losses(sim_raw):
     assert set(losses) == {"match"} and logs["fine"] == 0.0
 
 
-def test_torchrun_two_cpu_processes(tmp_path):
+def _torchrun_tiny(out: Path, port: int, *stop: str) -> None:
+    """Two CPU processes of the tiny config on synthetic data, stopping by ``stop`` (--max-steps / --max-minutes)."""
     env = {**os.environ, "PYTHONPATH": str(ROOT), "OMP_NUM_THREADS": "1"}
-    cmd = [sys.executable, "-m", "torch.distributed.run", "--nproc_per_node", "2", "--master_port", "29517",
+    cmd = [sys.executable, "-m", "torch.distributed.run", "--nproc_per_node", "2", "--master_port", str(port),
            "-m", "calib.train.loop", "--config", "tiny", "--data", "sim:64x192", "--protocol", "calib-prior",
-           "--out", str(tmp_path / "ddp"), "--max-steps", "4", "--val-samples", "0", "--threads", "1"]
+           "--out", str(out), *stop, "--val-samples", "0", "--threads", "1"]
     r = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=240)
     assert r.returncode == 0, r.stderr[-2000:]
+
+
+def test_torchrun_two_cpu_processes(tmp_path):
+    _torchrun_tiny(tmp_path / "ddp", 29517, "--max-steps", "4")
     state = torch.load(tmp_path / "ddp" / "last.pt", weights_only=False)
     assert state["step"] == 4
     assert yaml.safe_load((tmp_path / "ddp" / "config.yaml").read_text())["train"]["world_size"] == 2
@@ -87,12 +92,7 @@ def test_torchrun_two_cpu_processes(tmp_path):
 def test_torchrun_stops_on_time_together_and_saves(tmp_path):
     # each process used to stop on its own clock: the one that ran a step longer then hung in the gradient
     # all-reduce with a peer that had exited, and the final checkpoint was lost
-    env = {**os.environ, "PYTHONPATH": str(ROOT), "OMP_NUM_THREADS": "1"}
-    cmd = [sys.executable, "-m", "torch.distributed.run", "--nproc_per_node", "2", "--master_port", "29518",
-           "-m", "calib.train.loop", "--config", "tiny", "--data", "sim:64x192", "--protocol", "calib-prior",
-           "--out", str(tmp_path / "ddp"), "--max-minutes", "0.1", "--val-samples", "0", "--threads", "1"]
-    r = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=240)
-    assert r.returncode == 0, r.stderr[-2000:]
+    _torchrun_tiny(tmp_path / "ddp", 29518, "--max-minutes", "0.1")
     lines = (tmp_path / "ddp" / "metrics.jsonl").read_text().splitlines()
     assert '"final": true' in lines[-1]
     assert torch.load(tmp_path / "ddp" / "last.pt", weights_only=False)["step"] > 0
