@@ -45,6 +45,7 @@ class RunConfig:
     refine_max_trans_m: float = 0.2
     refine_points: int = 200000  # per frame for refinement; random thinning splits the scan lines edges need
     refine_from_prior: bool = True  # with --init: also refine from the prior; keep it if edges prefer it
+    deskew: bool = True  # move each scan to its image's time with scan-to-scan ego-motion (needs point times)
     bootstrap: int = 40  # bootstrap replicates of the joint solve for the covariance
     seed: int = 0
 
@@ -71,6 +72,7 @@ class FrameRecord:
     points_in_view: int = 0
     texture: float = 0.0
     seconds: float = 0.0
+    speed_mps: float = float("nan")  # ego speed from scan-to-scan registration (nan: scan not deskewed)
 
 
 @dataclass
@@ -180,8 +182,10 @@ def collect_estimates(frames, prior_T, estimator, config: RunConfig, progress, r
     def estimate(batch: list[Frame]) -> None:
         for fr in batch:
             t = time.perf_counter()
+            fr, motion = _deskew(fr, config, out.notes)
             est, reason, n_matches, _ = estimate_frame(fr, out.T_init, estimator, config, rng)
             rec = FrameRecord(fr.index, fr.cloud.stamp_ns, "used" if est else "rejected", reason, num_matches=n_matches)
+            rec.speed_mps = motion.speed_mps if motion is not None and motion.ok else float("nan")
             if est is not None:
                 rec.T_cam_lidar, rec.num_inliers, rec.rmse_px = est.T_cam_lidar, est.num_inliers, est.rmse_px
                 out.estimates.append(est)
@@ -220,6 +224,21 @@ def collect_estimates(frames, prior_T, estimator, config: RunConfig, progress, r
     return out
 
 
+def _deskew(frame: Frame, config: RunConfig, notes: list[str]):
+    """Stage 1b: the frame's scan at its image's time (calib.geometry.ego_motion); why not goes to the notes."""
+    from calib.geometry.ego_motion import deskew_frame
+
+    if not config.deskew:
+        frame.meta.pop("neighbour_cloud", None)
+        return frame, None
+    frame, motion, why = deskew_frame(frame)
+    if why:
+        note = f"scans not deskewed ({why})"
+        if note not in notes:
+            notes.append(note)
+    return frame, motion
+
+
 def run_camera(
     log_path: str,
     camera_topic: str | None,
@@ -245,13 +264,17 @@ def run_camera(
         stamps = [p.scan_stamp_ns for p in plan.pairs]
         candidates = [int(i) for i in select_from_stamps(stamps, n_candidates)] if stamps else []
         # 2. Per frame: network -> correspondences -> RANSAC PnP.
-        got = collect_estimates(iter_frames(log, plan=plan, frame_indices=candidates), prior_T, estimator,
-                                config, progress, rng)
+        got = collect_estimates(iter_frames(log, plan=plan, frame_indices=candidates, neighbour_scans=config.deskew),
+                                prior_T, estimator, config, progress, rng)
     if not got.frames:
         reasons = sorted({r.reason for r in got.records if r.reason})
         raise PipelineError(f"no frames left after selection ({len(got.records)} looked at): "
                             + ("; ".join(reasons[:3]) or "the log has no synchronized frames"))
-    frames_r = [(f.image.pixels, f.camera, f.cloud.xyz, f.cloud.intensity) for f in got.frames]
+    speeds = [r.speed_mps for r in got.records if np.isfinite(r.speed_mps)]
+    if speeds:
+        got.notes.append(f"{len(speeds)} of {len(got.frames)} scans deskewed to their image's time with "
+                         f"scan-to-scan ego-motion (median speed {np.median(speeds):.1f} m/s)")
+    frames_r = [(f.image.pixels, f.camera, f.cloud.xyz, f.cloud.intensity, f.cloud.ring) for f in got.frames]
     if not got.estimates and (prior_T is None or not (config.refine and config.refine_from_prior)):
         raise PipelineError(f"PnP failed on every one of {len(got.frames)} frames; check the camera topic, "
                             "the intrinsics and the --init prior")
@@ -388,6 +411,7 @@ def _thin_frame(frame: Frame, max_points: int, rng) -> Frame:
             time_s=None if cloud.time_s is None else cloud.time_s[keep],
             stamp_ns=cloud.stamp_ns,
             frame_id=cloud.frame_id,
+            ring=None if cloud.ring is None else cloud.ring[keep],
         )
     return Frame(frame.index, cloud, frame.image, frame.camera, frame.gap_ns, frame.camera_topic,
                  frame.lidar_topic, frame.T_cam_lidar_gt, frame.meta)

@@ -44,6 +44,7 @@ class PointCloud:
 
     xyz: (N, 3) float32, finite. intensity: (N,) float32 or None (raw units of the sensor).
     time_s: (N,) float32 per-point time relative to ``stamp_ns`` in seconds, or None.
+    ring: (N,) int16 laser (scan line) of each point, or None (then recovered from the geometry).
     """
 
     xyz: np.ndarray
@@ -51,6 +52,7 @@ class PointCloud:
     time_s: np.ndarray | None = None
     stamp_ns: int = 0
     frame_id: str = ""
+    ring: np.ndarray | None = None
 
     def __len__(self) -> int:
         return int(self.xyz.shape[0])

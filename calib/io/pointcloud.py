@@ -18,6 +18,7 @@ from calib.types import PointCloud
 # sensor_msgs/PointField datatype codes.
 _DATATYPES = {1: "i1", 2: "u1", 3: "i2", 4: "u2", 5: "i4", 6: "u4", 7: "f4", 8: "f8"}
 INTENSITY_NAMES = ("intensity", "reflectivity", "signal", "i")
+RING_NAMES = ("ring", "line", "laser_id")  # Velodyne / Ouster / Hesai ring, Livox line, some drivers
 TIME_NAMES = ("t", "time", "timestamp", "offset_time", "time_offset")
 
 
@@ -93,7 +94,8 @@ def decode_pointcloud2(msg: Any) -> PointCloud:
     """Decode a PointCloud2 (rosbags, mcap-ros1 or mcap-ros2 object) into a PointCloud.
 
     xyz (N, 3) float32 finite; intensity from the first of INTENSITY_NAMES present; time_s from the first of
-    TIME_NAMES present (seconds relative to header.stamp). Raises LogError without x, y, z.
+    TIME_NAMES present (seconds relative to header.stamp); ring from the first of RING_NAMES. Raises LogError
+    without x, y, z.
     """
     fields = [(f.name, int(f.offset), int(f.datatype), int(f.count)) for f in msg.fields]
     names = {f[0] for f in fields}
@@ -114,7 +116,8 @@ def decode_pointcloud2(msg: Any) -> PointCloud:
         if name in names:
             time_s = _field_time_seconds(arr[name][keep], stamp_ns)
             break
+    ring = next((arr[name][keep].astype(np.int16) for name in RING_NAMES if name in names), None)
     return PointCloud(
         xyz=np.ascontiguousarray(xyz[keep]), intensity=intensity, time_s=time_s, stamp_ns=stamp_ns,
-        frame_id=str(msg.header.frame_id),
+        frame_id=str(msg.header.frame_id), ring=ring,
     )

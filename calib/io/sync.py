@@ -22,6 +22,7 @@ from calib.io.log import CAMERA_INFO, COMPRESSED_IMAGE, IMAGE, POINTCLOUD2, Log,
 from calib.io.pointcloud import decode_pointcloud2
 from calib.types import CameraModel, Frame
 
+_NEIGHBOUR = "neighbour scan"  # key of the extra raw scan in a pending pair
 DEFAULT_TOLERANCE_NS = 50_000_000  # used only when the log has a single scan (no period to measure)
 
 
@@ -251,16 +252,20 @@ def iter_frames(
     tolerance_ns: int | None = None,
     frame_indices: list[int] | set[int] | None = None,
     plan: SyncPlan | None = None,
+    neighbour_scans: bool = False,
 ) -> Iterator[Frame]:
     """Yield synchronized Frames (decoded cloud, RGB image, intrinsics), streaming.
 
     ``plan`` (from ``plan_sync``) skips the first pass; ``frame_indices`` restricts decoding to those pair
     indices (Frame.index is the pair index). Frames come in log order. Raises IntrinsicsError / SyncError.
+    ``neighbour_scans``: also decode the scan before each frame's scan on the LiDAR topic (after it, for the
+    first scan) into ``Frame.meta["neighbour_cloud"]`` (what scan-to-scan ego-motion needs); a log with a
+    single scan has none.
     """
     if not isinstance(log, Log):
         with open_log(log) as opened:
             yield from iter_frames(opened, camera_topic, lidar_topic, intrinsics, use_receive_time, tolerance_ns,
-                                   frame_indices, plan)
+                                   frame_indices, plan, neighbour_scans)
         return
     if plan is None:
         plan = plan_sync(log, camera_topic, lidar_topic, intrinsics, use_receive_time, tolerance_ns)
@@ -275,16 +280,30 @@ def iter_frames(
     pending: dict[int, dict[str, tuple[int, bytes | memoryview]]] = {}  # pair index -> raw halves
     seq = {plan.camera_topic: -1, plan.lidar_topic: -1}
     remaining = len(pairs)
+    need = 3 if neighbour_scans and plan.num_scans > 1 else 2
+    previous_scan: tuple[int, int, bytes] | None = None  # (seq, log ns, raw) of the last scan, kept only if a pair wants it
     for topic, log_ns, raw in log.raw_messages([plan.camera_topic, plan.lidar_topic]):
         if remaining == 0:
             break
         seq[topic] += 1
-        pair = (by_scan if topic == plan.lidar_topic else by_image).get(seq[topic])
+        k = seq[topic]
+        if need == 3 and topic == plan.lidar_topic:
+            if k == 1 and 0 in by_scan:  # the first scan's neighbour is the one after it
+                first = pending.setdefault(by_scan[0].index, {})
+                first[_NEIGHBOUR] = (int(log_ns), bytes(raw))
+                if len(first) == need:
+                    del pending[by_scan[0].index]
+                    remaining -= 1
+                    yield _decode_pair(log, plan, by_scan[0], first)
+            if k in by_scan and previous_scan is not None and previous_scan[0] == k - 1:
+                pending.setdefault(by_scan[k].index, {})[_NEIGHBOUR] = (previous_scan[1], previous_scan[2])
+            previous_scan = (k, int(log_ns), bytes(raw)) if k + 1 in by_scan else None
+        pair = (by_scan if topic == plan.lidar_topic else by_image).get(k)
         if pair is None:
             continue
         halves = pending.setdefault(pair.index, {})
         halves[topic] = (int(log_ns), bytes(raw))  # copy: readers may reuse their buffers
-        if len(halves) < 2:
+        if len(halves) < need:
             continue
         del pending[pair.index]
         remaining -= 1
@@ -302,9 +321,11 @@ def _decode_pair(log: Log, plan: SyncPlan, pair: SyncPair, halves: dict[str, tup
     if camera.width and camera.height and (camera.width, camera.height) != (image.width, image.height):
         raise IntrinsicsError(f"intrinsics from {plan.intrinsics_source} are for {camera.width}x{camera.height} but "
                               f"{plan.camera_topic} images are {image.width}x{image.height}: pass matching --intrinsics")
+    meta = {"scan_log_time_ns": scan_log_ns, "image_log_time_ns": image_log_ns, "scan_seq": pair.scan_seq,
+            "image_seq": pair.image_seq}
+    if _NEIGHBOUR in halves:
+        meta["neighbour_cloud"] = decode_pointcloud2(log.decode(plan.lidar_topic, halves[_NEIGHBOUR][1]))
     return Frame(
         index=pair.index, cloud=cloud, image=image, camera=camera, gap_ns=pair.gap_ns, camera_topic=plan.camera_topic,
-        lidar_topic=plan.lidar_topic,
-        meta={"scan_log_time_ns": scan_log_ns, "image_log_time_ns": image_log_ns, "scan_seq": pair.scan_seq,
-              "image_seq": pair.image_seq},
+        lidar_topic=plan.lidar_topic, meta=meta,
     )

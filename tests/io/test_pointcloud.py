@@ -58,6 +58,7 @@ def test_ouster_layout_padding_uint32_t_uint16_ring(tmp_path, fmt):
     np.testing.assert_array_equal(pc.xyz, xyz.astype(np.float32))
     np.testing.assert_array_equal(pc.intensity, (np.arange(100) * 2.5).astype(np.float32))
     np.testing.assert_allclose(pc.time_s, np.arange(100) * 1e-3, rtol=1e-6)
+    np.testing.assert_array_equal(pc.ring, np.arange(100) % 64)
     assert pc.stamp_ns == STAMP and pc.frame_id == "os_lidar"
 
 
@@ -72,7 +73,7 @@ def test_float64_fields_and_reflectivity_name(tmp_path):
     assert pc.xyz.dtype == np.float32
     np.testing.assert_allclose(pc.xyz, xyz, rtol=1e-6)
     np.testing.assert_array_equal(pc.intensity, np.arange(30) * 7.0)
-    assert pc.time_s is None
+    assert pc.time_s is None and pc.ring is None
 
 
 def test_big_endian_cloud(tmp_path):

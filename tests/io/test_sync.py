@@ -143,3 +143,19 @@ def test_raw_and_compressed_of_one_camera_are_not_ambiguous(tmp_path):
         plan = plan_sync(log, camera_topic="/cam/image_raw/compressed", intrinsics=make_frame(0).camera)
         got = list(iter_frames(log, plan=plan))
     assert len(got) == 3 and np.abs(got[1].image.pixels.astype(int) - make_frame(1).image.pixels).mean() < 4
+
+
+def test_neighbour_scans_are_the_previous_scan_and_the_next_for_the_first(tmp_path):
+    path = write_log(tmp_path / "n.mcap", _gappy(), "mcap-ros2")
+    with open_log(path) as log:
+        plan = plan_sync(log)
+        wanted = [plan.pairs[0].index, plan.pairs[3].index, plan.pairs[-1].index]
+        got = list(iter_frames(log, plan=plan, frame_indices=wanted, neighbour_scans=True))
+        plain = list(iter_frames(log, plan=plan, frame_indices=wanted))
+    assert [f.index for f in got] == [f.index for f in plain] == wanted
+    for f, p in zip(got, plain):
+        nb = f.meta["neighbour_cloud"]
+        expect = f.cloud.stamp_ns + (LIDAR_PERIOD if f.meta["scan_seq"] == 0 else -LIDAR_PERIOD)
+        assert nb.stamp_ns == expect  # scans 4 and 7 have no image but are still neighbours
+        np.testing.assert_array_equal(f.cloud.xyz, p.cloud.xyz)
+        assert "neighbour_cloud" not in p.meta

@@ -1,0 +1,184 @@
+"""Ego-motion of a spinning LiDAR from two consecutive scans, and deskewing a scan with it.
+
+A spinning LiDAR measures each point from wherever the vehicle was at that point's instant, so a scan taken
+at 8 m/s is smeared by ~0.8 m over a 100 ms sweep. The camera sees the world from one instant; the
+extrinsic relates the two sensors at the SAME instant. Without deskewing, a few centimetres of that smear
+end up in the calibrated translation (tools/bench_motion_distortion.py).
+
+The motion comes from the log itself (no odometry topic is needed): the scan is registered against its
+neighbour on the same topic (open3d point-to-plane ICP, coarse to fine), the relative pose over the time
+between the two stamps is turned into a constant body twist (angular, linear velocity in the LiDAR frame),
+and each point is moved from its own time to a reference time (the camera's exposure). The registration
+uses the raw pair: both scans are smeared alike, so their relative pose is nearly unbiased.
+
+Twist convention: the LiDAR pose at time s after the scan stamp is P(s) = P(0) @ se3_exp(s * xi), with
+xi = [w (rad/s), v (m/s)] in the LiDAR frame at the stamp (rotation first, as in calib.geometry.se3).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from calib.geometry.lidar_edges import scan_lines
+from calib.geometry.se3 import se3_exp, se3_log
+from calib.types import Frame, PointCloud
+
+VOXEL_M = 0.25  # registration voxel: fine enough for poles and kerbs, ~10-20k points from a 64-beam scan
+MIN_RANGE_M, MAX_RANGE_M = 2.5, 60.0  # nearer is the vehicle itself; farther is sparse and noisy
+ICP_STAGES_M = (1.5, 0.6, 0.25)  # max correspondence distance per stage: 1.5 m captures 15 m/s at 10 Hz
+MIN_FITNESS = 0.5  # fraction of points with a partner at the last stage; below it the pair did not register
+MAX_SPEED_MPS = 70.0  # faster than any road vehicle: a registration this fast is wrong
+MAX_RATE_DPS = 120.0
+MIN_CONDITION = 0.01  # smallest / largest eigenvalue of the matched normals' scatter: below it translation is unpinned
+
+
+@dataclass
+class EgoMotion:
+    """Constant twist over a sweep. ok False: reason says why it could not be estimated (no deskewing)."""
+
+    twist: np.ndarray  # (6,) [w rad/s, v m/s] in the LiDAR frame
+    ok: bool
+    reason: str = ""
+    fitness: float = 0.0
+
+    @property
+    def speed_mps(self) -> float:
+        return float(np.linalg.norm(self.twist[3:]))
+
+    @property
+    def yaw_rate_dps(self) -> float:
+        return float(np.rad2deg(np.linalg.norm(self.twist[:3])))
+
+
+def so3_exp_many(w: np.ndarray) -> np.ndarray:
+    """Rodrigues for many rotation vectors: (N, 3) -> (N, 3, 3)."""
+    w = np.asarray(w, dtype=np.float64).reshape(-1, 3)
+    theta = np.linalg.norm(w, axis=1)
+    small = theta < 1e-8
+    safe = np.where(small, 1.0, theta)
+    a = np.where(small, 1.0, np.sin(theta) / safe)
+    b = np.where(small, 0.5, (1 - np.cos(theta)) / safe**2)
+    W = np.zeros((len(w), 3, 3))
+    W[:, 0, 1], W[:, 0, 2], W[:, 1, 2] = -w[:, 2], w[:, 1], -w[:, 0]
+    W[:, 1, 0], W[:, 2, 0], W[:, 2, 1] = w[:, 2], -w[:, 1], w[:, 0]
+    return np.eye(3) + a[:, None, None] * W + b[:, None, None] * (W @ W)
+
+
+def deskew(xyz: np.ndarray, time_s: np.ndarray, twist: np.ndarray, t_ref_s: float = 0.0) -> np.ndarray:
+    """Points measured at their own times -> the LiDAR frame at ``t_ref_s`` (all times relative to the stamp).
+
+    p_ref = exp(-t_ref xi) exp(t xi) p = exp((t - t_ref) xi) p for a constant twist. Over a sweep the
+    rotation is small, so the translation part uses the first-order V(w) ~ I + w^/2 (error < 1e-4 m at
+    20 deg/s). Returns float64 (N, 3).
+    """
+    xyz = np.asarray(xyz, dtype=np.float64).reshape(-1, 3)
+    dt = np.asarray(time_s, dtype=np.float64).reshape(-1) - float(t_ref_s)
+    twist = np.asarray(twist, dtype=np.float64).reshape(6)
+    w, v = dt[:, None] * twist[:3], dt[:, None] * twist[3:]
+    R = so3_exp_many(w)
+    t = v + 0.5 * np.cross(w, v)
+    return np.einsum("nij,nj->ni", R, xyz) + t
+
+
+def _o3d_cloud(xyz: np.ndarray):
+    from calib._open3d import open3d
+
+    o3d = open3d()
+    r = np.linalg.norm(xyz, axis=1)
+    pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(xyz[(r > MIN_RANGE_M) & (r < MAX_RANGE_M)]))
+    pc = pc.voxel_down_sample(VOXEL_M)
+    pc.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=4 * VOXEL_M, max_nn=30))
+    return pc
+
+
+def register(source_xyz: np.ndarray, target_xyz: np.ndarray, T_init: np.ndarray | None = None
+             ) -> tuple[np.ndarray, float, float]:
+    """Point-to-plane ICP, coarse to fine: T (4, 4) with target ~ T @ source, fitness, condition.
+
+    condition: see _translation_condition (near 0 where a direction is unconstrained: a tunnel, a field).
+    """
+    from calib._open3d import open3d
+
+    o3d = open3d()
+    src, tgt = _o3d_cloud(np.asarray(source_xyz, np.float64)), _o3d_cloud(np.asarray(target_xyz, np.float64))
+    if len(src.points) < 100 or len(tgt.points) < 100:
+        return np.eye(4), 0.0, 0.0
+    T = np.eye(4) if T_init is None else np.asarray(T_init, np.float64)
+    reg = o3d.pipelines.registration
+    fitness = 0.0
+    for dist in ICP_STAGES_M:
+        res = reg.registration_icp(src, tgt, dist, T, reg.TransformationEstimationPointToPlane(reg.TukeyLoss(k=dist)),
+                                   reg.ICPConvergenceCriteria(max_iteration=30))
+        T, fitness = np.asarray(res.transformation), float(res.fitness)
+    return T, fitness, _translation_condition(src, tgt, T)
+
+
+def _translation_condition(src, tgt, T: np.ndarray) -> float:
+    """Smallest / largest eigenvalue of sum(n n^T) over the point-to-plane pairs at T: how evenly the
+    matched surfaces pin translation (near 0 along a tunnel or over an open field)."""
+    from scipy.spatial import cKDTree
+
+    p = np.asarray(src.points) @ T[:3, :3].T + T[:3, 3]
+    dist, j = cKDTree(np.asarray(tgt.points)).query(p, distance_upper_bound=ICP_STAGES_M[-1])
+    n = np.asarray(tgt.normals)[j[np.isfinite(dist)]]
+    if len(n) < 10:
+        return 0.0
+    eig = np.linalg.eigvalsh(n.T @ n)
+    return float(eig[0] / eig[-1]) if eig[-1] > 0 else 0.0
+
+
+def estimate_ego_motion(xyz: np.ndarray, neighbour_xyz: np.ndarray, dt_s: float) -> EgoMotion:
+    """Constant twist of the scan ``xyz`` from its neighbour on the same topic, whose stamp is ``dt_s``
+    seconds later (negative: earlier). Both are raw (smeared) scans in their own LiDAR frames."""
+    zero = np.zeros(6)
+    if not np.isfinite(dt_s) or abs(dt_s) < 1e-3 or abs(dt_s) > 0.5:
+        return EgoMotion(zero, False, f"the neighbouring scan is {dt_s * 1e3:.0f} ms away (needs 1-500 ms)")
+    # both scans are smeared alike, so registering them raw already gives the motion between their stamps
+    # (a second pass on the deskewed pair changed the speed by < 0.01 m/s on synthetic drives, at 2x the time)
+    T, fitness, condition = register(neighbour_xyz, xyz)
+    twist = se3_log(T) / dt_s
+    if fitness < MIN_FITNESS:
+        return EgoMotion(zero, False, f"consecutive scans did not register (overlap {fitness:.0%})", fitness)
+    if condition < MIN_CONDITION:
+        return EgoMotion(zero, False, "consecutive scans leave the motion unconstrained (tunnel or open field)",
+                         fitness)
+    motion = EgoMotion(twist, True, "", fitness)
+    if motion.speed_mps > MAX_SPEED_MPS or motion.yaw_rate_dps > MAX_RATE_DPS:
+        return EgoMotion(zero, False, f"scan registration gave an implausible motion ({motion.speed_mps:.0f} m/s, "
+                                      f"{motion.yaw_rate_dps:.0f} deg/s)", fitness)
+    return motion
+
+
+def relative_pose(twist: np.ndarray, dt_s: float) -> np.ndarray:
+    """Pose of the LiDAR ``dt_s`` after the stamp in the stamp's LiDAR frame, under the constant twist."""
+    return se3_exp(np.asarray(twist, np.float64) * dt_s)
+
+
+def deskew_frame(frame: Frame) -> tuple[Frame, EgoMotion | None, str]:
+    """The frame with its scan moved to the camera's exposure time, its motion, and why not ("" when done).
+
+    Uses (and drops) ``frame.meta["neighbour_cloud"]`` (calib.io.iter_frames ``neighbour_scans=True``).
+    The reference time is the image stamp (``gap_ns`` after the scan stamp): the extrinsic relates the two
+    sensors at one instant. A scan without per-point times or without a neighbour is returned as it is.
+    """
+    neighbour = frame.meta.pop("neighbour_cloud", None)
+    cloud = frame.cloud
+    if cloud.time_s is None:
+        return frame, None, "the scan has no per-point time field"
+    if neighbour is None:
+        return frame, None, "no neighbouring scan on the LiDAR topic"
+    motion = estimate_ego_motion(cloud.xyz, neighbour.xyz, (neighbour.stamp_ns - cloud.stamp_ns) * 1e-9)
+    if not motion.ok:
+        return frame, motion, motion.reason
+    t_ref = frame.gap_ns * 1e-9
+    xyz = deskew(cloud.xyz, cloud.time_s, motion.twist, t_ref).astype(np.float32)
+    # scan lines from the raw scan: deskewing moves points across the azimuth seam the storage order shows
+    ring = cloud.ring if cloud.ring is not None else scan_lines(cloud.xyz).astype(np.int16)
+    out = PointCloud(xyz, cloud.intensity, np.full(len(xyz), t_ref, np.float32), cloud.stamp_ns, cloud.frame_id, ring)
+    return (Frame(frame.index, out, frame.image, frame.camera, frame.gap_ns, frame.camera_topic, frame.lidar_topic,
+                  frame.T_cam_lidar_gt, {**frame.meta, "deskewed_to_s": t_ref}), motion, "")
+
+
+__all__ = ["deskew_frame", "EgoMotion", "deskew", "estimate_ego_motion", "register", "relative_pose", "so3_exp_many"]

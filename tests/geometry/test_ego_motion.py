@@ -1,0 +1,80 @@
+"""Ego-motion from consecutive scans and deskewing: exact on planted motion, close on simulated drives."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from calib.geometry.ego_motion import deskew, deskew_frame, estimate_ego_motion, relative_pose, so3_exp_many
+from calib.geometry.se3 import invert, se3_log, so3_exp, transform_points
+
+
+def test_so3_exp_many_matches_rodrigues():
+    w = np.random.default_rng(0).normal(size=(20, 3))
+    w[0] = 0.0
+    w[1] = 1e-10
+    R = so3_exp_many(w)
+    for wi, Ri in zip(w, R):
+        np.testing.assert_allclose(Ri, so3_exp(wi), atol=1e-12)
+
+
+def test_deskew_undoes_a_planted_constant_twist():
+    """Points of a static world seen from a LiDAR moving with twist xi, each at its own time."""
+    rng = np.random.default_rng(1)
+    world = rng.uniform(-30, 30, size=(5000, 3))  # in the LiDAR frame at t = 0
+    t = rng.uniform(-0.05, 0.05, size=5000)
+    xi = np.array([0.02, -0.01, 0.35, 12.0, 0.4, -0.1])  # 20 deg/s yaw, 12 m/s
+    raw = np.array([transform_points(invert(relative_pose(xi, ti)), p[None])[0] for p, ti in zip(world, t)])
+    assert np.abs(raw - world).max() > 0.5  # the smear is real
+    np.testing.assert_allclose(deskew(raw, t, xi, 0.0), world, atol=2e-4)
+    # to another reference time: the world seen from the pose at t_ref
+    t_ref = 0.03
+    np.testing.assert_allclose(deskew(raw, t, xi, t_ref), transform_points(invert(relative_pose(xi, t_ref)), world),
+                               atol=2e-4)
+
+
+@pytest.fixture(scope="module")
+def drive():
+    from calib.sim.rig import get_rig
+    from calib.sim.sequence import simulate_drive
+
+    return list(simulate_drive(5, 2, get_rig("kitti_like"), speed_mps=8.0, motion_distortion=True, nthreads=2))
+
+
+def test_motion_from_consecutive_simulated_scans(drive):
+    a, b = drive
+    dt = (b.cloud.stamp_ns - a.cloud.stamp_ns) * 1e-9
+    truth = se3_log(invert(a.meta["T_world_lidar"]) @ b.meta["T_world_lidar"]) / dt
+    for xyz, nb, d in ((a.cloud.xyz, b.cloud.xyz, dt), (b.cloud.xyz, a.cloud.xyz, -dt)):
+        m = estimate_ego_motion(xyz, nb, d)
+        assert m.ok, m.reason
+        assert abs(m.speed_mps - 8.0) < 0.1
+        assert np.linalg.norm(m.twist[3:] - truth[3:]) < 0.1 and np.degrees(np.linalg.norm(m.twist[:3] - truth[:3])) < 0.5
+
+
+def test_deskewed_frame_matches_deskewing_with_the_true_motion(drive):
+    """Reference: the same scan deskewed with the true twist between the two stamps (the simulated drive
+    is smooth, so that reference is within 0.6 mm of every point's exact position, checked by hand)."""
+    a, b = drive
+    truth = se3_log(invert(a.meta["T_world_lidar"]) @ b.meta["T_world_lidar"]) / 0.1
+    reference = deskew(a.cloud.xyz, a.cloud.time_s, truth)
+    a.meta["neighbour_cloud"] = b.cloud
+    out, motion, why = deskew_frame(a)
+    assert why == "" and motion.ok and out.meta["deskewed_to_s"] == 0.0 and "neighbour_cloud" not in out.meta
+    before = np.median(np.linalg.norm(a.cloud.xyz - reference, axis=1))
+    after = np.linalg.norm(out.cloud.xyz - reference, axis=1)
+    assert before > 0.1 and np.median(after) < 0.005 and np.percentile(after, 99) < 0.02
+
+
+def test_what_cannot_be_deskewed_says_why(drive):
+    a, b = drive
+    m = estimate_ego_motion(a.cloud.xyz, b.cloud.xyz, 2.0)
+    assert not m.ok and "ms away" in m.reason
+    rng = np.random.default_rng(0)
+    m = estimate_ego_motion(rng.uniform(-20, 20, (20000, 3)), rng.uniform(-20, 20, (20000, 3)), 0.1)
+    assert not m.ok and m.reason
+    no_time = type(a)(a.index, type(a.cloud)(a.cloud.xyz), a.image, a.camera, meta={"neighbour_cloud": b.cloud})
+    frame, motion, why = deskew_frame(no_time)
+    assert frame is no_time and motion is None and "no per-point time" in why
+    frame, motion, why = deskew_frame(type(a)(a.index, a.cloud, a.image, a.camera))
+    assert motion is None and "no neighbouring scan" in why
