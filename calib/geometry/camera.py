@@ -53,14 +53,14 @@ def project_points(xyz_cam: np.ndarray, camera: CameraModel) -> tuple[np.ndarray
     """
     xyz = np.asarray(xyz_cam, dtype=np.float64).reshape(-1, 3)
     z = xyz[:, 2]
-    uv = np.full((xyz.shape[0], 2), np.nan)
-    front = z > 1e-9
-    if np.any(front):
-        xy = xyz[front, :2] / z[front, None]
-        xyd = distort_normalized(xy, camera)
-        K = camera.K
-        uv[front, 0] = K[0, 0] * xyd[:, 0] + K[0, 1] * xyd[:, 1] + K[0, 2]
-        uv[front, 1] = K[1, 1] * xyd[:, 1] + K[1, 2]
+    # NaN depth behind the camera propagates through the distortion to NaN pixels (no masked copies: this
+    # runs thousands of times per refinement)
+    xy = xyz[:, :2] / np.where(z > 1e-9, z, np.nan)[:, None]
+    xyd = distort_normalized(xy, camera) if camera.is_distorted else xy
+    K = camera.K
+    uv = np.empty((xyz.shape[0], 2))
+    uv[:, 0] = K[0, 0] * xyd[:, 0] + K[0, 1] * xyd[:, 1] + K[0, 2]
+    uv[:, 1] = K[1, 1] * xyd[:, 1] + K[1, 2]
     return uv, z
 
 

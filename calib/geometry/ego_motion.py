@@ -82,14 +82,15 @@ def deskew(xyz: np.ndarray, time_s: np.ndarray, twist: np.ndarray, t_ref_s: floa
     return np.einsum("nij,nj->ni", R, xyz) + t
 
 
-def _o3d_cloud(xyz: np.ndarray):
+def _o3d_cloud(xyz: np.ndarray, normals: bool):
     from calib._open3d import open3d
 
     o3d = open3d()
     r = np.linalg.norm(xyz, axis=1)
     pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(xyz[(r > MIN_RANGE_M) & (r < MAX_RANGE_M)]))
     pc = pc.voxel_down_sample(VOXEL_M)
-    pc.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=4 * VOXEL_M, max_nn=30))
+    if normals:  # point-to-plane needs them on the target only
+        pc.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=4 * VOXEL_M, max_nn=30))
     return pc
 
 
@@ -102,7 +103,7 @@ def register(source_xyz: np.ndarray, target_xyz: np.ndarray, T_init: np.ndarray 
     from calib._open3d import open3d
 
     o3d = open3d()
-    src, tgt = _o3d_cloud(np.asarray(source_xyz, np.float64)), _o3d_cloud(np.asarray(target_xyz, np.float64))
+    src, tgt = _o3d_cloud(np.asarray(source_xyz, np.float64), False), _o3d_cloud(np.asarray(target_xyz, np.float64), True)
     if len(src.points) < 100 or len(tgt.points) < 100:
         return np.eye(4), 0.0, 0.0
     T = np.eye(4) if T_init is None else np.asarray(T_init, np.float64)
