@@ -45,6 +45,8 @@ class RunConfig:
     refine_max_trans_m: float = 0.2
     refine_points: int = 200000  # per frame for refinement; random thinning splits the scan lines edges need
     refine_from_prior: bool = True  # with --init: also refine from the prior; keep it if edges prefer it
+    refine_colocated: bool = True  # no prior: also refine from the fused rotation with the sensors co-located
+    colocated_max_trans_m: float = 0.5  # ... bounded this far from the LiDAR's origin (lever arms up to ~0.45 m)
     deskew: bool = True  # move each scan to its image's time with scan-to-scan ego-motion (needs point times)
     bootstrap: int = 40  # bootstrap replicates of the joint solve for the covariance
     seed: int = 0
@@ -95,7 +97,7 @@ class CameraRun:
     all_frames: list[Frame] = field(default_factory=list)
     notes: list[str] = field(default_factory=list)
     timings: dict = field(default_factory=dict)
-    refine_start: str = "fused"  # what the refinement that gave T_final started from: fused | prior
+    refine_start: str = "fused"  # what the refinement that gave T_final started from: a key of START_LABELS
 
 
 # ------------------------------------------------------------------------------------------ stage 2
@@ -293,9 +295,9 @@ def run_camera(
     t_refine = time.perf_counter()
 
     # 5. Judge: spread over frames, held-out reprojection, verdict with reasons.
-    if start == "prior":
+    if start != "fused":
         covariance = jackknife_covariance(refine.fold_deltas)
-        verdict = judge_prior_refinement(refine, covariance, len(got.frames), why)
+        verdict = judge_prior_refinement(refine, covariance, len(got.frames), why, START_LABELS[start])
     else:
         covariance = bootstrap_covariance(got.estimates, fusion, n_boot=config.bootstrap, seed=config.seed)
         heldout = heldout_rmse_px(got.estimates, fusion)
@@ -326,30 +328,44 @@ def run_camera(
     )
 
 
+# What each refinement start is, for notes, the report and calibration.yaml.
+START_LABELS = {
+    "fused": "the fused answer",
+    "prior": "the --init prior",
+    "colocated": "the network's rotation with the camera at the LiDAR's origin",
+}
+
+
 def refine_stage(frames: list, fusion: FusionResult | None, prior_T: np.ndarray | None, config: RunConfig,
                  notes: list[str]) -> tuple:
-    """Stage 4: (RefineResult or None, T_final, start "fused" | "prior", why the network's answer lost or "").
+    """Stage 4: (RefineResult or None, T_final, start "fused" | "prior" | "colocated", why the network lost or "").
 
-    The network's fused answer is refined first. With a prior that lies outside that refinement's bounds
-    (or no fused answer at all), the prior is refined too. The prior side (its refinement when that was kept
-    and stayed inside its bounds, else the prior itself) wins when its edge score over all frames beats the
-    network's; judge_prior_refinement then gives WARN at best, FAIL when the refinement did not converge.
+    The network's fused answer is refined first. A second start is refined too when it lies outside that
+    refinement's bounds (or there is no fused answer): the --init prior when given; else (no prior) the
+    fused rotation with the camera at the LiDAR's origin, bounded by colocated_max_trans_m, since the
+    network's translation is its weakest output while most rigs mount the two within a few decimetres. The
+    second side (its refinement when kept and inside its bounds, else the start itself) wins when its edge
+    score over all frames beats the network's; judge_prior_refinement then gives WARN at best.
     """
     from calib.refine import edge_score, prepare_frames
 
     if not config.refine:
         return None, fusion.T_cam_lidar, "fused", ""
     frames = prepare_frames(frames)  # depth edges and edge maps once, for every start and score below
-    refine = _refine_from(frames, fusion.T_cam_lidar, config, notes, "the fused answer") if fusion else None
+    refine = _refine_from(frames, fusion.T_cam_lidar, config, notes, START_LABELS["fused"]) if fusion else None
     T_net = None if fusion is None else (refine.T_cam_lidar if refine is not None and refine.accepted
                                          else fusion.T_cam_lidar)
-    if prior_T is None or not config.refine_from_prior:
+    if prior_T is not None and config.refine_from_prior:
+        kind, T_alt, max_trans = "prior", prior_T, config.refine_max_trans_m
+    elif prior_T is None and fusion is not None and config.refine_colocated:
+        kind, T_alt, max_trans = "colocated", make_T(fusion.T_cam_lidar[:3, :3], np.zeros(3)), config.colocated_max_trans_m
+    else:
         return refine, T_net, "fused", ""
     if fusion is not None:
-        dr, dt = deviation(prior_T, fusion.T_cam_lidar)
+        dr, dt = deviation(T_alt, fusion.T_cam_lidar)
         if dr <= config.refine_max_rot_deg and dt <= config.refine_max_trans_m:
-            return refine, T_net, "fused", ""  # the prior is inside the fused answer's box: nothing new
-    alt = _refine_from(frames, prior_T, config, notes, "the --init prior")
+            return refine, T_net, "fused", ""  # the second start is inside the fused answer's box: nothing new
+    alt = _refine_from(frames, T_alt, config, notes, START_LABELS[kind], max_trans)
     usable = alt is not None and alt.accepted and not alt.at_bound
     if fusion is None:
         if not usable:
@@ -360,24 +376,26 @@ def refine_stage(frames: list, fusion: FusionResult | None, prior_T: np.ndarray 
         return alt, alt.T_cam_lidar, "prior", f"PnP failed on every one of {len(frames)} frames"
     if alt is None:
         return refine, T_net, "fused", ""
-    # the prior side: its refinement when kept, else the prior itself (not usable: the verdict is FAIL)
-    s_net, s_prior = edge_score(frames, T_net), edge_score(frames, alt.T_cam_lidar)
-    what = "refined prior" if alt.accepted else "prior"
-    if s_prior < s_net:
-        why = (f"its answer ({dr:.1f} deg, {dt:.2f} m from the prior) fits image edges worse than the {what} "
-               f"(edge score {s_net:.4f} vs {s_prior:.4f}, lower is better)")
-        return alt, alt.T_cam_lidar, "prior", why
-    notes.append(f"the {what} scored {s_prior:.4f} on image edges, the network's answer {s_net:.4f}: kept the "
-                 f"network's" + ("" if usable else f" (refinement from the prior: {alt.reason})"))
+    # the second side: its refinement when kept, else the start itself (not usable: the verdict is FAIL)
+    s_net, s_alt = edge_score(frames, T_net), edge_score(frames, alt.T_cam_lidar)
+    what = ("refined " if alt.accepted else "") + ("prior" if kind == "prior" else "co-located start")
+    if s_alt < s_net and (usable or kind == "prior"):
+        where = f"{dr:.1f} deg, {dt:.2f} m from the prior" if kind == "prior" else f"camera {dt:.2f} m from the LiDAR"
+        why = (f"its answer ({where}) fits image edges worse than the {what} "
+               f"(edge score {s_net:.4f} vs {s_alt:.4f}, lower is better)")
+        return alt, alt.T_cam_lidar, kind, why
+    notes.append(f"the {what} scored {s_alt:.4f} on image edges, the network's answer {s_net:.4f}: kept the "
+                 f"network's" + ("" if usable else f" (refinement from {START_LABELS[kind]}: {alt.reason})"))
     return refine, T_net, "fused", ""
 
 
-def _refine_from(frames: list, T_start: np.ndarray, config: RunConfig, notes: list[str], what: str):
+def _refine_from(frames: list, T_start: np.ndarray, config: RunConfig, notes: list[str], what: str,
+                 max_trans_m: float | None = None):
     from calib.refine import refine_extrinsic
 
     try:
         return refine_extrinsic(frames, T_start, max_rot_deg=config.refine_max_rot_deg,
-                                max_trans_m=config.refine_max_trans_m)
+                                max_trans_m=config.refine_max_trans_m if max_trans_m is None else max_trans_m)
     except GeometryError as err:  # e.g. no depth edges in view: the start stands
         notes.append(f"refinement from {what} skipped: {err}")
         return None
@@ -430,4 +448,4 @@ def deviation(T_ref: np.ndarray, T: np.ndarray) -> tuple[float, float]:
     return float(np.degrees(np.linalg.norm(d[:3]))), float(np.linalg.norm(d[3:]))
 
 
-__all__ = ["RunConfig", "CameraRun", "FrameRecord", "run_camera", "estimate_frame", "refine_stage", "deviation"]
+__all__ = ["START_LABELS", "RunConfig", "CameraRun", "FrameRecord", "run_camera", "estimate_frame", "refine_stage", "deviation"]

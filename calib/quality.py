@@ -230,20 +230,22 @@ def jackknife_covariance(fold_deltas: np.ndarray) -> np.ndarray:
 
 
 def judge_prior_refinement(refine, covariance: np.ndarray, frames_total: int, why_not_network: str,
-                           min_frames_fail: int = MIN_FRAMES_FAIL, min_frames_warn: int = MIN_FRAMES_WARN) -> Verdict:
-    """Verdict when the answer is the user's prior refined on image edges (the network's answer lost).
+                           start: str = "the --init prior", min_frames_fail: int = MIN_FRAMES_FAIL,
+                           min_frames_warn: int = MIN_FRAMES_WARN) -> Verdict:
+    """Verdict when the answer is a second start refined on image edges (the network's answer lost): the
+    user's prior, or the network's rotation with the sensors co-located (``start`` names it).
 
-    Never PASS: one source of evidence (edge alignment), started at the user's own guess. FAIL when the
-    refinement was not kept, sits at its bounds, or its folds disagree beyond the spread limits of judge().
+    Never PASS: one source of evidence (edge alignment), from a start the network did not give. FAIL when
+    the refinement was not kept, sits at its bounds, or its folds disagree beyond the spread limits of judge().
     """
     fails: list[str] = []
     warns = [f"the network's answer was not used: {why_not_network}",
-             ("the answer is your --init prior refined on image edges alone" if refine.accepted else
-              "the written extrinsic is your --init prior unchanged") + f" ({refine.reason}); check the overlays"]
+             (f"the answer is {start} refined on image edges alone" if refine.accepted else
+              f"the written extrinsic is {start} unchanged") + f" ({refine.reason}); check the overlays"]
     if not refine.accepted:
-        fails.append("edge refinement from the prior was not kept by the held-out frames")
+        fails.append(f"edge refinement from {start} was not kept by the held-out frames")
     if refine.at_bound:
-        fails.append("edge refinement from the prior ran to its bounds: the prior is further off than it can correct")
+        fails.append(f"edge refinement from {start} ran to its bounds: the start is further off than it can correct")
     if frames_total < min_frames_fail:
         fails.append(f"too few frames: {frames_total} (need at least {min_frames_fail}; {min_frames_warn}+ advised)")
     elif frames_total < min_frames_warn:

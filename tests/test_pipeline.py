@@ -195,3 +195,49 @@ def test_edges_pulling_to_the_bound_fail_a_self_consistent_answer():
     ok = Verdict("PASS", [])
     _edge_check(ok, RefineResult(np.eye(4), True, "", 0.3, 0.2, 0.3, 0.2, np.zeros(6), at_bound=False))
     assert ok.verdict == "PASS" and not ok.reasons
+
+
+@pytest.fixture(scope="module")
+def small_frames(small_log):
+    """The small log's frames decoded and deskewed, as refine_stage takes them."""
+    from calib.geometry.ego_motion import deskew_frame
+    from calib.io import iter_frames
+
+    log, T_gt = small_log
+    frames = [deskew_frame(f)[0] for f in iter_frames(str(log), neighbour_scans=True)]
+    return [(f.image.pixels, f.camera, f.cloud.xyz, f.cloud.intensity, f.cloud.ring) for f in frames], T_gt
+
+
+def test_no_prior_a_network_translation_metres_off_loses_to_the_colocated_start(small_frames):
+    """The network's rotation 1 deg off but its translation 2.3 m off (its weakest output): the fused
+    rotation with the camera at the LiDAR's origin (the small rig's camera sits 0.36 m from it), refined,
+    fits image edges better and is the answer, with a 1-sigma that covers its error. (8 frames of a 16-beam
+    LiDAR and 320x240 images pin the camera's forward axis poorly: ~0.2 m here. The KITTI-like 77-frame
+    drive reaches 0.08 deg / 1.3 cm this way: tools/bench_run.py, docs/results.md.)"""
+    from types import SimpleNamespace
+
+    from calib.pipeline import refine_stage
+    from calib.quality import jackknife_covariance, sigmas
+
+    frames, T_gt = small_frames
+    fused = make_T(so3_exp(np.radians(1.0) * np.array([0.0, 0.6, 0.8])) @ T_gt[:3, :3], T_gt[:3, 3] + [2.0, -1.0, 0.5])
+    notes: list[str] = []
+    refine, T_final, start, why = refine_stage(frames, SimpleNamespace(T_cam_lidar=fused), None, RunConfig(), notes)
+    assert start == "colocated" and "camera 2.33 m" in why and refine.accepted and not refine.at_bound, (why, notes)
+    e = pose_errors(T_gt, T_final)
+    assert e["trans_m"] < 0.36 and e["rot_deg"] < 1.0, e  # better than the start in translation
+    _, sigma_t = sigmas(jackknife_covariance(refine.fold_deltas))
+    assert np.all(np.abs(e["trans_axis_m"]) < 3 * sigma_t + 0.01), (e["trans_axis_m"], sigma_t)
+
+
+def test_no_prior_a_colocated_start_that_cannot_reach_keeps_the_network_answer(small_frames):
+    from types import SimpleNamespace
+
+    from calib.pipeline import refine_stage
+
+    frames, T_gt = small_frames
+    fused = make_T(T_gt[:3, :3], T_gt[:3, 3] + [2.0, -1.0, 0.5])
+    notes: list[str] = []
+    config = RunConfig(colocated_max_trans_m=0.1)  # the camera is 0.36 m from the LiDAR: out of reach
+    _, T_final, start, why = refine_stage(frames, SimpleNamespace(T_cam_lidar=fused), None, config, notes)
+    assert start == "fused" and why == "" and any("co-located start" in n for n in notes), notes
