@@ -37,7 +37,7 @@ class RunConfig:
     candidate_factor: float = 1.6  # decode up to this many x max_frames: selection rejects some
     max_points: int = 60000  # random subset of each scan handed to the network (bounds time and memory)
     ransac_px: float = 8.0  # RANSAC threshold, CoFiI2P's setting (anchors.md trap 5)
-    ransac_iterations: int = 3000
+    ransac_iterations: int = 1000  # 3000 gave the same final answers on the 77-frame drive at +0.1 s per frame
     yaw_hypotheses: int = 8  # no prior: starts tried at 45 deg steps of yaw about the LiDAR's up axis
     sweep_frames: int = 3  # frames used to pick the yaw hypothesis
     refine: bool = True  # stage 4 on/off

@@ -39,7 +39,9 @@ from calib.types import CameraModel
 REF_WIDTH = 1242.0  # pixel constants below are for a KITTI-width image and scale with the image width
 SCALES = ((30.0, 3.0), (10.0, 1.0))  # (truncation px, blur sigma px): capture ~3 deg, then sharpen
 MAX_EDGE_POINTS = 1500  # per frame: enough to pin 6 DoF
-MAX_EDGE_TOTAL = 20000  # over all frames: ~2 ms per objective evaluation, so ~50 frames refine in ~10-20 s
+MAX_EDGE_TOTAL = 20000  # over all frames, ~1.2 ms per objective evaluation. 77-frame drive, no prior, 50 frames,
+# seeds 0/1: 10000 -> 0.14 deg / 1.2-1.9 cm, 20000 -> 0.08-0.10 deg / 0.9 cm, 40000 -> 0.08 deg / 1.1 cm
+# (0.08 s per frame per doubling)
 MAX_NID_POINTS = 1500  # per frame, for the intensity histogram
 MAX_NID_TOTAL = 20000
 NID_BINS = 16  # joint histogram bins; more bins are noisier at a few thousand points per frame

@@ -1,12 +1,12 @@
 """Benchmark `calib run` end to end: accuracy per stage against ground truth, speed and peak memory.
 
-    .venv/bin/python tools/bench_run.py                       # synthetic 77-frame drive + real logs
+    .venv/bin/python tools/bench_run.py                       # 77-frame drive, sample log, real logs
     .venv/bin/python tools/bench_run.py --logs my.mcap:my.gt.yaml --max-frames 30
 
 For each log and each start (--priors: by default no prior, a rough prior 10 deg / 0.3 m off the truth
 and a CAD-grade prior 1 deg / 5 cm off) it prints the error of the network's median single frame, the
-fused answer and the final answer, which start the kept refinement came from (fused answer or the
-prior), the verdict, seconds per frame and the peak RSS. Logs it needs are made on first use (synthetic via calib.sim, real via
+fused answer and the final answer, which start the kept refinement came from (a key of
+calib.pipeline.START_LABELS: fused, prior, colocated), the verdict, seconds per frame and the peak RSS. Logs it needs are made on first use (synthetic via calib.sim, real via
 tools/make_real_logs.py from ../shared/data/real).
 """
 
@@ -55,6 +55,8 @@ def default_logs() -> list[tuple[Path, Path]]:
 
         make_log(synth, seed=77, frames=77, camera="kitti_like", image_encoding="jpeg")
     logs = [(synth, synth.with_suffix("").with_suffix(".gt.yaml"))]
+    sample = ROOT / "sample_logs" / "synthetic_drive.mcap"  # the shipped sample log `make demo` runs on
+    logs.append((sample, sample.with_suffix("").with_suffix(".gt.yaml")))
     real = ROOT.parent / "shared" / "data" / "real"
     if real.exists():
         import subprocess

@@ -25,7 +25,7 @@ from calib.geometry.lidar_edges import scan_lines
 from calib.geometry.se3 import se3_exp, se3_log
 from calib.types import Frame, PointCloud
 
-VOXEL_M = 0.25  # registration voxel: fine enough for poles and kerbs, ~10-20k points from a 64-beam scan
+VOXEL_M = 0.4  # registration voxel: ~8k points from a 64-beam scan; 0.25 m changed the speed by < 0.05 m/s at +40 ms
 MIN_RANGE_M, MAX_RANGE_M = 2.5, 60.0  # nearer is the vehicle itself; farther is sparse and noisy
 ICP_STAGES_M = (1.5, 0.6, 0.25)  # max correspondence distance per stage: 1.5 m captures 15 m/s at 10 Hz
 MIN_FITNESS = 0.5  # fraction of points with a partner at the last stage; below it the pair did not register

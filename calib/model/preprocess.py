@@ -70,8 +70,12 @@ def voxel_downsample_indices(xyz: np.ndarray, voxel_m: float, rng: np.random.Gen
     if voxel_m <= 0 or xyz.shape[0] == 0:
         return np.arange(xyz.shape[0])
     perm = rng.permutation(xyz.shape[0])
-    keys = np.floor(xyz[perm] / voxel_m).astype(np.int64)
-    _, first = np.unique(keys, axis=0, return_index=True)
+    cells = np.floor(xyz[perm] / voxel_m).astype(np.int64)
+    cells -= cells.min(axis=0)
+    span = cells.max(axis=0) + 1
+    # one int64 key per voxel (row-major over the occupied box): 1-D unique is ~10x faster than axis=0
+    keys = (cells[:, 0] * span[1] + cells[:, 1]) * span[2] + cells[:, 2]
+    _, first = np.unique(keys, return_index=True)  # first occurrence in perm order, as before
     return np.sort(perm[first])
 
 
