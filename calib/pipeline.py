@@ -276,7 +276,8 @@ def run_camera(
     if speeds:
         got.notes.append(f"{len(speeds)} of {len(got.frames)} scans deskewed to their image's time with "
                          f"scan-to-scan ego-motion (median speed {np.median(speeds):.1f} m/s)")
-    frames_r = [(f.image.pixels, f.camera, f.cloud.xyz, f.cloud.intensity, f.cloud.ring) for f in got.frames]
+    frames_r = [(f.image.pixels, f.camera, f.cloud.xyz, f.cloud.intensity, f.cloud.ring, f.meta.get("depth_edges"))
+                for f in got.frames]
     if not got.estimates and (prior_T is None or not (config.refine and config.refine_from_prior)):
         raise PipelineError(f"PnP failed on every one of {len(got.frames)} frames; check the camera topic, "
                             "the intrinsics and the --init prior")

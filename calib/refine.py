@@ -142,13 +142,15 @@ class SceneFrame:
 
 def prepare_frames(frames: list) -> list[SceneFrame]:
     """frames: (image_rgb (H, W, 3) uint8, camera, xyz_lidar (N, 3), intensity (N,) or None[, ring (N,) or
-    None]) tuples, or SceneFrames (returned as they are). Without rings, scan lines come from the geometry."""
+    None[, depth edges (E, 3) or None]]) tuples, or SceneFrames (returned as they are). Without rings, scan
+    lines come from the geometry; without edges, they are found here (deskewed scans bring their own:
+    calib.geometry.ego_motion.deskew_frame)."""
     out = []
     for frame in frames:
         if isinstance(frame, SceneFrame):
             out.append(frame)
             continue
-        image, camera, xyz, intensity, ring = frame if len(frame) == 5 else (*frame, None)
+        image, camera, xyz, intensity, ring, edges = (*frame, None, None)[:6]
         if np.asarray(image).shape[:2] != (camera.height, camera.width):
             raise InputError(f"image is {np.asarray(image).shape[:2]} (H, W) but its camera is "
                              f"{camera.height}x{camera.width}: pass the camera model of this image")
@@ -156,8 +158,11 @@ def prepare_frames(frames: list) -> list[SceneFrame]:
         ok = np.all(np.isfinite(xyz), axis=1) & (np.linalg.norm(xyz, axis=1) > 1.0)
         inten = None if intensity is None else np.asarray(intensity, dtype=np.float64).reshape(-1)[ok]
         grey = cv2.cvtColor(np.asarray(image).astype(np.uint8), cv2.COLOR_RGB2GRAY).astype(np.float32) / 255.0
-        lines = scan_lines(xyz[ok]) if ring is None else np.asarray(ring).reshape(-1)[ok]
-        out.append(SceneFrame(camera, edge_cost_maps(image), grey, xyz[ok], inten, depth_edges(xyz[ok], lines)))
+        if edges is None:
+            lines = scan_lines(xyz[ok]) if ring is None else np.asarray(ring).reshape(-1)[ok]
+            edges = depth_edges(xyz[ok], lines)
+        out.append(SceneFrame(camera, edge_cost_maps(image), grey, xyz[ok], inten,
+                              np.asarray(edges, np.float64).reshape(-1, 3)))
     return out
 
 

@@ -76,6 +76,10 @@ def test_run_recovers_the_extrinsic_and_writes_every_output(small_log, tmp_path)
     assert back.frames_used == len(run.fusion.used) and back.verdict == run.verdict.verdict
     rows = list(csv.DictReader((tmp_path / "frames.csv").open()))
     assert len(rows) == len(run.records) and {r["status"] for r in rows} <= {"used", "rejected", "skipped"}
+    # the simulated drive is at 8 m/s with per-point times: every estimated scan was deskewed
+    speeds = [float(r["speed_mps"]) for r in rows if r["status"] != "skipped"]
+    assert speeds and all(abs(v - 8.0) < 0.5 for v in speeds), speeds
+    assert any("deskewed" in n for n in run.notes)
     report = (tmp_path / "report.md").read_text()
     assert "Verdict" in report and (tmp_path / "plots" / "frame_spread.png").stat().st_size > 1000
     assert (tmp_path / "run.rrd").stat().st_size > 1000

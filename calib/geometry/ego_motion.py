@@ -21,7 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from calib.geometry.lidar_edges import scan_lines
+from calib.geometry.lidar_edges import depth_edges, scan_lines
 from calib.geometry.se3 import se3_exp, se3_log
 from calib.types import Frame, PointCloud
 
@@ -163,6 +163,10 @@ def deskew_frame(frame: Frame) -> tuple[Frame, EgoMotion | None, str]:
     Uses (and drops) ``frame.meta["neighbour_cloud"]`` (calib.io.iter_frames ``neighbour_scans=True``).
     The reference time is the image stamp (``gap_ns`` after the scan stamp): the extrinsic relates the two
     sensors at one instant. A scan without per-point times or without a neighbour is returned as it is.
+    The scan's depth edges (calib.geometry.lidar_edges) are found on the RAW scan, where neighbouring
+    cells of the range image are neighbouring firings (deskewed, near points move across the azimuth
+    cells of far ones by parallax and fake or hide range jumps), then deskewed with the time of their
+    foreground point: ``meta["depth_edges"]`` (E, 3), which calib.refine.prepare_frames takes.
     """
     neighbour = frame.meta.pop("neighbour_cloud", None)
     cloud = frame.cloud
@@ -177,9 +181,13 @@ def deskew_frame(frame: Frame) -> tuple[Frame, EgoMotion | None, str]:
     xyz = deskew(cloud.xyz, cloud.time_s, motion.twist, t_ref).astype(np.float32)
     # scan lines from the raw scan: deskewing moves points across the azimuth seam the storage order shows
     ring = cloud.ring if cloud.ring is not None else scan_lines(cloud.xyz).astype(np.int16)
+    raw = np.asarray(cloud.xyz, np.float64)
+    near = np.linalg.norm(raw, axis=1) > 1.0  # as calib.refine.prepare_frames: nearer is the vehicle itself
+    edges, idx = depth_edges(raw[near], ring[near], return_near_index=True)
+    edges = deskew(edges, cloud.time_s[near][idx], motion.twist, t_ref)
     out = PointCloud(xyz, cloud.intensity, np.full(len(xyz), t_ref, np.float32), cloud.stamp_ns, cloud.frame_id, ring)
     return (Frame(frame.index, out, frame.image, frame.camera, frame.gap_ns, frame.camera_topic, frame.lidar_topic,
-                  frame.T_cam_lidar_gt, {**frame.meta, "deskewed_to_s": t_ref}), motion, "")
+                  frame.T_cam_lidar_gt, {**frame.meta, "deskewed_to_s": t_ref, "depth_edges": edges}), motion, "")
 
 
 __all__ = ["deskew_frame", "EgoMotion", "deskew", "estimate_ego_motion", "register", "relative_pose", "so3_exp_many"]

@@ -82,8 +82,9 @@ def range_image(xyz: np.ndarray, ring: np.ndarray) -> tuple[np.ndarray, float]:
     return grid, 2 * np.pi / w
 
 
-def depth_edges(xyz: np.ndarray, ring: np.ndarray | None = None) -> np.ndarray:
-    """(E, 3) LiDAR-frame points on occluding contours, from range jumps in the range image.
+def depth_edges(xyz: np.ndarray, ring: np.ndarray | None = None, return_near_index: bool = False):
+    """(E, 3) LiDAR-frame points on occluding contours, from range jumps in the range image (and, with
+    ``return_near_index``, the (E,) index of each edge's foreground point, e.g. to look up its time).
 
     A jump between neighbouring cells (along a ring, and between adjacent rings) is an occlusion when
     r_far - r_near > max(JUMP_MIN_M, JUMP_REL * r_near) AND the far return lies behind the continuation of
@@ -99,15 +100,16 @@ def depth_edges(xyz: np.ndarray, ring: np.ndarray | None = None) -> np.ndarray:
     xyz = np.asarray(xyz, dtype=np.float64)
     if ring is None:
         ring = scan_lines(xyz)
+    empty = (np.zeros((0, 3)), np.zeros(0, np.int64)) if return_near_index else np.zeros((0, 3))
     if len(xyz) < 3:
-        return np.zeros((0, 3))
+        return empty
     grid, _ = range_image(xyz, ring)
     if grid.size == 0:
-        return np.zeros((0, 3))
+        return empty
     rng = np.linalg.norm(xyz, axis=1)
     R = np.where(grid >= 0, rng[np.maximum(grid, 0)], np.nan)
     unit = xyz / np.maximum(rng, 1e-9)[:, None]
-    out = []
+    out, near_idx = [], []
     for axis in (1, 0):  # along rings, then across rings
         Rp = np.moveaxis(R, axis, 0)
         G = np.moveaxis(grid, axis, 0)
@@ -139,7 +141,11 @@ def depth_edges(xyz: np.ndarray, ring: np.ndarray | None = None) -> np.ndarray:
             mid = unit[a] + unit[b]
             mid /= np.linalg.norm(mid, axis=1, keepdims=True)
             out.append(mid * rng[a][:, None])
-    return np.concatenate(out) if out else np.zeros((0, 3))
+            near_idx.append(a)
+    if not out:
+        return empty
+    pts = np.concatenate(out)
+    return (pts, np.concatenate(near_idx).astype(np.int64)) if return_near_index else pts
 
 
 __all__ = ["scan_lines", "range_image", "depth_edges"]

@@ -64,6 +64,16 @@ def test_deskewed_frame_matches_deskewing_with_the_true_motion(drive):
     before = np.median(np.linalg.norm(a.cloud.xyz - reference, axis=1))
     after = np.linalg.norm(out.cloud.xyz - reference, axis=1)
     assert before > 0.1 and np.median(after) < 0.005 and np.percentile(after, 99) < 0.02
+    # depth edges come from the raw scan (neighbouring firings), each moved with its foreground point
+    from calib.geometry.lidar_edges import depth_edges
+
+    raw = np.asarray(a.cloud.xyz, np.float64)
+    keep = np.linalg.norm(raw, axis=1) > 1.0
+    edges, near = depth_edges(raw[keep], out.cloud.ring[keep], return_near_index=True)
+    np.testing.assert_array_equal(edges, depth_edges(raw[keep], out.cloud.ring[keep]))
+    np.testing.assert_allclose(np.linalg.norm(edges, axis=1), np.linalg.norm(raw[keep][near], axis=1), rtol=1e-9)
+    moved = deskew(edges, a.cloud.time_s[keep][near], truth)
+    assert len(edges) > 500 and np.median(np.linalg.norm(out.meta["depth_edges"] - moved, axis=1)) < 0.005
 
 
 def test_what_cannot_be_deskewed_says_why(drive):
