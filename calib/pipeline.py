@@ -47,6 +47,8 @@ class RunConfig:
     refine_from_prior: bool = True  # with --init: also refine from the prior; keep it if edges prefer it
     refine_colocated: bool = True  # no prior: also refine from the fused rotation with the sensors co-located
     colocated_max_trans_m: float = 0.5  # ... bounded this far from the LiDAR's origin (lever arms up to ~0.45 m)
+    fold_jitter_deg: float = 0.5  # second starts: each refinement fold starts this far off the start, so the
+    fold_jitter_m: float = 0.1  # ... jackknife spread (their covariance) shows a basin the edges do not pin
     deskew: bool = True  # move each scan to its image's time with scan-to-scan ego-motion (needs point times)
     bootstrap: int = 40  # bootstrap replicates of the joint solve for the covariance
     seed: int = 0
@@ -366,7 +368,7 @@ def refine_stage(frames: list, fusion: FusionResult | None, prior_T: np.ndarray 
         dr, dt = deviation(T_alt, fusion.T_cam_lidar)
         if dr <= config.refine_max_rot_deg and dt <= config.refine_max_trans_m:
             return refine, T_net, "fused", ""  # the second start is inside the fused answer's box: nothing new
-    alt = _refine_from(frames, T_alt, config, notes, START_LABELS[kind], max_trans)
+    alt = _refine_from(frames, T_alt, config, notes, START_LABELS[kind], max_trans, jitter=True)
     usable = alt is not None and alt.accepted and not alt.at_bound
     if fusion is None:
         if not usable:
@@ -391,12 +393,13 @@ def refine_stage(frames: list, fusion: FusionResult | None, prior_T: np.ndarray 
 
 
 def _refine_from(frames: list, T_start: np.ndarray, config: RunConfig, notes: list[str], what: str,
-                 max_trans_m: float | None = None):
+                 max_trans_m: float | None = None, jitter: bool = False):
     from calib.refine import refine_extrinsic
 
     try:
         return refine_extrinsic(frames, T_start, max_rot_deg=config.refine_max_rot_deg,
-                                max_trans_m=config.refine_max_trans_m if max_trans_m is None else max_trans_m)
+                                max_trans_m=config.refine_max_trans_m if max_trans_m is None else max_trans_m,
+                                fold_jitter=(config.fold_jitter_deg, config.fold_jitter_m) if jitter else (0.0, 0.0))
     except GeometryError as err:  # e.g. no depth edges in view: the start stands
         notes.append(f"refinement from {what} skipped: {err}")
         return None

@@ -31,7 +31,7 @@ from scipy.optimize import minimize
 from calib.errors import GeometryError, InputError
 from calib.geometry.camera import project_points
 from calib.geometry.lidar_edges import depth_edges, scan_lines
-from calib.geometry.se3 import check_rigid, perturb, transform_points
+from calib.geometry.se3 import check_rigid, delta_between, perturb, transform_points
 from calib.geometry.visibility import zbuffer_visible
 from calib.types import CameraModel
 
@@ -357,8 +357,13 @@ def refine_extrinsic(
     max_trans_m: float = 0.2,
     objective: str = "edges",
     seed: int = 0,
+    fold_jitter: tuple[float, float] = (0.0, 0.0),
 ) -> RefineResult:
     """Refine T_cam_lidar over several frames; keep the result only if held-out frames agree better.
+
+    fold_jitter (deg, m): each cross-validation fold starts this far (random direction) from T_init
+    instead of at it, so the folds' spread (RefineResult.fold_deltas, the jackknife covariance) also shows
+    whether the objective pins one answer or merely holds whatever basin the start fell in.
 
     frames: list of (image_rgb (H, W, 3) uint8, camera, xyz_lidar (N, 3) m in the LiDAR frame,
     intensity (N,) or None), or their prepare_frames (to share that work between several starts). T_init: (4, 4) start (the fused estimate). The answer stays within
@@ -412,8 +417,9 @@ def refine_extrinsic(
     for f in range(k):
         test = sub([i for i in range(n) if i % k == f])
         train = sub([i for i in range(n) if i % k != f])
-        fold_deltas.append(_optimise(train, T_init, max_rot, max_trans_m, nid_weight))
-        T_f = perturb(T_init, fold_deltas[-1])
+        T_s = perturb(T_init, _jitter(rng, *fold_jitter)) if any(fold_jitter) else T_init
+        T_f = perturb(T_s, _optimise(train, T_s, max_rot, max_trans_m, nid_weight))
+        fold_deltas.append(delta_between(T_init, T_f))
         b, a = score(T_init, test), score(T_f, test)
         ho_before += b / k
         ho_after += a / k
@@ -431,6 +437,12 @@ def refine_extrinsic(
         return RefineResult(T_all, True, reason, before, after, ho_before, ho_after, d_all, per_frame, **extra)
     reason = f"held-out frames did not agree better ({ho_before:.4f} -> {ho_after:.4f}, {wins}/{k} folds); kept the start"
     return RefineResult(T_init, False, reason, before, after, ho_before, ho_after, d_all, per_frame, **extra)
+
+
+def _jitter(rng: np.random.Generator, deg: float, m: float) -> np.ndarray:
+    """A perturb() delta of exactly ``deg`` and ``m`` in random directions."""
+    a, b = rng.normal(size=3), rng.normal(size=3)
+    return np.r_[np.deg2rad(deg) * a / np.linalg.norm(a), m * b / np.linalg.norm(b)]
 
 
 def edge_score(frames: list, T_cam_lidar: np.ndarray, seed: int = 0, scale: int = -1) -> float:

@@ -140,3 +140,16 @@ def test_refine_reports_fold_optima_and_the_bound(drive):
     assert res.at_bound and res.fold_deltas.shape == (3, 6)
     near = refine_extrinsic(frames, perturb(T_gt, _offset(np.random.default_rng(6), 0.5, 0.02)))
     assert not near.at_bound and near.accepted
+
+
+def test_jittered_folds_start_off_the_start_and_still_land_on_the_truth(drive):
+    """fold_jitter moves each fold's start, not the answer: on a well-posed drive the folds still agree."""
+    frames, T_gt, _ = drive
+    start = perturb(T_gt, _offset(np.random.default_rng(6), 0.5, 0.02))
+    plain = refine_extrinsic(frames, start)
+    jit = refine_extrinsic(frames, start, fold_jitter=(0.5, 0.1))
+    np.testing.assert_allclose(jit.T_cam_lidar, plain.T_cam_lidar)  # the all-frames solve is untouched
+    assert not np.allclose(jit.fold_deltas, plain.fold_deltas)
+    for d in jit.fold_deltas:  # each fold ends near the truth, whichever way its start was pushed
+        e = pose_errors(T_gt, perturb(start, d))
+        assert e["rot_deg"] < 0.3 and e["trans_m"] < 0.05, e

@@ -27,6 +27,7 @@ sys.path.insert(0, str(ROOT))
 from calib.geometry.metrics import pose_errors  # noqa: E402
 from calib.geometry.se3 import make_T, so3_exp  # noqa: E402
 from calib.pipeline import RunConfig, run_camera  # noqa: E402
+from calib.quality import sigmas  # noqa: E402
 
 CACHE = ROOT / "calib_out" / "bench_logs"
 
@@ -84,6 +85,7 @@ def bench_one(log: Path, topic: str | None, T_gt: np.ndarray, prior, label: str,
         "final_tr": pose_errors(T_gt, run.T_final)["trans_m"],
         "refined": (run.refine_start if run.refine is not None and run.refine.accepted else "no"),
         "verdict": run.verdict.verdict,
+        "sigma_rot": float(np.max(sigmas(run.covariance)[0])), "sigma_tr": float(np.max(sigmas(run.covariance)[1])),
         "s_per_frame": dt / max(len(run.all_frames), 1),
     }
     return row
@@ -118,8 +120,9 @@ def main() -> None:
                 print(_fmt(rows[-1]), flush=True)
     peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     print()
-    print("| log | camera | prior | frames | net median (deg / m) | fused (deg / m) | final (deg / m) | refined from | verdict | s/frame |")
-    print("|---|---|---|---|---|---|---|---|---|---|")
+    print("| log | camera | prior | frames | net median (deg / m) | fused (deg / m) | final (deg / m) | refined from | verdict "
+          "| stated 1-sigma (deg / m) | s/frame |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:
         print(_fmt(r))
     print(f"\npeak RSS {peak_mb:.0f} MB; torch threads 2; machine: {sys.platform}, {len(__import__('os').sched_getaffinity(0))} cores")
@@ -127,10 +130,10 @@ def main() -> None:
 
 def _fmt(r: dict) -> str:
     if "error" in r:
-        return f"| {r['log']} | {r['camera']} | {r['prior']} | - | {r['error']} | | | | | |"
+        return f"| {r['log']} | {r['camera']} | {r['prior']} | - | {r['error']} | | | | | | |"
     return (f"| {r['log']} | {r['camera']} | {r['prior']} | {r['frames']} | {r['net_rot']:.2f} / {r['net_tr']:.3f} | "
             f"{r['fused_rot']:.3f} / {r['fused_tr']:.3f} | {r['final_rot']:.3f} / {r['final_tr']:.3f} | "
-            f"{r['refined']} | {r['verdict']} | {r['s_per_frame']:.2f} |")
+            f"{r['refined']} | {r['verdict']} | {r['sigma_rot']:.3f} / {r['sigma_tr']:.3f} | {r['s_per_frame']:.2f} |")
 
 
 def priors(T_gt: np.ndarray, spec: str) -> list[tuple[str, np.ndarray | None]]:
