@@ -361,9 +361,10 @@ def refine_extrinsic(
 ) -> RefineResult:
     """Refine T_cam_lidar over several frames; keep the result only if held-out frames agree better.
 
-    fold_jitter (deg, m): each cross-validation fold starts this far (random direction) from T_init
-    instead of at it, so the folds' spread (RefineResult.fold_deltas, the jackknife covariance) also shows
-    whether the objective pins one answer or merely holds whatever basin the start fell in.
+    fold_jitter (deg, m): the folds are solved a second time, each from a start this far (random direction)
+    from T_init, and those optima are RefineResult.fold_deltas (the jackknife covariance), so their spread
+    also shows whether the objective pins one answer or merely holds whatever basin the start fell in.
+    Acceptance (the held-out check) always uses folds started at T_init.
 
     frames: list of (image_rgb (H, W, 3) uint8, camera, xyz_lidar (N, 3) m in the LiDAR frame,
     intensity (N,) or None), or their prepare_frames (to share that work between several starts). T_init: (4, 4) start (the fused estimate). The answer stays within
@@ -417,13 +418,19 @@ def refine_extrinsic(
     for f in range(k):
         test = sub([i for i in range(n) if i % k == f])
         train = sub([i for i in range(n) if i % k != f])
-        T_s = perturb(T_init, _jitter(rng, *fold_jitter)) if any(fold_jitter) else T_init
-        T_f = perturb(T_s, _optimise(train, T_s, max_rot, max_trans_m, nid_weight))
-        fold_deltas.append(delta_between(T_init, T_f))
+        fold_deltas.append(_optimise(train, T_init, max_rot, max_trans_m, nid_weight))
+        T_f = perturb(T_init, fold_deltas[-1])
         b, a = score(T_init, test), score(T_f, test)
         ho_before += b / k
         ho_after += a / k
         wins += a < b
+    if any(fold_jitter):  # the spread from folds started off the start (acceptance stays with the plain ones)
+        fold_deltas = []
+        for f in range(k):
+            T_s = perturb(T_init, _jitter(rng, *fold_jitter))
+            train = sub([i for i in range(n) if i % k != f])
+            fold_deltas.append(delta_between(T_init, perturb(T_s, _optimise(train, T_s, max_rot, max_trans_m,
+                                                                              nid_weight))))
     improved = ho_after < ho_before * (1 - MIN_IMPROVEMENT) and wins > k // 2
     dr, dt = np.rad2deg(np.linalg.norm(d_all[:3])), np.linalg.norm(d_all[3:])
     at_bound = bool(dr >= AT_BOUND * max_rot_deg or dt >= AT_BOUND * max_trans_m)
