@@ -58,6 +58,12 @@ def default_logs() -> list[tuple[Path, Path]]:
     logs = [(synth, synth.with_suffix("").with_suffix(".gt.yaml"))]
     sample = ROOT / "sample_logs" / "synthetic_drive.mcap"  # the shipped sample log `make demo` runs on
     logs.append((sample, sample.with_suffix("").with_suffix(".gt.yaml")))
+    oblique = CACHE / "oblique_40.mcap"  # a camera no yaw hypothesis starts near
+    if not oblique.exists():
+        from calib.sim.writers import make_log
+
+        make_log(oblique, seed=40, frames=40, camera="oblique", image_encoding="jpeg")
+    logs.append((oblique, oblique.with_suffix("").with_suffix(".gt.yaml")))
     real = ROOT.parent / "shared" / "data" / "real"
     if real.exists():
         import subprocess

@@ -59,7 +59,15 @@ def small() -> Rig:
     return Rig("vlp16", lidar_pose((0.0, 0.0, 1.8)), cam, camera_pose((0.3, 0.0, 1.6), 0.0, 2.0, 0.0), name="small")
 
 
-RIG_PRESETS = {"kitti_like": kitti_like, "small": small}
+def oblique() -> Rig:
+    """kitti_like's sensors and lever arm, the camera turned 20 deg left and pitched 4 deg down, the LiDAR
+    rolled 1 deg: a mount no yaw hypothesis of a no-prior run starts near (tools/bench_run.py)."""
+    k = kitti_like()
+    return Rig("hdl64", lidar_pose((0.0, 0.0, 1.73), 1.0, 0.0, 0.0), k.camera,
+               camera_pose((0.27, 0.06, 1.65), 0.2, 4.0, 20.0), name="oblique")
+
+
+RIG_PRESETS = {"kitti_like": kitti_like, "small": small, "oblique": oblique}
 
 
 def get_rig(name: str) -> Rig:
