@@ -37,6 +37,7 @@ from calib.types import CameraModel
 
 # Defaults, each with why (tuned on synthetic drives only; never on the real validation frames).
 REF_WIDTH = 1242.0  # pixel constants below are for a KITTI-width image and scale with the image width
+CANNY_PERCENTILE = 80.0  # Canny's high threshold: this percentile of the image's gradient magnitude
 SCALES = ((30.0, 3.0), (10.0, 1.0))  # (truncation px, blur sigma px): capture ~3 deg, then sharpen
 MAX_EDGE_POINTS = 1500  # per frame: enough to pin 6 DoF
 MAX_EDGE_TOTAL = 20000  # over all frames, ~1.2 ms per objective evaluation. 77-frame drive, no prior, 50 frames,
@@ -94,7 +95,7 @@ def edge_cost_maps(image_rgb: np.ndarray, scales: tuple = SCALES) -> list[np.nda
     gx = cv2.Sobel(grey, cv2.CV_32F, 1, 0)
     gy = cv2.Sobel(grey, cv2.CV_32F, 0, 1)
     mag = np.hypot(gx, gy)
-    hi = float(np.percentile(mag, 80)) + 1e-3
+    hi = float(np.percentile(mag, CANNY_PERCENTILE)) + 1e-3
     edges = cv2.Canny(np.ascontiguousarray(gx).astype(np.int16), np.ascontiguousarray(gy).astype(np.int16),
                       0.4 * hi, hi, L2gradient=True)
     dist = cv2.distanceTransform((edges == 0).astype(np.uint8), cv2.DIST_L2, 5)
