@@ -37,6 +37,7 @@ from calib.types import CameraModel
 
 # Defaults, each with why (tuned on synthetic drives only; never on the real validation frames).
 REF_WIDTH = 1242.0  # pixel constants below are for a KITTI-width image and scale with the image width
+EDGE_BLUR_PX = 1.0  # Gaussian blur before the image gradient (at KITTI width)
 CANNY_PERCENTILE = 80.0  # Canny's high threshold: this percentile of the image's gradient magnitude
 SCALES = ((30.0, 3.0), (10.0, 1.0))  # (truncation px, blur sigma px): capture ~3 deg, then sharpen
 MAX_EDGE_POINTS = 1500  # per frame: enough to pin 6 DoF
@@ -91,7 +92,7 @@ def edge_cost_maps(image_rgb: np.ndarray, scales: tuple = SCALES) -> list[np.nda
         raise InputError(f"refinement needs (H, W, 3) RGB images, got shape {img.shape}")
     s = img.shape[1] / REF_WIDTH
     grey = cv2.cvtColor(img.astype(np.uint8), cv2.COLOR_RGB2GRAY)
-    grey = cv2.GaussianBlur(grey, (0, 0), max(1.0 * s, 0.5))
+    grey = cv2.GaussianBlur(grey, (0, 0), max(EDGE_BLUR_PX * s, 0.5))
     gx = cv2.Sobel(grey, cv2.CV_32F, 1, 0)
     gy = cv2.Sobel(grey, cv2.CV_32F, 0, 1)
     mag = np.hypot(gx, gy)
