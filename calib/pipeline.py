@@ -38,7 +38,9 @@ class RunConfig:
     max_points: int = 60000  # random subset of each scan handed to the network (bounds time and memory)
     ransac_px: float = 8.0  # RANSAC threshold, CoFiI2P's setting (anchors.md trap 5)
     ransac_iterations: int = 1000  # 3000 gave the same final answers on the 77-frame drive at +0.1 s per frame
-    yaw_hypotheses: int = 8  # no prior: starts tried at 45 deg steps of yaw about the LiDAR's up axis
+    yaw_hypotheses: int = 16  # no prior: starts at 22.5 deg steps of yaw about the LiDAR's up axis. The
+    # network corrects a start ~10 deg off but not ~20: with 8 (45 deg) a camera turned 20 deg FAILed (14.7 deg
+    # fused), with 16 it reached 0.07 deg / 1.5 cm (tools/bench_run.py, oblique_40), for +0.17 s per frame
     sweep_frames: int = 3  # frames used to pick the yaw hypothesis
     refine: bool = True  # stage 4 on/off
     refine_max_rot_deg: float = 3.0  # refinement bounds around the fused answer
