@@ -50,7 +50,9 @@ class RunConfig:
     refine_colocated: bool = True  # no prior: also refine from the fused rotation with the sensors co-located
     colocated_max_trans_m: float = 0.5  # ... bounded this far from the LiDAR's origin (lever arms up to ~0.45 m)
     fold_jitter_deg: float = 0.5  # second starts: each refinement fold starts this far off the start, so the
-    fold_jitter_m: float = 0.1  # ... jackknife spread (their covariance) shows a basin the edges do not pin
+    fold_jitter_m: float = 0.1  # ... jackknife spread (their covariance) shows an answer the frames do not hold
+    colocated_restarts: int = 3  # the co-located start is a guess: also refine from this many starts 0.5 deg /
+    # half its translation bound off it, keep the best (oblique_40: from it alone, one run in two ended 0.34 m off)
     deskew: bool = True  # move each scan to its image's time with scan-to-scan ego-motion (needs point times)
     bootstrap: int = 40  # bootstrap replicates of the joint solve for the covariance
     seed: int = 0
@@ -370,7 +372,9 @@ def refine_stage(frames: list, fusion: FusionResult | None, prior_T: np.ndarray 
         dr, dt = deviation(T_alt, fusion.T_cam_lidar)
         if dr <= config.refine_max_rot_deg and dt <= config.refine_max_trans_m:
             return refine, T_net, "fused", ""  # the second start is inside the fused answer's box: nothing new
-    alt = _refine_from(frames, T_alt, config, notes, START_LABELS[kind], max_trans, jitter=True)
+    restarts = 0 if kind == "prior" else config.colocated_restarts
+    alt = _refine_from(frames, T_alt, config, notes, START_LABELS[kind], max_trans, restarts,
+                       (config.fold_jitter_deg, max_trans / 2))
     usable = alt is not None and alt.accepted and not alt.at_bound
     if fusion is None:
         if not usable:
@@ -395,13 +399,16 @@ def refine_stage(frames: list, fusion: FusionResult | None, prior_T: np.ndarray 
 
 
 def _refine_from(frames: list, T_start: np.ndarray, config: RunConfig, notes: list[str], what: str,
-                 max_trans_m: float | None = None, jitter: bool = False):
+                 max_trans_m: float | None = None, restarts: int = -1, restart_jitter: tuple[float, float] = (0, 0)):
+    """Refine from one start; restarts >= 0 marks a second start (jittered folds give its covariance)."""
     from calib.refine import refine_extrinsic
 
+    second = restarts >= 0
     try:
         return refine_extrinsic(frames, T_start, max_rot_deg=config.refine_max_rot_deg,
                                 max_trans_m=config.refine_max_trans_m if max_trans_m is None else max_trans_m,
-                                fold_jitter=(config.fold_jitter_deg, config.fold_jitter_m) if jitter else (0.0, 0.0))
+                                fold_jitter=(config.fold_jitter_deg, config.fold_jitter_m) if second else (0.0, 0.0),
+                                restarts=max(restarts, 0), restart_jitter=restart_jitter)
     except GeometryError as err:  # e.g. no depth edges in view: the start stands
         notes.append(f"refinement from {what} skipped: {err}")
         return None

@@ -360,13 +360,18 @@ def refine_extrinsic(
     objective: str = "edges",
     seed: int = 0,
     fold_jitter: tuple[float, float] = (0.0, 0.0),
+    restarts: int = 0,
+    restart_jitter: tuple[float, float] = (0.0, 0.0),
 ) -> RefineResult:
     """Refine T_cam_lidar over several frames; keep the result only if held-out frames agree better.
 
     fold_jitter (deg, m): the folds are solved a second time, each from a start this far (random direction)
-    from T_init, and those optima are RefineResult.fold_deltas (the jackknife covariance), so their spread
-    also shows whether the objective pins one answer or merely holds whatever basin the start fell in.
-    Acceptance (the held-out check) always uses folds started at T_init.
+    from the all-frames answer, and those optima are RefineResult.fold_deltas (the jackknife covariance):
+    their spread then also shows an answer the frames do not hold in place (a flat or ragged objective).
+    Acceptance (the held-out check) always uses folds started at T_init. restarts: that many extra
+    all-frames solves from starts ``restart_jitter`` (deg, m) off T_init; the best-scoring optimum within
+    the bounds is the answer (for a start that is a guess, e.g. the sensors co-located, whose basin may be
+    the wrong one).
 
     frames: list of (image_rgb (H, W, 3) uint8, camera, xyz_lidar (N, 3) m in the LiDAR frame,
     intensity (N,) or None), or their prepare_frames (to share that work between several starts). T_init: (4, 4) start (the fused estimate). The answer stays within
@@ -407,6 +412,15 @@ def refine_extrinsic(
         return _objective(T, fs, fine, nid_weight)
 
     d_all = _optimise(groups, T_init, max_rot, max_trans_m, nid_weight)
+    if restarts and any(restart_jitter):  # also from jittered starts; keep the best optimum over all frames
+        best = score(perturb(T_init, d_all), groups)
+        for _ in range(restarts):
+            T_s = perturb(T_init, _jitter(rng, *restart_jitter))
+            d = delta_between(T_init, perturb(T_s, _optimise(groups, T_s, max_rot, max_trans_m, nid_weight)))
+            if np.linalg.norm(d[:3]) <= max_rot * 1.001 and np.linalg.norm(d[3:]) <= max_trans_m * 1.001:
+                s_d = score(perturb(T_init, d), groups)
+                if s_d < best:
+                    best, d_all = s_d, d
     T_all = perturb(T_init, d_all)
     per_frame = [{"before": score(T_init, sub([i])), "after": score(T_all, sub([i])), "edge_points": n_pts[i]}
                  for i in range(n)]
@@ -429,7 +443,7 @@ def refine_extrinsic(
     if any(fold_jitter):  # the spread from folds started off the start (acceptance stays with the plain ones)
         fold_deltas = []
         for f in range(k):
-            T_s = perturb(T_init, _jitter(rng, *fold_jitter))
+            T_s = perturb(T_all, _jitter(rng, *fold_jitter))
             train = sub([i for i in range(n) if i % k != f])
             fold_deltas.append(delta_between(T_init, perturb(T_s, _optimise(train, T_s, max_rot, max_trans_m,
                                                                               nid_weight))))

@@ -153,3 +153,14 @@ def test_jittered_folds_start_off_the_start_and_still_land_on_the_truth(drive):
     for d in jit.fold_deltas:  # each fold ends near the truth, whichever way its start was pushed
         e = pose_errors(T_gt, perturb(start, d))
         assert e["rot_deg"] < 0.3 and e["trans_m"] < 0.05, e
+
+
+def test_restarts_keep_the_best_optimum_inside_the_bounds(drive):
+    frames, T_gt, _ = drive
+    start = perturb(T_gt, _offset(np.random.default_rng(8), 1.5, 0.15))
+    plain = refine_extrinsic(frames, start, max_trans_m=0.3)
+    multi = refine_extrinsic(frames, start, max_trans_m=0.3, restarts=2, restart_jitter=(0.5, 0.15))
+    assert multi.score_after <= plain.score_after + 1e-12
+    assert np.linalg.norm(multi.delta[3:]) <= 0.3 * 1.001 and np.degrees(np.linalg.norm(multi.delta[:3])) <= 3.0 * 1.001
+    e = pose_errors(T_gt, perturb(start, multi.delta))
+    assert e["rot_deg"] < 0.3 and e["trans_m"] < 0.05, e
