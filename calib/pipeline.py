@@ -9,7 +9,7 @@ the hand-over between stages.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -236,8 +236,7 @@ def _deskew(frame: Frame, config: RunConfig, notes: list[str]):
     """Stage 1b: the frame's scan at its image's time (calib.geometry.ego_motion); why not goes to the notes."""
     from calib.geometry.ego_motion import deskew_frame
 
-    if not config.deskew:
-        frame.meta.pop("neighbour_cloud", None)
+    if not config.deskew:  # iter_frames was not asked for neighbour scans either
         return frame, None
     frame, motion, why = deskew_frame(frame)
     if why:
@@ -372,9 +371,8 @@ def refine_stage(frames: list, fusion: FusionResult | None, prior_T: np.ndarray 
         dr, dt = deviation(T_alt, fusion.T_cam_lidar)
         if dr <= config.refine_max_rot_deg and dt <= config.refine_max_trans_m:
             return refine, T_net, "fused", ""  # the second start is inside the fused answer's box: nothing new
-    restarts = 0 if kind == "prior" else config.colocated_restarts
-    alt = _refine_from(frames, T_alt, config, notes, START_LABELS[kind], max_trans, restarts,
-                       (config.fold_jitter_deg, max_trans / 2))
+    alt = _refine_from(frames, T_alt, config, notes, START_LABELS[kind], max_trans, second_start=True,
+                       restarts=0 if kind == "prior" else config.colocated_restarts)
     usable = alt is not None and alt.accepted and not alt.at_bound
     if fusion is None:
         if not usable:
@@ -399,16 +397,16 @@ def refine_stage(frames: list, fusion: FusionResult | None, prior_T: np.ndarray 
 
 
 def _refine_from(frames: list, T_start: np.ndarray, config: RunConfig, notes: list[str], what: str,
-                 max_trans_m: float | None = None, restarts: int = -1, restart_jitter: tuple[float, float] = (0, 0)):
-    """Refine from one start; restarts >= 0 marks a second start (jittered folds give its covariance)."""
+                 max_trans_m: float | None = None, second_start: bool = False, restarts: int = 0):
+    """Refine from one start. A second start's covariance comes from jittered folds; its restarts start
+    fold_jitter_deg and half the translation bound off it."""
     from calib.refine import refine_extrinsic
 
-    second = restarts >= 0
+    max_trans_m = config.refine_max_trans_m if max_trans_m is None else max_trans_m
     try:
-        return refine_extrinsic(frames, T_start, max_rot_deg=config.refine_max_rot_deg,
-                                max_trans_m=config.refine_max_trans_m if max_trans_m is None else max_trans_m,
-                                fold_jitter=(config.fold_jitter_deg, config.fold_jitter_m) if second else (0.0, 0.0),
-                                restarts=max(restarts, 0), restart_jitter=restart_jitter)
+        return refine_extrinsic(frames, T_start, max_rot_deg=config.refine_max_rot_deg, max_trans_m=max_trans_m,
+                                fold_jitter=(config.fold_jitter_deg, config.fold_jitter_m) if second_start else (0.0, 0.0),
+                                restarts=restarts, restart_jitter=(config.fold_jitter_deg, max_trans_m / 2))
     except GeometryError as err:  # e.g. no depth edges in view: the start stands
         notes.append(f"refinement from {what} skipped: {err}")
         return None
@@ -436,16 +434,9 @@ def _thin_frame(frame: Frame, max_points: int, rng) -> Frame:
     cloud = frame.cloud
     if len(cloud) > max_points:
         keep = np.sort(rng.choice(len(cloud), max_points, replace=False))
-        cloud = type(cloud)(
-            xyz=cloud.xyz[keep],
-            intensity=None if cloud.intensity is None else cloud.intensity[keep],
-            time_s=None if cloud.time_s is None else cloud.time_s[keep],
-            stamp_ns=cloud.stamp_ns,
-            frame_id=cloud.frame_id,
-            ring=None if cloud.ring is None else cloud.ring[keep],
-        )
-    return Frame(frame.index, cloud, frame.image, frame.camera, frame.gap_ns, frame.camera_topic,
-                 frame.lidar_topic, frame.T_cam_lidar_gt, frame.meta)
+        cloud = replace(cloud, xyz=cloud.xyz[keep], **{name: None if getattr(cloud, name) is None else
+                                                       getattr(cloud, name)[keep] for name in ("intensity", "time_s", "ring")})
+    return replace(frame, cloud=cloud)
 
 
 def _pick_review_frames(frames: list[Frame], count: int) -> list[Frame]:

@@ -411,12 +411,15 @@ def refine_extrinsic(
     def score(T: np.ndarray, fs: list[_Group]) -> float:
         return _objective(T, fs, fine, nid_weight)
 
+    def solve_from(fs: list[_Group], T_s: np.ndarray) -> np.ndarray:
+        """The optimum over ``fs`` started at T_s, as a delta from T_init."""
+        return delta_between(T_init, perturb(T_s, _optimise(fs, T_s, max_rot, max_trans_m, nid_weight)))
+
     d_all = _optimise(groups, T_init, max_rot, max_trans_m, nid_weight)
     if restarts and any(restart_jitter):  # also from jittered starts; keep the best optimum over all frames
         best = score(perturb(T_init, d_all), groups)
         for _ in range(restarts):
-            T_s = perturb(T_init, _jitter(rng, *restart_jitter))
-            d = delta_between(T_init, perturb(T_s, _optimise(groups, T_s, max_rot, max_trans_m, nid_weight)))
+            d = solve_from(groups, perturb(T_init, _jitter(rng, *restart_jitter)))
             if np.linalg.norm(d[:3]) <= max_rot * 1.001 and np.linalg.norm(d[3:]) <= max_trans_m * 1.001:
                 s_d = score(perturb(T_init, d), groups)
                 if s_d < best:
@@ -431,22 +434,17 @@ def refine_extrinsic(
                             before, after, float("nan"), float("nan"), d_all, per_frame)
     k = FOLDS_SMALL if n < 6 else FOLDS_LARGE
     ho_before, ho_after, wins, fold_deltas = 0.0, 0.0, 0, []
-    for f in range(k):
+    trains = [sub([i for i in range(n) if i % k != f]) for f in range(k)]
+    for f, train in enumerate(trains):
         test = sub([i for i in range(n) if i % k == f])
-        train = sub([i for i in range(n) if i % k != f])
         fold_deltas.append(_optimise(train, T_init, max_rot, max_trans_m, nid_weight))
         T_f = perturb(T_init, fold_deltas[-1])
         b, a = score(T_init, test), score(T_f, test)
         ho_before += b / k
         ho_after += a / k
         wins += a < b
-    if any(fold_jitter):  # the spread from folds started off the start (acceptance stays with the plain ones)
-        fold_deltas = []
-        for f in range(k):
-            T_s = perturb(T_all, _jitter(rng, *fold_jitter))
-            train = sub([i for i in range(n) if i % k != f])
-            fold_deltas.append(delta_between(T_init, perturb(T_s, _optimise(train, T_s, max_rot, max_trans_m,
-                                                                              nid_weight))))
+    if any(fold_jitter):  # the spread from folds started off the answer (acceptance stays with the plain ones)
+        fold_deltas = [solve_from(train, perturb(T_all, _jitter(rng, *fold_jitter))) for train in trains]
     improved = ho_after < ho_before * (1 - MIN_IMPROVEMENT) and wins > k // 2
     dr, dt = np.rad2deg(np.linalg.norm(d_all[:3])), np.linalg.norm(d_all[3:])
     at_bound = bool(dr >= AT_BOUND * max_rot_deg or dt >= AT_BOUND * max_trans_m)

@@ -91,7 +91,7 @@ def bench_one(log: Path, topic: str | None, T_gt: np.ndarray, prior, label: str,
         "final_tr": pose_errors(T_gt, run.T_final)["trans_m"],
         "refined": (run.refine_start if run.refine is not None and run.refine.accepted else "no"),
         "verdict": run.verdict.verdict,
-        "sigma_rot": float(np.max(sigmas(run.covariance)[0])), "sigma_tr": float(np.max(sigmas(run.covariance)[1])),
+        **dict(zip(("sigma_rot", "sigma_tr"), (float(np.max(sig)) for sig in sigmas(run.covariance)))),
         "s_per_frame": dt / max(len(run.all_frames), 1),
     }
     return row

@@ -17,13 +17,13 @@ xi = [w (rad/s), v (m/s)] in the LiDAR frame at the stamp (rotation first, as in
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
 from calib.geometry.lidar_edges import depth_edges, scan_lines
-from calib.geometry.se3 import se3_exp, se3_log
-from calib.types import Frame, PointCloud
+from calib.geometry.se3 import se3_log
+from calib.types import Frame
 
 VOXEL_M = 0.4  # registration voxel: ~8k points from a 64-beam scan; 0.25 m changed the speed by < 0.05 m/s at +40 ms
 MIN_RANGE_M, MAX_RANGE_M = 2.5, 60.0  # nearer is the vehicle itself; farther is sparse and noisy
@@ -152,11 +152,6 @@ def estimate_ego_motion(xyz: np.ndarray, neighbour_xyz: np.ndarray, dt_s: float)
     return motion
 
 
-def relative_pose(twist: np.ndarray, dt_s: float) -> np.ndarray:
-    """Pose of the LiDAR ``dt_s`` after the stamp in the stamp's LiDAR frame, under the constant twist."""
-    return se3_exp(np.asarray(twist, np.float64) * dt_s)
-
-
 def deskew_frame(frame: Frame) -> tuple[Frame, EgoMotion | None, str]:
     """The frame with its scan moved to the camera's exposure time, its motion, and why not ("" when done).
 
@@ -185,9 +180,8 @@ def deskew_frame(frame: Frame) -> tuple[Frame, EgoMotion | None, str]:
     near = np.linalg.norm(raw, axis=1) > 1.0  # as calib.refine.prepare_frames: nearer is the vehicle itself
     edges, idx = depth_edges(raw[near], ring[near], return_near_index=True)
     edges = deskew(edges, cloud.time_s[near][idx], motion.twist, t_ref)
-    out = PointCloud(xyz, cloud.intensity, np.full(len(xyz), t_ref, np.float32), cloud.stamp_ns, cloud.frame_id, ring)
-    return (Frame(frame.index, out, frame.image, frame.camera, frame.gap_ns, frame.camera_topic, frame.lidar_topic,
-                  frame.T_cam_lidar_gt, {**frame.meta, "deskewed_to_s": t_ref, "depth_edges": edges}), motion, "")
+    out = replace(cloud, xyz=xyz, time_s=np.full(len(xyz), t_ref, np.float32), ring=ring)
+    return replace(frame, cloud=out, meta={**frame.meta, "deskewed_to_s": t_ref, "depth_edges": edges}), motion, ""
 
 
-__all__ = ["deskew_frame", "EgoMotion", "deskew", "estimate_ego_motion", "register", "relative_pose", "so3_exp_many"]
+__all__ = ["deskew_frame", "EgoMotion", "deskew", "estimate_ego_motion", "register", "so3_exp_many"]

@@ -277,37 +277,42 @@ def iter_frames(
     pairs = plan.pairs if wanted is None else [p for p in plan.pairs if p.index in wanted]
     by_scan = {p.scan_seq: p for p in pairs}
     by_image = {p.image_seq: p for p in pairs}
-    pending: dict[int, dict[str, tuple[int, bytes | memoryview]]] = {}  # pair index -> raw halves
+    pending: dict[int, dict[str, tuple[int, bytes]]] = {}  # pair index -> raw parts
     seq = {plan.camera_topic: -1, plan.lidar_topic: -1}
     remaining = len(pairs)
-    need = 3 if neighbour_scans and plan.num_scans > 1 else 2
-    previous_scan: tuple[int, int, bytes] | None = None  # (seq, log ns, raw) of the last scan, kept only if a pair wants it
+    need = 3 if neighbour_scans and plan.num_scans > 1 else 2  # image, scan[, neighbour scan]
+    previous_scan: tuple[int, tuple[int, bytes]] | None = None  # (seq, part) of the last scan a pair wants next
+
+    def put(pair: SyncPair, key: str, part: tuple[int, bytes]) -> dict | None:
+        """Add one part of a pair; the pair's parts once it is complete."""
+        parts = pending.setdefault(pair.index, {})
+        parts[key] = part
+        return pending.pop(pair.index) if len(parts) == need else None
+
     for topic, log_ns, raw in log.raw_messages([plan.camera_topic, plan.lidar_topic]):
         if remaining == 0:
             break
         seq[topic] += 1
         k = seq[topic]
-        if need == 3 and topic == plan.lidar_topic:
+        scan = topic == plan.lidar_topic
+        pair = (by_scan if scan else by_image).get(k)
+        as_neighbour = scan and need == 3 and (k + 1 in by_scan or (k == 1 and 0 in by_scan))
+        if pair is None and not as_neighbour:
+            continue
+        part = (int(log_ns), bytes(raw))  # one copy: readers may reuse their buffers
+        done = []
+        if scan and need == 3:
             if k == 1 and 0 in by_scan:  # the first scan's neighbour is the one after it
-                first = pending.setdefault(by_scan[0].index, {})
-                first[_NEIGHBOUR] = (int(log_ns), bytes(raw))
-                if len(first) == need:
-                    del pending[by_scan[0].index]
-                    remaining -= 1
-                    yield _decode_pair(log, plan, by_scan[0], first)
-            if k in by_scan and previous_scan is not None and previous_scan[0] == k - 1:
-                pending.setdefault(by_scan[k].index, {})[_NEIGHBOUR] = (previous_scan[1], previous_scan[2])
-            previous_scan = (k, int(log_ns), bytes(raw)) if k + 1 in by_scan else None
-        pair = (by_scan if topic == plan.lidar_topic else by_image).get(k)
-        if pair is None:
-            continue
-        halves = pending.setdefault(pair.index, {})
-        halves[topic] = (int(log_ns), bytes(raw))  # copy: readers may reuse their buffers
-        if len(halves) < need:
-            continue
-        del pending[pair.index]
-        remaining -= 1
-        yield _decode_pair(log, plan, pair, halves)
+                done.append((by_scan[0], put(by_scan[0], _NEIGHBOUR, part)))
+            if pair is not None and previous_scan is not None and previous_scan[0] == k - 1:
+                put(pair, _NEIGHBOUR, previous_scan[1])  # cannot complete the pair: its own scan comes next
+            previous_scan = (k, part) if k + 1 in by_scan else None
+        if pair is not None:
+            done.append((pair, put(pair, topic, part)))
+        for p, parts in done:
+            if parts is not None:
+                remaining -= 1
+                yield _decode_pair(log, plan, p, parts)
 
 
 def _decode_pair(log: Log, plan: SyncPlan, pair: SyncPair, halves: dict[str, tuple[int, bytes | memoryview]]) -> Frame:

@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from calib.geometry.ego_motion import deskew, deskew_frame, estimate_ego_motion, relative_pose, so3_exp_many
-from calib.geometry.se3 import invert, se3_log, so3_exp, transform_points
+from calib.geometry.ego_motion import deskew, deskew_frame, estimate_ego_motion, so3_exp_many
+from calib.geometry.se3 import invert, se3_exp, se3_log, so3_exp, transform_points
 
 
 def test_so3_exp_many_matches_rodrigues():
@@ -24,12 +24,12 @@ def test_deskew_undoes_a_planted_constant_twist():
     world = rng.uniform(-30, 30, size=(5000, 3))  # in the LiDAR frame at t = 0
     t = rng.uniform(-0.05, 0.05, size=5000)
     xi = np.array([0.02, -0.01, 0.35, 12.0, 0.4, -0.1])  # 20 deg/s yaw, 12 m/s
-    raw = np.array([transform_points(invert(relative_pose(xi, ti)), p[None])[0] for p, ti in zip(world, t)])
+    raw = np.array([transform_points(invert(se3_exp(xi * ti)), p[None])[0] for p, ti in zip(world, t)])
     assert np.abs(raw - world).max() > 0.5  # the smear is real
     np.testing.assert_allclose(deskew(raw, t, xi, 0.0), world, atol=2e-4)
     # to another reference time: the world seen from the pose at t_ref
     t_ref = 0.03
-    np.testing.assert_allclose(deskew(raw, t, xi, t_ref), transform_points(invert(relative_pose(xi, t_ref)), world),
+    np.testing.assert_allclose(deskew(raw, t, xi, t_ref), transform_points(invert(se3_exp(xi * t_ref)), world),
                                atol=2e-4)
 
 
