@@ -53,6 +53,8 @@ class RunConfig:
     fold_jitter_m: float = 0.1  # ... jackknife spread (their covariance) shows an answer the frames do not hold
     colocated_restarts: int = 3  # the co-located start is a guess: also refine from this many starts 0.5 deg /
     # half its translation bound off it, keep the best (oblique_40: from it alone, one run in two ended 0.34 m off)
+    workers: int = 0  # processes for the refinement's independent solves (0: one per core, up to 8); answers
+    # do not depend on it
     deskew: bool = True  # move each scan to its image's time with scan-to-scan ego-motion (needs point times)
     bootstrap: int = 40  # bootstrap replicates of the joint solve for the covariance
     seed: int = 0
@@ -405,6 +407,7 @@ def _refine_from(frames: list, T_start: np.ndarray, config: RunConfig, notes: li
     max_trans_m = config.refine_max_trans_m if max_trans_m is None else max_trans_m
     try:
         return refine_extrinsic(frames, T_start, max_rot_deg=config.refine_max_rot_deg, max_trans_m=max_trans_m,
+                                workers=config.workers,
                                 fold_jitter=(config.fold_jitter_deg, config.fold_jitter_m) if second_start else (0.0, 0.0),
                                 restarts=restarts, restart_jitter=(config.fold_jitter_deg, max_trans_m / 2))
     except GeometryError as err:  # e.g. no depth edges in view: the start stands

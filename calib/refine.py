@@ -22,6 +22,9 @@ moving points onto strong texture. So here:
 
 from __future__ import annotations
 
+import multiprocessing
+import os
+import sys
 from dataclasses import dataclass, field
 
 import cv2
@@ -54,6 +57,7 @@ NID_WEIGHT = 0.5  # the NID term is weaker evidence than edges (intensity and gr
 MARGIN_PX = 10.0  # edge points must project this far inside the image at the start
 FOLDS_SMALL, FOLDS_LARGE = 2, 3  # cross-validation folds below / from 6 frames
 MIN_IMPROVEMENT = 1e-4  # held-out score must drop by at least this (relative) to accept the refinement
+MAX_WORKERS = 8  # processes for independent solves (restarts, folds): more than the solves buys nothing
 AT_BOUND = 0.9  # a move this close to a bound means the objective's minimum lies at or beyond it
 
 
@@ -142,12 +146,32 @@ class SceneFrame:
     edge_xyz: np.ndarray  # (E, 3) every depth-edge point, before occlusion culling
 
 
-def prepare_frames(frames: list) -> list[SceneFrame]:
+class Scene(list):
+    """prepare_frames' answer: its SceneFrames, plus their maps stacked per camera model (built on first
+    use, then shared by every start and score: stacking 50 full-size frames copies ~280 MB)."""
+
+    def __init__(self, frames=()):
+        super().__init__(frames)
+        self._stacks: dict[tuple[int, ...], tuple[list[np.ndarray], np.ndarray]] = {}
+
+    def stacked(self, ids: list[int]) -> tuple[list[np.ndarray], np.ndarray]:
+        """(cost maps per scale, grey), each (F * H * W,) float32, of frames ``ids`` (one camera model)."""
+        key = tuple(ids)
+        if key not in self._stacks:
+            fs = [self[i] for i in ids]
+            self._stacks[key] = ([np.concatenate([f.cost_maps[k].ravel() for f in fs]) for k in range(len(fs[0].cost_maps))],
+                                 np.concatenate([f.grey.ravel() for f in fs]))
+        return self._stacks[key]
+
+
+def prepare_frames(frames: list) -> Scene:
     """frames: (image_rgb (H, W, 3) uint8, camera, xyz_lidar (N, 3), intensity (N,) or None[, ring (N,) or
-    None[, depth edges (E, 3) or None]]) tuples, or SceneFrames (returned as they are). Without rings, scan
-    lines come from the geometry; without edges, they are found here (deskewed scans bring their own:
-    calib.geometry.ego_motion.deskew_frame)."""
-    out = []
+    None[, depth edges (E, 3) or None]]) tuples, or SceneFrames, or a Scene (returned as it is). Without
+    rings, scan lines come from the geometry; without edges, they are found here (deskewed scans bring
+    their own: calib.geometry.ego_motion.deskew_frame)."""
+    if isinstance(frames, Scene):
+        return frames
+    out = Scene()
     for frame in frames:
         if isinstance(frame, SceneFrame):
             out.append(frame)
@@ -247,7 +271,8 @@ class _Group:
                       self.nid_xyz[q], self.nid_fid[q], self.nid_int[q], self.frame_ids)
 
 
-def _groups(frames: list[_Prepared]) -> list[_Group]:
+def _groups(frames: list[_Prepared], scene: Scene) -> list[_Group]:
+    """frames: the _prepare of each of scene's frames, in order."""
     keyed: dict[tuple, list[int]] = {}
     for i, f in enumerate(frames):
         c = f.camera
@@ -257,10 +282,9 @@ def _groups(frames: list[_Prepared]) -> list[_Group]:
     for ids in keyed.values():
         fs = [frames[i] for i in ids]
         cat = lambda arrs, shape: np.concatenate(arrs) if arrs else np.zeros(shape)  # noqa: E731
+        maps, grey = scene.stacked(ids)
         out.append(_Group(
-            camera=fs[0].camera, n_frames=len(fs),
-            maps=[np.concatenate([f.cost_maps[s].ravel() for f in fs]) for s in range(len(fs[0].cost_maps))],
-            grey=np.concatenate([f.grey.ravel() for f in fs]),
+            camera=fs[0].camera, n_frames=len(fs), maps=maps, grey=grey,
             edge_xyz=cat([f.edge_xyz for f in fs], (0, 3)),
             edge_fid=cat([np.full(len(f.edge_xyz), i) for i, f in enumerate(fs)], (0,)).astype(np.int64),
             nid_xyz=cat([f.nid_xyz for f in fs], (0, 3)),
@@ -359,6 +383,7 @@ def refine_extrinsic(
     max_trans_m: float = 0.2,
     objective: str = "edges",
     seed: int = 0,
+    workers: int = 0,
     fold_jitter: tuple[float, float] = (0.0, 0.0),
     restarts: int = 0,
     restart_jitter: tuple[float, float] = (0.0, 0.0),
@@ -371,7 +396,8 @@ def refine_extrinsic(
     Acceptance (the held-out check) always uses folds started at T_init. restarts: that many extra
     all-frames solves from starts ``restart_jitter`` (deg, m) off T_init; the best-scoring optimum within
     the bounds is the answer (for a start that is a guess, e.g. the sensors co-located, whose basin may be
-    the wrong one).
+    the wrong one). workers: processes for those independent solves (0: one per available core, at most
+    MAX_WORKERS; 1: in this process); the answer does not depend on it.
 
     frames: list of (image_rgb (H, W, 3) uint8, camera, xyz_lidar (N, 3) m in the LiDAR frame,
     intensity (N,) or None), or their prepare_frames (to share that work between several starts). T_init: (4, 4) start (the fused estimate). The answer stays within
@@ -389,7 +415,8 @@ def refine_extrinsic(
     nid_weight = NID_WEIGHT if want_nid else 0.0
     n = len(frames)
     per_edge, per_nid = min(MAX_EDGE_POINTS, MAX_EDGE_TOTAL // n), min(MAX_NID_POINTS, MAX_NID_TOTAL // n)
-    prep = [_prepare(f, T_init, rng, want_nid, per_edge, per_nid) for f in prepare_frames(frames)]
+    scene = prepare_frames(frames)
+    prep = [_prepare(f, T_init, rng, want_nid, per_edge, per_nid) for f in scene]
     if objective == "nid":  # no edge term: zero the edge points so only NID is scored
         prep = [_Prepared(p.camera, p.cost_maps, p.grey, np.zeros((0, 3)), p.nid_xyz, p.nid_int) for p in prep]
         nid_weight = 1.0
@@ -402,8 +429,7 @@ def refine_extrinsic(
         )
     max_rot, fine = np.deg2rad(max_rot_deg), len(SCALES) - 1
 
-    groups = _groups(prep)
-    del prep  # the groups hold the stacked maps; keep one copy only (50 full-size frames are ~300 MB)
+    groups = _groups(prep, scene)
 
     def sub(keep: list[int]) -> list[_Group]:
         return [g.subset(set(keep)) for g in groups]
@@ -411,15 +437,22 @@ def refine_extrinsic(
     def score(T: np.ndarray, fs: list[_Group]) -> float:
         return _objective(T, fs, fine, nid_weight)
 
-    def solve_from(fs: list[_Group], T_s: np.ndarray) -> np.ndarray:
-        """The optimum over ``fs`` started at T_s, as a delta from T_init."""
-        return delta_between(T_init, perturb(T_s, _optimise(fs, T_s, max_rot, max_trans_m, nid_weight)))
+    def as_delta(T_s: np.ndarray, d: np.ndarray) -> np.ndarray:
+        """An optimum found from start T_s as a delta from T_init."""
+        return delta_between(T_init, perturb(T_s, d))
 
-    d_all = _optimise(groups, T_init, max_rot, max_trans_m, nid_weight)
-    if restarts and any(restart_jitter):  # also from jittered starts; keep the best optimum over all frames
+    # The solves are independent: the all-frames one, its restarts and the folds run together (solve_all).
+    k = FOLDS_SMALL if n < 6 else FOLDS_LARGE
+    trains = [sub([i for i in range(n) if i % k != f]) for f in range(k)] if n >= 2 else []
+    starts = [perturb(T_init, _jitter(rng, *restart_jitter)) for _ in range(restarts if any(restart_jitter) else 0)]
+    bounds = (max_rot, max_trans_m, nid_weight)
+    found = solve_all([(groups, T_init, *bounds)] + [(groups, T_s, *bounds) for T_s in starts]
+                      + [(train, T_init, *bounds) for train in trains], workers)
+    d_all, plain_folds = found[0], found[1 + len(starts):]
+    if starts:  # keep the best optimum over all frames
         best = score(perturb(T_init, d_all), groups)
-        for _ in range(restarts):
-            d = solve_from(groups, perturb(T_init, _jitter(rng, *restart_jitter)))
+        for T_s, d_s in zip(starts, found[1:1 + len(starts)]):
+            d = as_delta(T_s, d_s)
             if np.linalg.norm(d[:3]) <= max_rot * 1.001 and np.linalg.norm(d[3:]) <= max_trans_m * 1.001:
                 s_d = score(perturb(T_init, d), groups)
                 if s_d < best:
@@ -432,19 +465,17 @@ def refine_extrinsic(
     if n < 2:
         return RefineResult(T_init, False, "needs at least 2 frames to cross-validate; kept the start",
                             before, after, float("nan"), float("nan"), d_all, per_frame)
-    k = FOLDS_SMALL if n < 6 else FOLDS_LARGE
-    ho_before, ho_after, wins, fold_deltas = 0.0, 0.0, 0, []
-    trains = [sub([i for i in range(n) if i % k != f]) for f in range(k)]
-    for f, train in enumerate(trains):
+    ho_before, ho_after, wins, fold_deltas = 0.0, 0.0, 0, plain_folds
+    for f, d_f in enumerate(plain_folds):
         test = sub([i for i in range(n) if i % k == f])
-        fold_deltas.append(_optimise(train, T_init, max_rot, max_trans_m, nid_weight))
-        T_f = perturb(T_init, fold_deltas[-1])
-        b, a = score(T_init, test), score(T_f, test)
+        b, a = score(T_init, test), score(perturb(T_init, d_f), test)
         ho_before += b / k
         ho_after += a / k
         wins += a < b
     if any(fold_jitter):  # the spread from folds started off the answer (acceptance stays with the plain ones)
-        fold_deltas = [solve_from(train, perturb(T_all, _jitter(rng, *fold_jitter))) for train in trains]
+        fold_starts = [perturb(T_all, _jitter(rng, *fold_jitter)) for _ in trains]
+        fold_deltas = [as_delta(T_s, d) for T_s, d in
+                       zip(fold_starts, solve_all([(tr, T_s, *bounds) for tr, T_s in zip(trains, fold_starts)], workers))]
     improved = ho_after < ho_before * (1 - MIN_IMPROVEMENT) and wins > k // 2
     dr, dt = np.rad2deg(np.linalg.norm(d_all[:3])), np.linalg.norm(d_all[3:])
     at_bound = bool(dr >= AT_BOUND * max_rot_deg or dt >= AT_BOUND * max_trans_m)
@@ -458,6 +489,30 @@ def refine_extrinsic(
         return RefineResult(T_all, True, reason, before, after, ho_before, ho_after, d_all, per_frame, **extra)
     reason = f"held-out frames did not agree better ({ho_before:.4f} -> {ho_after:.4f}, {wins}/{k} folds); kept the start"
     return RefineResult(T_init, False, reason, before, after, ho_before, ho_after, d_all, per_frame, **extra)
+
+
+# (groups, T0, max_rot, max_trans, nid_weight) per solve, read by forked workers (never pickled: the maps
+# are shared copy-on-write)
+_JOBS: list[tuple] = []
+
+
+def _solve_job(i: int) -> np.ndarray:
+    return _optimise(*_JOBS[i])
+
+
+def solve_all(jobs: list[tuple], workers: int = 0) -> list[np.ndarray]:
+    """_optimise(*job) for every job, in order; on forked worker processes when there are several jobs
+    and cores (Linux; elsewhere, or with workers=1, one after another). Each solve is the same either way."""
+    global _JOBS
+    n = min(len(jobs), workers if workers > 0 else min(len(os.sched_getaffinity(0)), MAX_WORKERS))
+    if n <= 1 or sys.platform != "linux":
+        return [_optimise(*job) for job in jobs]
+    _JOBS = jobs
+    try:
+        with multiprocessing.get_context("fork").Pool(n) as pool:
+            return pool.map(_solve_job, range(len(jobs)), chunksize=1)
+    finally:
+        _JOBS = []
 
 
 def _jitter(rng: np.random.Generator, deg: float, m: float) -> np.ndarray:
@@ -479,6 +534,7 @@ def edge_score(frames: list, T_cam_lidar: np.ndarray, seed: int = 0, scale: int 
         raise InputError("edge_score got no frames")
     rng = np.random.default_rng(seed)
     per_edge = min(MAX_EDGE_POINTS, MAX_EDGE_TOTAL // len(frames))
-    groups = _groups([_prepare(f, T, rng, False, per_edge, 0) for f in prepare_frames(frames)])
+    scene = prepare_frames(frames)
+    groups = _groups([_prepare(f, T, rng, False, per_edge, 0) for f in scene], scene)
     return _objective(T, groups, scale % len(SCALES), 0.0)
 

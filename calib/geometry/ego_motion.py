@@ -52,20 +52,6 @@ class EgoMotion:
         return float(np.rad2deg(np.linalg.norm(self.twist[:3])))
 
 
-def so3_exp_many(w: np.ndarray) -> np.ndarray:
-    """Rodrigues for many rotation vectors: (N, 3) -> (N, 3, 3)."""
-    w = np.asarray(w, dtype=np.float64).reshape(-1, 3)
-    theta = np.linalg.norm(w, axis=1)
-    small = theta < 1e-8
-    safe = np.where(small, 1.0, theta)
-    a = np.where(small, 1.0, np.sin(theta) / safe)
-    b = np.where(small, 0.5, (1 - np.cos(theta)) / safe**2)
-    W = np.zeros((len(w), 3, 3))
-    W[:, 0, 1], W[:, 0, 2], W[:, 1, 2] = -w[:, 2], w[:, 1], -w[:, 0]
-    W[:, 1, 0], W[:, 2, 0], W[:, 2, 1] = w[:, 2], -w[:, 1], w[:, 0]
-    return np.eye(3) + a[:, None, None] * W + b[:, None, None] * (W @ W)
-
-
 def deskew(xyz: np.ndarray, time_s: np.ndarray, twist: np.ndarray, t_ref_s: float = 0.0) -> np.ndarray:
     """Points measured at their own times -> the LiDAR frame at ``t_ref_s`` (all times relative to the stamp).
 
@@ -76,10 +62,15 @@ def deskew(xyz: np.ndarray, time_s: np.ndarray, twist: np.ndarray, t_ref_s: floa
     xyz = np.asarray(xyz, dtype=np.float64).reshape(-1, 3)
     dt = np.asarray(time_s, dtype=np.float64).reshape(-1) - float(t_ref_s)
     twist = np.asarray(twist, dtype=np.float64).reshape(6)
-    w, v = dt[:, None] * twist[:3], dt[:, None] * twist[3:]
-    R = so3_exp_many(w)
-    t = v + 0.5 * np.cross(w, v)
-    return np.einsum("nij,nj->ni", R, xyz) + t
+    # exp(dt w) turns every point about the same axis k, by its own angle dt |w| (Rodrigues, no 3x3 per point)
+    speed = float(np.linalg.norm(twist[:3]))
+    k = twist[:3] / speed if speed > 0 else np.zeros(3)
+    angle = dt * speed
+    c, s = np.cos(angle)[:, None], np.sin(angle)[:, None]
+    K = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])  # k x p = K p
+    rotated = xyz * c + (xyz @ K.T) * s + np.outer(xyz @ k, k) * (1 - c)
+    # translation: dt v + (dt w) x (dt v) / 2
+    return rotated + dt[:, None] * twist[3:] + 0.5 * (dt * dt)[:, None] * np.cross(twist[:3], twist[3:])
 
 
 def _o3d_cloud(xyz: np.ndarray, normals: bool):
@@ -184,4 +175,4 @@ def deskew_frame(frame: Frame) -> tuple[Frame, EgoMotion | None, str]:
     return replace(frame, cloud=out, meta={**frame.meta, "deskewed_to_s": t_ref, "depth_edges": edges}), motion, ""
 
 
-__all__ = ["deskew_frame", "EgoMotion", "deskew", "estimate_ego_motion", "register", "so3_exp_many"]
+__all__ = ["deskew_frame", "EgoMotion", "deskew", "estimate_ego_motion", "register"]

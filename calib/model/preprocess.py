@@ -61,7 +61,8 @@ def normalize_intensity(intensity: np.ndarray | None, n: int) -> np.ndarray:
     x = np.asarray(intensity, np.float64).reshape(-1)
     if x.shape[0] != n or n == 0 or not np.all(np.isfinite(x)) or np.ptp(x) <= 0:
         return np.full(n, 0.5, np.float32)
-    ranks = np.argsort(np.argsort(x, kind="stable"), kind="stable")
+    ranks = np.empty(n, np.int64)
+    ranks[np.argsort(x, kind="stable")] = np.arange(n)  # the inverse permutation: each value's stable rank
     return (ranks / max(n - 1, 1)).astype(np.float32)
 
 

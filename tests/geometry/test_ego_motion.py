@@ -5,17 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from calib.geometry.ego_motion import deskew, deskew_frame, estimate_ego_motion, so3_exp_many
-from calib.geometry.se3 import invert, se3_exp, se3_log, so3_exp, transform_points
-
-
-def test_so3_exp_many_matches_rodrigues():
-    w = np.random.default_rng(0).normal(size=(20, 3))
-    w[0] = 0.0
-    w[1] = 1e-10
-    R = so3_exp_many(w)
-    for wi, Ri in zip(w, R):
-        np.testing.assert_allclose(Ri, so3_exp(wi), atol=1e-12)
+from calib.geometry.ego_motion import deskew, deskew_frame, estimate_ego_motion
+from calib.geometry.se3 import invert, se3_exp, se3_log, transform_points
 
 
 def test_deskew_undoes_a_planted_constant_twist():
