@@ -72,6 +72,27 @@ def test_depth_edges_keep_the_foreground_contour_not_ground_or_background():
     assert np.any(np.abs(edges[:, 2] - 0.5) < 0.15)  # the pole's top, from the jump across rings
 
 
+def test_ground_is_no_depth_edge_with_uneven_beams_and_dropped_returns():
+    """Ground seen by unevenly spaced beams (VLP-32C-like: 9 deg apart at the bottom, 0.33 near the
+    horizon), with 15 % of returns missing: no edges on the ground, the pole's contour still found."""
+    el = np.deg2rad([-25, -15.6, -11.3, -8.8, -7.3, -6.1, -5.3, -4.7, -4.0, -3.7, -3.3, -3.0, -2.7, -2.3, -2.0,
+                     -1.7, -1.3, -1.0, -0.7, -0.3, 0.0, 0.3, 0.7, 1.0, 1.3, 1.7, 2.3, 3.3, 4.7, 7.0, 10.3, 15.0])
+    az = np.deg2rad(np.arange(-60, 60, 0.2))
+    E, A = np.meshgrid(el, az, indexing="ij")
+    d = np.stack([np.cos(E) * np.cos(A), np.cos(E) * np.sin(A), np.sin(E)], -1).reshape(-1, 3)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = np.where(d[:, 2] < 0, -1.73 / d[:, 2], np.inf)
+        t_pole = np.where(d[:, 0] > 0, 10.0 / d[:, 0], np.inf)
+    hit_pole = (np.abs(t_pole * d[:, 1]) < 0.2) & (t_pole * d[:, 2] < 1.0) & (t_pole < t)
+    t = np.where(hit_pole, t_pole, t)
+    ring = np.repeat(np.arange(len(el)), len(az))
+    keep = np.isfinite(t) & (t < 80) & (np.random.default_rng(0).random(len(t)) > 0.15)
+    edges = depth_edges(d[keep] * t[keep, None], ring[keep])
+    on_ground = edges[:, 2] < -1.6
+    assert on_ground.sum() <= 0.01 * len(edges), edges[on_ground][:5]
+    assert np.sum(np.abs(edges[:, 0] - 10.0) < 0.1) >= 10  # the pole's sides
+
+
 def test_scan_lines_recover_rings_in_any_order(drive):
     _, _, samples = drive
     d = samples[0]

@@ -28,6 +28,7 @@ from calib.types import Frame
 VOXEL_M = 0.4  # registration voxel: ~8k points from a 64-beam scan; 0.25 m changed the speed by < 0.05 m/s at +40 ms
 MIN_RANGE_M, MAX_RANGE_M = 2.5, 60.0  # nearer is the vehicle itself; farther is sparse and noisy
 ICP_STAGES_M = (1.5, 0.6, 0.25)  # max correspondence distance per stage: 1.5 m captures 15 m/s at 10 Hz
+TWIST_DECIMALS = 6  # see estimate_ego_motion
 MIN_FITNESS = 0.5  # fraction of points with a partner at the last stage; below it the pair did not register
 MAX_SPEED_MPS = 70.0  # faster than any road vehicle: a registration this fast is wrong
 MAX_RATE_DPS = 120.0
@@ -130,7 +131,10 @@ def estimate_ego_motion(xyz: np.ndarray, neighbour_xyz: np.ndarray, dt_s: float)
     # both scans are smeared alike, so registering them raw already gives the motion between their stamps
     # (a second pass on the deskewed pair changed the speed by < 0.01 m/s on synthetic drives, at 2x the time)
     T, fitness, condition = register(neighbour_xyz, xyz)
-    twist = se3_log(T) / dt_s
+    # open3d's ICP is not bit-reproducible (its reductions run in a varying order: ~1e-15 apart between
+    # runs), and the refinement downstream can amplify that into a different answer. Rounded to 1e-6
+    # (rad/s, m/s: under 1e-7 m over a sweep), the same scans give the same twist, so a log its answer.
+    twist = np.round(se3_log(T) / dt_s, TWIST_DECIMALS)
     if fitness < MIN_FITNESS:
         return EgoMotion(zero, False, f"consecutive scans did not register (overlap {fitness:.0%})", fitness)
     if condition < MIN_CONDITION:

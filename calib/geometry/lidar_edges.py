@@ -12,6 +12,7 @@ import numpy as np
 
 JUMP_MIN_M = 0.3  # a range jump smaller than this is surface relief or noise, not an occlusion
 JUMP_REL = 0.1  # ... or smaller than 10 % of the near range (grazing surfaces step by r * dtheta / tan)
+FILL_CELLS = 2  # an empty cell behind a near one is read from its ring this many columns either side
 
 
 def scan_lines(xyz: np.ndarray) -> np.ndarray:
@@ -107,29 +108,47 @@ def depth_edges(xyz: np.ndarray, ring: np.ndarray | None = None, return_near_ind
     if grid.size == 0:
         return empty
     rng = np.linalg.norm(xyz, axis=1)
-    R = np.where(grid >= 0, rng[np.maximum(grid, 0)], np.nan)
+    cell = lambda values: np.where(grid >= 0, values[np.maximum(grid, 0)], np.nan)  # noqa: E731
+    R = cell(rng)
+    # each cell's own ray angle: azimuth along rings, elevation across them (beams are not evenly spaced)
+    angles = (cell(np.arctan2(xyz[:, 1], xyz[:, 0])), cell(np.arctan2(xyz[:, 2], np.hypot(xyz[:, 0], xyz[:, 1]))))
     unit = xyz / np.maximum(rng, 1e-9)[:, None]
+    # The cell behind the near one only predicts where the near surface continues; an empty one (a
+    # dropped return, or two returns sharing a cell) is read from its ring's neighbours (FILL_CELLS either
+    # side). Taken as "unknown, so occluding", it flagged the ground wherever a ring had a gap.
+    R_pred, angles_pred = _fill_along_rings(R), tuple(_fill_along_rings(a) for a in angles)
     out, near_idx = [], []
     for axis in (1, 0):  # along rings, then across rings
         Rp = np.moveaxis(R, axis, 0)
+        Ap = np.moveaxis(angles[0] if axis == 1 else angles[1], axis, 0)
+        Rb = np.moveaxis(R_pred, axis, 0)
+        Ab = np.moveaxis(angles_pred[0] if axis == 1 else angles_pred[1], axis, 0)
         G = np.moveaxis(grid, axis, 0)
         wrap = axis == 1  # azimuth wraps around; elevation does not
         for sgn in (1, -1):  # the near cell is before / after the far one
             near = Rp[:-1] if sgn == 1 else Rp[1:]
             far = Rp[1:] if sgn == 1 else Rp[:-1]
+            a_near = Ap[:-1] if sgn == 1 else Ap[1:]
+            a_far = Ap[1:] if sgn == 1 else Ap[:-1]
             # the cell behind the near one (continuing away from the far cell)
-            behind = np.full_like(near, np.nan)
+            behind, a_behind = np.full_like(near, np.nan), np.full_like(near, np.nan)
             if sgn == 1:
-                behind[1:] = Rp[:-2]
+                behind[1:], a_behind[1:] = Rb[:-2], Ab[:-2]
                 if wrap:
-                    behind[0] = Rp[-1]
+                    behind[0], a_behind[0] = Rb[-1], Ab[-1]
             else:
-                behind[:-1] = Rp[2:]
+                behind[:-1], a_behind[:-1] = Rb[2:], Ab[2:]
                 if wrap:
-                    behind[-1] = Rp[0]
+                    behind[-1], a_behind[-1] = Rb[0], Ab[0]
             with np.errstate(invalid="ignore", divide="ignore"):
                 jump = (far - near) > np.maximum(JUMP_MIN_M, JUMP_REL * near)
-                pred = 2.0 / near - 1.0 / behind  # planar continuation of the near surface, in 1/r
+                # planar continuation of the near surface: in a plane through the sensor, 1/r is linear in
+                # (cos a, sin a) of the ray angle a, so the near and behind cells predict it at the far ray
+                # (sines of differences: wrap-safe). On evenly spaced rays this is 2/near - 1/behind; beams
+                # are not evenly spaced (HDL-64 blocks, VLP-32C), and there that shortcut flags ground.
+                span = np.sin(a_near - a_behind)
+                span = np.where(np.abs(span) > 1e-6, span, np.nan)
+                pred = (np.sin(a_far - a_behind) / near - np.sin(a_far - a_near) / behind) / span
                 # occluding only if the far return lies clearly BEHIND that continuation; in front of it
                 # (or level with it) is a crease or the same surface at grazing incidence
                 behind_it = 1.0 / far < pred - JUMP_REL / near
@@ -146,6 +165,19 @@ def depth_edges(xyz: np.ndarray, ring: np.ndarray | None = None, return_near_ind
         return empty
     pts = np.concatenate(out)
     return (pts, np.concatenate(near_idx).astype(np.int64)) if return_near_index else pts
+
+
+def _fill_along_rings(values: np.ndarray) -> np.ndarray:
+    """(rings, columns) with empty (NaN) cells taken from the nearest filled cell of their ring, at most
+    FILL_CELLS columns away (azimuth wraps)."""
+    out = values.copy()
+    for shift in range(1, FILL_CELLS + 1):
+        for step in (shift, -shift):
+            gap = np.isnan(out)
+            if not gap.any():
+                return out
+            out[gap] = np.roll(values, step, axis=1)[gap]
+    return out
 
 
 __all__ = ["scan_lines", "range_image", "depth_edges"]

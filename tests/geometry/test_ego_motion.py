@@ -43,6 +43,13 @@ def test_motion_from_consecutive_simulated_scans(drive):
         assert np.linalg.norm(m.twist[3:] - truth[3:]) < 0.1 and np.degrees(np.linalg.norm(m.twist[:3] - truth[:3])) < 0.5
 
 
+def test_same_scans_give_the_same_twist_bit_for_bit(drive):
+    """open3d's ICP differs between calls in the last bits; the twist must not (a log, one answer)."""
+    a, b = drive
+    twists = [estimate_ego_motion(a.cloud.xyz, b.cloud.xyz, 0.1).twist for _ in range(4)]
+    assert all(np.array_equal(twists[0], t) for t in twists[1:]), twists
+
+
 def test_deskewed_frame_matches_deskewing_with_the_true_motion(drive):
     """Reference: the same scan deskewed with the true twist between the two stamps (the simulated drive
     is smooth, so that reference is within 0.6 mm of every point's exact position, checked by hand)."""
