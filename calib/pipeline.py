@@ -13,10 +13,10 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from calib.errors import GeometryError, InputError, PipelineError
+from calib.errors import InputError, PipelineError
 from calib.fuse import FrameEstimate, FusionResult, fuse_estimates
 from calib.geometry.pnp import solve_pnp_ransac
-from calib.geometry.se3 import T_CAM_LIDAR_FORWARD, delta_between, invert, make_T, so3_exp, transform_points
+from calib.geometry.se3 import T_CAM_LIDAR_FORWARD, invert, make_T, so3_exp, transform_points
 from calib.quality import (
     Verdict,
     bootstrap_covariance,
@@ -25,6 +25,7 @@ from calib.quality import (
     judge,
     judge_prior_refinement,
 )
+from calib.refine_starts import START_LABELS, deviation, refine_stage
 from calib.select import frame_quality, is_near_duplicate, select_from_stamps
 from calib.types import Frame
 
@@ -42,11 +43,14 @@ class RunConfig:
     # network corrects a start ~10 deg off but not ~20: with 8 (45 deg) a camera turned 20 deg FAILed (14.7 deg
     # fused), with 16 it reached 0.07 deg / 1.5 cm (tools/bench_run.py, oblique_40), for +0.17 s per frame
     sweep_frames: int = 3  # frames used to pick the yaw hypothesis
+    sweep_with_prior: bool = True  # with --init, the prior competes with the two yaw hypotheses beside it as the
+    # network's start (a prior 10 deg off is beyond what the network corrects: every frame stayed ~5 deg off)
     refine: bool = True  # stage 4 on/off
     refine_max_rot_deg: float = 3.0  # refinement bounds around the fused answer
     refine_max_trans_m: float = 0.2
     refine_points: int = 200000  # per frame for refinement; random thinning splits the scan lines edges need
-    refine_from_prior: bool = True  # with --init: also refine from the prior; keep it if edges prefer it
+    refine_from_prior: bool = True  # with --init: also refine from the prior (and, when the fused rotation is
+    # beyond its reach, from the fused rotation with the prior's translation); keep one if edges prefer it
     refine_colocated: bool = True  # no prior: also refine from the fused rotation with the sensors co-located
     colocated_max_trans_m: float = 0.5  # ... bounded this far from the LiDAR's origin (lever arms up to ~0.45 m)
     fold_jitter_deg: float = 0.5  # second starts: each refinement fold starts this far off the start, so the
@@ -153,20 +157,46 @@ def yaw_hypotheses(count: int) -> list[np.ndarray]:
     return [T_CAM_LIDAR_FORWARD @ make_T(so3_exp([0.0, 0.0, 2 * np.pi * k / count]), np.zeros(3)) for k in range(count)]
 
 
-def choose_start(frames: list[Frame], estimator, config: RunConfig, rng) -> tuple[np.ndarray, list[str]]:
-    """No prior: try each yaw hypothesis on a few frames, keep the one whose PnP gathers most inliers."""
-    best, best_score, notes = T_CAM_LIDAR_FORWARD, -1, []
-    for T0 in yaw_hypotheses(config.yaw_hypotheses):
+def start_candidates(prior_T: np.ndarray | None, count: int) -> list[tuple[str, np.ndarray]]:
+    """(label, T) starts for the network: with no prior the yaw hypotheses; with one, the prior first
+    (it wins ties) and the two yaw hypotheses whose optical axes bracket the prior's."""
+    hyps = yaw_hypotheses(count)
+    labelled = [(f"yaw hypothesis {360.0 * k / count:.1f} deg", T) for k, T in enumerate(hyps)]
+    if prior_T is None:
+        return labelled
+
+    def axis_yaw(T: np.ndarray) -> float:  # the optical axis' heading in the LiDAR frame
+        z = T[:3, :3].T @ np.array([0.0, 0.0, 1.0])
+        return float(np.arctan2(z[1], z[0]))
+
+    yaw = axis_yaw(prior_T)
+    off = [abs((axis_yaw(T) - yaw + np.pi) % (2 * np.pi) - np.pi) for T in hyps]
+    return [("the --init prior", prior_T)] + [labelled[k] for k in np.argsort(off, kind="stable")[:2]]
+
+
+def choose_start(frames: list[Frame], estimator, config: RunConfig, rng, prior_T: np.ndarray | None = None
+                 ) -> tuple[np.ndarray, list[str]]:
+    """The network's start: the candidate (start_candidates) whose PnP gathers most inliers on a few frames.
+
+    With a prior, the prior competes with the yaw hypotheses beside it: the network corrects a start ~5
+    deg off but not ~10, and a rough prior would otherwise hold every frame beyond its reach.
+    """
+    scored = []
+    for label, T0 in start_candidates(prior_T, config.yaw_hypotheses):
         score = 0
         for frame in frames:
             est, _, _, _ = estimate_frame(frame, T0, estimator, config, rng)
             if est is not None:
                 score += est.num_inliers
-        if score > best_score:
-            best, best_score = T0, score
-    notes.append(f"no prior: picked the start with {best_score} PnP inliers over {len(frames)} frames "
-                 f"among {config.yaw_hypotheses} yaw hypotheses")
-    return best, notes
+        scored.append((score, label, T0))
+    best = max(scored, key=lambda x: x[0])  # the first of equals: the prior, when given
+    if prior_T is None:
+        return best[2], [f"no prior: picked the start with {best[0]} PnP inliers over {len(frames)} frames "
+                         f"among {config.yaw_hypotheses} yaw hypotheses"]
+    if best[2] is prior_T:
+        return prior_T, []
+    return best[2], [f"the network started from the {best[1]} ({best[0]} PnP inliers over {len(frames)} frames), "
+                     f"not the --init prior ({scored[0][0]}): the prior is further off than the network corrects"]
 
 
 # ------------------------------------------------------------------------------------------ the run
@@ -184,9 +214,11 @@ class _Collected:
 def collect_estimates(frames, prior_T, estimator, config: RunConfig, progress, rng) -> _Collected:
     """Stages 1-2 over a stream of frames: gate on content, then network + PnP per accepted frame.
 
-    With no prior the first ``sweep_frames`` accepted frames pick the start among yaw hypotheses.
+    The first ``sweep_frames`` accepted frames pick the start (choose_start): among yaw hypotheses with no
+    prior; with one (and ``sweep_with_prior``), between the prior and the hypotheses beside it.
     """
-    out = _Collected([], [], [], prior_T, [])
+    contest = prior_T is not None and config.sweep_with_prior
+    out = _Collected([], [], [], None if contest else prior_T, [])
     prev_score, pending = None, []
 
     def estimate(batch: list[Frame]) -> None:
@@ -207,9 +239,9 @@ def collect_estimates(frames, prior_T, estimator, config: RunConfig, progress, r
     for frame in frames:
         if len(out.frames) + len(pending) >= config.max_frames:
             break
-        start = out.T_init if out.T_init is not None else T_CAM_LIDAR_FORWARD
+        start = next((T for T in (out.T_init, prior_T) if T is not None), T_CAM_LIDAR_FORWARD)
         score = frame_quality(frame.image.pixels, transform_points(start, frame.cloud.xyz), frame.camera,
-                              prior_trusted=out.T_init is not None)
+                              prior_trusted=out.T_init is not None or prior_T is not None)
         reason = score.reason
         if reason is None and is_near_duplicate(prev_score, score):
             reason = "near duplicate of the previous frame (vehicle stationary)"
@@ -221,14 +253,14 @@ def collect_estimates(frames, prior_T, estimator, config: RunConfig, progress, r
         if out.T_init is None:
             pending.append(frame)
             if len(pending) >= config.sweep_frames:
-                out.T_init, notes = choose_start(pending, estimator, config, rng)
+                out.T_init, notes = choose_start(pending, estimator, config, rng, prior_T)
                 out.notes += notes
                 estimate(pending)
                 pending = []
             continue
         estimate([frame])
     if pending:  # fewer accepted frames than the sweep wanted
-        out.T_init, notes = choose_start(pending, estimator, config, rng)
+        out.T_init, notes = choose_start(pending, estimator, config, rng, prior_T)
         out.notes += notes
         estimate(pending)
     return out
@@ -336,85 +368,6 @@ def run_camera(
     )
 
 
-# What each refinement start is, for notes, the report and calibration.yaml.
-START_LABELS = {
-    "fused": "the fused answer",
-    "prior": "the --init prior",
-    "colocated": "the network's rotation with the camera at the LiDAR's origin",
-}
-
-
-def refine_stage(frames: list, fusion: FusionResult | None, prior_T: np.ndarray | None, config: RunConfig,
-                 notes: list[str]) -> tuple:
-    """Stage 4: (RefineResult or None, T_final, start "fused" | "prior" | "colocated", why the network lost or "").
-
-    The network's fused answer is refined first. A second start is refined too when it lies outside that
-    refinement's bounds (or there is no fused answer): the --init prior when given; else (no prior) the
-    fused rotation with the camera at the LiDAR's origin, bounded by colocated_max_trans_m, since the
-    network's translation is its weakest output while most rigs mount the two within a few decimetres. The
-    second side (its refinement when kept and inside its bounds, else the start itself) wins when its edge
-    score over all frames beats the network's; judge_prior_refinement then gives WARN at best.
-    """
-    from calib.refine import edge_score, prepare_frames
-
-    if not config.refine:
-        return None, fusion.T_cam_lidar, "fused", ""
-    frames = prepare_frames(frames)  # depth edges and edge maps once, for every start and score below
-    refine = _refine_from(frames, fusion.T_cam_lidar, config, notes, START_LABELS["fused"]) if fusion else None
-    T_net = None if fusion is None else (refine.T_cam_lidar if refine is not None and refine.accepted
-                                         else fusion.T_cam_lidar)
-    if prior_T is not None and config.refine_from_prior:
-        kind, T_alt, max_trans = "prior", prior_T, config.refine_max_trans_m
-    elif prior_T is None and fusion is not None and config.refine_colocated:
-        kind, T_alt, max_trans = "colocated", make_T(fusion.T_cam_lidar[:3, :3], np.zeros(3)), config.colocated_max_trans_m
-    else:
-        return refine, T_net, "fused", ""
-    if fusion is not None:
-        dr, dt = deviation(T_alt, fusion.T_cam_lidar)
-        if dr <= config.refine_max_rot_deg and dt <= config.refine_max_trans_m:
-            return refine, T_net, "fused", ""  # the second start is inside the fused answer's box: nothing new
-    alt = _refine_from(frames, T_alt, config, notes, START_LABELS[kind], max_trans, second_start=True,
-                       restarts=0 if kind == "prior" else config.colocated_restarts)
-    usable = alt is not None and alt.accepted and not alt.at_bound
-    if fusion is None:
-        if not usable:
-            raise PipelineError(
-                f"PnP failed on every one of {len(frames)} frames, and edge refinement from the --init prior did "
-                f"not converge ({alt.reason if alt else 'no depth edges in view'}); check the camera topic, "
-                "the intrinsics and the prior")
-        return alt, alt.T_cam_lidar, "prior", f"PnP failed on every one of {len(frames)} frames"
-    if alt is None:
-        return refine, T_net, "fused", ""
-    # the second side: its refinement when kept, else the start itself (not usable: the verdict is FAIL)
-    s_net, s_alt = edge_score(frames, T_net), edge_score(frames, alt.T_cam_lidar)
-    what = ("refined " if alt.accepted else "") + ("prior" if kind == "prior" else "co-located start")
-    if s_alt < s_net and (usable or kind == "prior"):
-        where = f"{dr:.1f} deg, {dt:.2f} m from the prior" if kind == "prior" else f"camera {dt:.2f} m from the LiDAR"
-        why = (f"its answer ({where}) fits image edges worse than the {what} "
-               f"(edge score {s_net:.4f} vs {s_alt:.4f}, lower is better)")
-        return alt, alt.T_cam_lidar, kind, why
-    notes.append(f"the {what} scored {s_alt:.4f} on image edges, the network's answer {s_net:.4f}: kept the "
-                 f"network's" + ("" if usable else f" (refinement from {START_LABELS[kind]}: {alt.reason})"))
-    return refine, T_net, "fused", ""
-
-
-def _refine_from(frames: list, T_start: np.ndarray, config: RunConfig, notes: list[str], what: str,
-                 max_trans_m: float | None = None, second_start: bool = False, restarts: int = 0):
-    """Refine from one start. A second start's covariance comes from jittered folds; its restarts start
-    fold_jitter_deg and half the translation bound off it."""
-    from calib.refine import refine_extrinsic
-
-    max_trans_m = config.refine_max_trans_m if max_trans_m is None else max_trans_m
-    try:
-        return refine_extrinsic(frames, T_start, max_rot_deg=config.refine_max_rot_deg, max_trans_m=max_trans_m,
-                                workers=config.workers,
-                                fold_jitter=(config.fold_jitter_deg, config.fold_jitter_m) if second_start else (0.0, 0.0),
-                                restarts=restarts, restart_jitter=(config.fold_jitter_deg, max_trans_m / 2))
-    except GeometryError as err:  # e.g. no depth edges in view: the start stands
-        notes.append(f"refinement from {what} skipped: {err}")
-        return None
-
-
 def _edge_check(verdict: Verdict, refine) -> None:
     """Independent evidence: image edges should agree with the fused answer, not pull it to the bound.
 
@@ -447,12 +400,6 @@ def _pick_review_frames(frames: list[Frame], count: int) -> list[Frame]:
         return list(frames)
     idx = np.linspace(0, len(frames) - 1, count).round().astype(int)
     return [frames[i] for i in idx]
-
-
-def deviation(T_ref: np.ndarray, T: np.ndarray) -> tuple[float, float]:
-    """(degrees, metres) between two extrinsics in the decoupled tangent space."""
-    d = delta_between(T_ref, T)
-    return float(np.degrees(np.linalg.norm(d[:3]))), float(np.linalg.norm(d[3:]))
 
 
 __all__ = ["START_LABELS", "RunConfig", "CameraRun", "FrameRecord", "run_camera", "estimate_frame", "refine_stage", "deviation"]

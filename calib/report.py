@@ -118,7 +118,8 @@ def write_report(out_dir, run, calibration, log_name: str, extra_notes: list[str
         stages["consensus"] = run.fusion.consensus_T
         stages["fused"] = run.fusion.T_cam_lidar
     if run.refine is not None:
-        label = "refined" + {"prior": " from the prior", "colocated": " (co-located start)"}.get(run.refine_start, "")
+        label = "refined" + {"prior": " from the prior", "colocated": " (co-located start)",
+                              "prior_translation": " (prior-translation start)"}.get(run.refine_start, "")
         stages[label if run.refine.accepted else f"{label} (not kept)"] = run.refine.T_cam_lidar
     atomic_write_bytes(out / "plots" / "stages.png", _stage_plot(stages, run.T_final))
     overlays = []
@@ -166,7 +167,7 @@ def write_report(out_dir, run, calibration, log_name: str, extra_notes: list[str
     ]
     if run.refine is not None:
         r = run.refine
-        from calib.pipeline import START_LABELS
+        from calib.refine_starts import START_LABELS
 
         start = START_LABELS[run.refine_start]
         lines.append(f"- refinement from {start}: {'kept' if r.accepted else 'not kept'} ({r.reason})")

@@ -63,9 +63,9 @@ def build_calibration(run: CameraRun, log_name: str, method: dict):
     v = run.verdict
     if run.refine_start == "prior":  # the network's answer lost to the prior refined on image edges
         method = {**method, "stages": ["network (not used)", "refine from the --init prior"]}
-    elif run.refine_start == "colocated":  # ... to its rotation with the sensors co-located, refined
-        method = {**method, "stages": ["network (rotation start only)", "refine from the network's rotation, "
-                                       "camera at the LiDAR's origin"]}
+    elif run.refine_start in ("colocated", "prior_translation"):  # ... to its rotation from a guessed position
+        where = "camera at the LiDAR's origin" if run.refine_start == "colocated" else "the --init prior's translation"
+        method = {**method, "stages": ["network (rotation start only)", f"refine from the network's rotation, {where}"]}
     return CalibrationResult(
         T_cam_lidar=run.T_final, camera=frame.camera, camera_topic=run.camera_topic,
         camera_frame_id=frame.image.frame_id, lidar_topic=run.lidar_topic, lidar_frame_id=frame.cloud.frame_id,

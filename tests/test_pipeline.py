@@ -25,7 +25,10 @@ from calib.runner import build_calibration, write_outputs
 
 
 class GroundTruthMatcher:
-    """Test double for the network: true projections + noise, and a share of random wrong matches."""
+    """Test double for the network: true projections + noise, and a share of random wrong matches.
+
+    It answers as if started at T_init whatever start it is given, so runs with a prior use it with
+    ``sweep_with_prior=False`` (the prior is then the only start); StartAwareMatcher tests the contest."""
 
     def __init__(self, T_cam_lidar_gt, T_init, noise_px=0.7, outliers=0.3, seed=0, broken_frames=()):
         self.T_cam_prior = T_cam_lidar_gt @ invert(T_init)
@@ -64,7 +67,7 @@ def _prior(T_gt, deg=8.0, m=0.25):
 def test_run_recovers_the_extrinsic_and_writes_every_output(small_log, tmp_path):
     log, T_gt = small_log
     prior = _prior(T_gt)
-    config = RunConfig(max_frames=6, refine=False, bootstrap=10)
+    config = RunConfig(max_frames=6, refine=False, bootstrap=10, sweep_with_prior=False)
     run = run_camera(str(log), None, None, None, prior, GroundTruthMatcher(T_gt, prior), config, lambda *a: None)
     e = pose_errors(T_gt, run.T_final)
     assert e["rot_deg"] < 0.15 and e["trans_m"] < 0.03, e
@@ -90,8 +93,8 @@ def test_planted_outlier_frames_are_rejected_with_reasons(small_log):
     log, T_gt = small_log
     prior = _prior(T_gt)
     matcher = GroundTruthMatcher(T_gt, prior, broken_frames={2, 5})
-    run = run_camera(str(log), None, None, None, prior, matcher, RunConfig(max_frames=8, refine=False, bootstrap=5),
-                     lambda *a: None)
+    run = run_camera(str(log), None, None, None, prior, matcher,
+                     RunConfig(max_frames=8, refine=False, bootstrap=5, sweep_with_prior=False), lambda *a: None)
     rejected = {r.index: r.reason for r in run.records if r.status == "rejected"}
     assert len(rejected) == 2 and all("consensus" in why for why in rejected.values()), rejected
     assert pose_errors(T_gt, run.T_final)["rot_deg"] < 0.2
@@ -110,7 +113,7 @@ def test_no_frames_left_is_one_clear_error(small_log):
 
 def test_crash_while_writing_leaves_no_calibration_yaml(small_log, tmp_path, monkeypatch):
     log, T_gt = small_log
-    config = RunConfig(max_frames=4, refine=False, bootstrap=5)
+    config = RunConfig(max_frames=4, refine=False, bootstrap=5, sweep_with_prior=False)
     run = run_camera(str(log), None, None, None, T_gt, GroundTruthMatcher(T_gt, T_gt), config, lambda *a: None)
     cal = build_calibration(run, log.name, {})
 
@@ -140,7 +143,7 @@ def test_a_good_prior_refined_on_edges_beats_a_confidently_wrong_network(small_l
     prior = _near(T_gt)
     wrong = _prior(T_gt, deg=8.0, m=0.4)  # every frame agrees on this wrong answer (low spread)
     matcher = GroundTruthMatcher(wrong, prior, outliers=0.0)
-    run = run_camera(str(log), None, None, None, prior, matcher, RunConfig(max_frames=8, bootstrap=5),
+    run = run_camera(str(log), None, None, None, prior, matcher, RunConfig(max_frames=8, bootstrap=5, sweep_with_prior=False),
                      lambda *a: None)
     assert run.refine_start == "prior", run.notes
     # the network's answer is 8 deg off; the answer is the prior (0.8 deg / 4 cm) refined: closer in
@@ -179,7 +182,7 @@ def test_a_prior_the_refinement_cannot_reach_fails_rather_than_passing_the_netwo
     log, T_gt = small_log
     prior = _prior(T_gt, deg=6.0, m=0.1)  # twice the 3 deg refinement bound from the truth
     matcher = GroundTruthMatcher(_prior(T_gt, deg=20.0, m=0.8), prior, outliers=0.0)  # consistent and wrong
-    run = run_camera(str(log), None, None, None, prior, matcher, RunConfig(max_frames=8, bootstrap=5),
+    run = run_camera(str(log), None, None, None, prior, matcher, RunConfig(max_frames=8, bootstrap=5, sweep_with_prior=False),
                      lambda *a: None)
     assert run.verdict.verdict == "FAIL", run.verdict
     if run.refine_start == "prior":  # the prior side fit edges better: it is written, and the reasons say why
@@ -222,8 +225,8 @@ def test_no_prior_a_network_translation_metres_off_loses_to_the_colocated_start(
     0.1 deg / 1 cm this way (tools/bench_run.py, docs/results.md)."""
     from types import SimpleNamespace
 
-    from calib.pipeline import refine_stage
     from calib.quality import jackknife_covariance, sigmas
+    from calib.refine_starts import refine_stage
 
     frames, T_gt = small_frames
     fused = make_T(so3_exp(np.radians(1.0) * np.array([0.0, 0.6, 0.8])) @ T_gt[:3, :3], T_gt[:3, 3] + [2.0, -1.0, 0.5])
@@ -240,7 +243,7 @@ def test_no_prior_a_network_translation_metres_off_loses_to_the_colocated_start(
 def test_no_prior_a_colocated_start_that_cannot_reach_keeps_the_network_answer(small_frames):
     from types import SimpleNamespace
 
-    from calib.pipeline import refine_stage
+    from calib.refine_starts import refine_stage
 
     frames, T_gt = small_frames
     fused = make_T(T_gt[:3, :3], T_gt[:3, 3] + [2.0, -1.0, 0.5])
@@ -248,3 +251,65 @@ def test_no_prior_a_colocated_start_that_cannot_reach_keeps_the_network_answer(s
     config = RunConfig(colocated_max_trans_m=0.1)  # the camera is 0.36 m from the LiDAR: out of reach
     _, T_final, start, why = refine_stage(frames, SimpleNamespace(T_cam_lidar=fused), None, config, notes)
     assert start == "fused" and why == "" and any("co-located start" in n for n in notes), notes
+
+
+class StartAwareMatcher:
+    """A network whose matches degrade with its start's rotation error, as CrossI2P's do: it recovers the
+    start from the points it is handed (Kabsch against the LiDAR scans of the log) and answers the truth
+    with 10 % more random matches per degree of that error."""
+
+    def __init__(self, T_gt, scans):
+        self.T_gt, self.scans, self.rng = T_gt, scans, np.random.default_rng(0)
+
+    def _start(self, xyz_prior):
+        fits = []
+        for xyz in (s for s in self.scans if len(s) == len(xyz_prior)):
+            a, b = xyz - xyz.mean(0), xyz_prior - xyz_prior.mean(0)
+            U, _, Vt = np.linalg.svd(b.T @ a)
+            R = U @ np.diag([1, 1, np.linalg.det(U @ Vt)]) @ Vt
+            T = make_T(R, xyz_prior.mean(0) - R @ xyz.mean(0))
+            fits.append((np.abs(transform_points(T, xyz) - xyz_prior).max(), T))
+        return min(fits, key=lambda f: f[0])[1]
+
+    def correspondences(self, image, camera, xyz, intensity):
+        T0 = self._start(np.asarray(xyz, np.float64))
+        off = pose_errors(self.T_gt, T0)["rot_deg"]
+        return GroundTruthMatcher(self.T_gt, T0, outliers=min(0.1 * off, 0.95),
+                                  seed=int(self.rng.integers(1 << 30))).correspondences(image, camera, xyz, intensity)
+
+
+@pytest.mark.parametrize("deg, prior_wins", [(10.0, False), (1.0, True)])
+def test_a_rough_prior_loses_the_start_to_a_yaw_hypothesis_a_good_one_keeps_it(small_log, deg, prior_wins):
+    from calib.io import iter_frames
+    from calib.pipeline import start_candidates
+
+    log, T_gt = small_log
+    # the small rig's camera is within a few degrees of one of the 16 yaw hypotheses
+    assert min(pose_errors(T_gt, T)["rot_deg"] for _, T in start_candidates(None, 16)) < 4.0
+    prior = make_T(so3_exp(np.radians(deg) * np.array([0.6, 0.0, 0.8])) @ T_gt[:3, :3], T_gt[:3, 3] + [0.1, 0, 0])
+    matcher = StartAwareMatcher(T_gt, [np.asarray(f.cloud.xyz, np.float64) for f in iter_frames(str(log))])
+    config = RunConfig(max_frames=6, refine=False, bootstrap=5, deskew=False, max_points=10**7)
+    run = run_camera(str(log), None, None, None, prior, matcher, config, lambda *a: None)
+    picked_prior = run.T_init is not None and np.allclose(run.T_init, prior)
+    assert picked_prior == prior_wins, run.notes
+    assert any("not the --init prior" in n for n in run.notes) != prior_wins
+    assert pose_errors(T_gt, run.T_final)["rot_deg"] < 0.3
+
+
+def test_a_rough_prior_lends_its_translation_to_the_network_rotation(small_frames):
+    """Prior 10 deg off (beyond the refinement's 3 deg reach) with a fair translation, network rotation
+    1 deg off with its translation metres off: the fused rotation with the prior's translation, refined,
+    is the answer, and the reasons say how far it is from the prior."""
+    from types import SimpleNamespace
+
+    from calib.refine_starts import refine_stage
+
+    frames, T_gt = small_frames
+    prior = make_T(so3_exp(np.radians(10.0) * np.array([0.6, 0.0, 0.8])) @ T_gt[:3, :3], T_gt[:3, 3] + [0.08, 0, 0])
+    fused = make_T(so3_exp(np.radians(1.0) * np.array([0.0, 0.6, 0.8])) @ T_gt[:3, :3], T_gt[:3, 3] + [2.0, -1.0, 0.5])
+    notes: list[str] = []
+    refine, T_final, start, why = refine_stage(frames, SimpleNamespace(T_cam_lidar=fused), prior, RunConfig(), notes)
+    assert start == "prior_translation" and "from the --init prior: check the prior" in why, (start, why, notes)
+    assert refine.accepted and not refine.at_bound
+    e = pose_errors(T_gt, T_final)
+    assert e["rot_deg"] < 1.0 and e["trans_m"] < 0.36, e

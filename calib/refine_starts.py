@@ -1,0 +1,136 @@
+"""Stage 4's starts: the network's fused answer, and the second starts refined beside it.
+
+With today's network (docs/network.md: not calibration-grade) the fused answer's translation can be
+metres off while its rotation is within a degree or two, and a user's prior can be better or far worse
+than either. refine_stage refines the fused answer and each second start that lies outside its reach,
+and keeps whichever fits image edges best (docs/pipeline.md, stage 4).
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from calib.errors import GeometryError, PipelineError
+from calib.fuse import FusionResult
+from calib.geometry.se3 import delta_between, make_T
+
+if TYPE_CHECKING:
+    from calib.pipeline import RunConfig
+
+
+# What each refinement start is, for notes, the report and calibration.yaml.
+START_LABELS = {
+    "fused": "the fused answer",
+    "prior": "the --init prior",
+    "colocated": "the network's rotation with the camera at the LiDAR's origin",
+    "prior_translation": "the network's rotation with the --init prior's translation",
+}
+
+
+def refine_stage(frames: list, fusion: FusionResult | None, prior_T: np.ndarray | None, config: RunConfig,
+                 notes: list[str]) -> tuple:
+    """Stage 4: (RefineResult or None, T_final, start (a key of START_LABELS), why the network lost or "").
+
+    The network's fused answer is refined first. Second starts are refined too when they lie outside that
+    refinement's bounds (or there is no fused answer): with a --init prior, the prior, and (when the fused
+    rotation is beyond the refinement's reach of the prior's) the fused rotation with the prior's
+    translation; with no prior, the fused rotation with the camera at the LiDAR's origin, since the
+    network's translation is its weakest output while most rigs mount the two within a few decimetres.
+    Both rotation starts are bounded by colocated_max_trans_m and restarted. A second start is eligible
+    when its refinement was kept inside its bounds (the prior also when not: its unrefined self, a FAIL);
+    the best eligible one by edge score over all frames wins if it beats the network's answer, and
+    judge_prior_refinement then gives WARN at best.
+    """
+    from calib.refine import edge_score, prepare_frames
+
+    if not config.refine:
+        return None, fusion.T_cam_lidar, "fused", ""
+    frames = prepare_frames(frames)  # depth edges and edge maps once, for every start and score below
+    refine = _refine_from(frames, fusion.T_cam_lidar, config, notes, START_LABELS["fused"]) if fusion else None
+    T_net = None if fusion is None else (refine.T_cam_lidar if refine is not None and refine.accepted
+                                         else fusion.T_cam_lidar)
+    alts = []  # (kind, start, translation bound, restarts)
+    rotation_start = (config.colocated_max_trans_m, config.colocated_restarts)
+    if prior_T is not None and config.refine_from_prior:
+        alts.append(("prior", prior_T, config.refine_max_trans_m, 0))
+        if fusion is not None and deviation(prior_T, make_T(fusion.T_cam_lidar[:3, :3], prior_T[:3, 3]))[0] > \
+                config.refine_max_rot_deg:
+            alts.append(("prior_translation", make_T(fusion.T_cam_lidar[:3, :3], prior_T[:3, 3]), *rotation_start))
+    elif prior_T is None and fusion is not None and config.refine_colocated:
+        alts.append(("colocated", make_T(fusion.T_cam_lidar[:3, :3], np.zeros(3)), *rotation_start))
+    if fusion is not None:  # a start inside the fused answer's box adds nothing
+        alts = [a for a in alts if not _inside(a[1], fusion.T_cam_lidar, config)]
+    refined = [(kind, T_alt, _refine_from(frames, T_alt, config, notes, START_LABELS[kind], max_trans,
+                                          second_start=True, restarts=restarts))
+               for kind, T_alt, max_trans, restarts in alts]
+    usable = {kind: alt is not None and alt.accepted and not alt.at_bound for kind, _, alt in refined}
+    if fusion is None:  # PnP failed everywhere: only the prior is there
+        kind, _, alt = refined[0]
+        if not usable[kind]:
+            raise PipelineError(
+                f"PnP failed on every one of {len(frames)} frames, and edge refinement from the --init prior did "
+                f"not converge ({alt.reason if alt else 'no depth edges in view'}); check the camera topic, "
+                "the intrinsics and the prior")
+        return alt, alt.T_cam_lidar, "prior", f"PnP failed on every one of {len(frames)} frames"
+    s_net = edge_score(frames, T_net) if refined else 1.0
+    eligible = []
+    for kind, T_alt, alt in refined:
+        if alt is None:
+            continue
+        what = ("refined " if alt.accepted else "") + {"prior": "prior", "colocated": "co-located start",
+                                                       "prior_translation": "prior-translation start"}[kind]
+        s_alt = edge_score(frames, alt.T_cam_lidar)
+        if usable[kind] or kind == "prior":
+            eligible.append((not usable[kind], s_alt, kind, T_alt, alt, what))
+        else:
+            notes.append(f"the {what} was not used (refinement from {START_LABELS[kind]}: {alt.reason})")
+    if not eligible:
+        return refine, T_net, "fused", ""
+    _, s_alt, kind, T_alt, alt, what = min(eligible, key=lambda e: e[:2])  # usable first, then by score
+    if s_alt < s_net:
+        dr, dt = deviation(T_alt, fusion.T_cam_lidar)
+        where = (f"camera {dt:.2f} m from the LiDAR" if kind == "colocated" else
+                 f"{dr:.1f} deg, {dt:.2f} m from the prior" if kind == "prior" else
+                 f"translation {dt:.2f} m from the prior's")
+        why = (f"its answer ({where}) fits image edges worse than the {what} "
+               f"(edge score {s_net:.4f} vs {s_alt:.4f}, lower is better)")
+        if kind == "prior_translation":
+            pr, pt = deviation(prior_T, alt.T_cam_lidar)
+            why += f"; the answer is {pr:.1f} deg, {pt:.2f} m from the --init prior: check the prior"
+        return alt, alt.T_cam_lidar, kind, why
+    notes.append(f"the {what} scored {s_alt:.4f} on image edges, the network's answer {s_net:.4f}: kept the "
+                 "network's" + ("" if usable[kind] else f" (refinement from {START_LABELS[kind]}: {alt.reason})"))
+    return refine, T_net, "fused", ""
+
+
+def _inside(T: np.ndarray, T_fused: np.ndarray, config: RunConfig) -> bool:
+    dr, dt = deviation(T, T_fused)
+    return dr <= config.refine_max_rot_deg and dt <= config.refine_max_trans_m
+
+
+def _refine_from(frames: list, T_start: np.ndarray, config: RunConfig, notes: list[str], what: str,
+                 max_trans_m: float | None = None, second_start: bool = False, restarts: int = 0):
+    """Refine from one start. A second start's covariance comes from jittered folds; its restarts start
+    fold_jitter_deg and half the translation bound off it."""
+    from calib.refine import refine_extrinsic
+
+    max_trans_m = config.refine_max_trans_m if max_trans_m is None else max_trans_m
+    try:
+        return refine_extrinsic(frames, T_start, max_rot_deg=config.refine_max_rot_deg, max_trans_m=max_trans_m,
+                                workers=config.workers,
+                                fold_jitter=(config.fold_jitter_deg, config.fold_jitter_m) if second_start else (0.0, 0.0),
+                                restarts=restarts, restart_jitter=(config.fold_jitter_deg, max_trans_m / 2))
+    except GeometryError as err:  # e.g. no depth edges in view: the start stands
+        notes.append(f"refinement from {what} skipped: {err}")
+        return None
+
+
+def deviation(T_ref: np.ndarray, T: np.ndarray) -> tuple[float, float]:
+    """(degrees, metres) between two extrinsics in the decoupled tangent space."""
+    d = delta_between(T_ref, T)
+    return float(np.degrees(np.linalg.norm(d[:3]))), float(np.linalg.norm(d[3:]))
+
+
+__all__ = ["START_LABELS", "refine_stage", "deviation"]
