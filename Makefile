@@ -17,7 +17,7 @@ venv: $(STAMP)
 # The main job on the shipped sample log. A FAIL verdict (exit 2) is a result, not a broken demo: the
 # report says why; any other non-zero exit is an error.
 demo: $(STAMP)
-	$(BIN)/calib run sample_logs/synthetic_drive.mcap --out calib_out/demo --max-frames 12; \
+	$(BIN)/calib run sample_logs/synthetic_drive.mcap --out calib_out/demo; \
 	rc=$$?; if [ $$rc -eq 2 ]; then echo "demo: verdict FAIL, see calib_out/demo/report.md"; exit 0; fi; exit $$rc
 	@echo "demo: outputs in calib_out/demo (report.md, calibration.yaml, run.rrd; open it with: calib view calib_out/demo)"
 

@@ -45,6 +45,8 @@ class RunConfig:
     sweep_frames: int = 3  # frames used to pick the yaw hypothesis
     sweep_with_prior: bool = True  # with --init, the prior competes with the two yaw hypotheses beside it as the
     # network's start (a prior 10 deg off is beyond what the network corrects: every frame stayed ~5 deg off)
+    sweep_prior_margin: float = 1.2  # ... and keeps it unless one gathers 20 % more PnP inliers: the counts are
+    # noisy (a start 1 deg off scored 58 against a hypothesis' 65 on the 77-frame drive)
     refine: bool = True  # stage 4 on/off
     refine_max_rot_deg: float = 3.0  # refinement bounds around the fused answer
     refine_max_trans_m: float = 0.2
@@ -179,7 +181,8 @@ def choose_start(frames: list[Frame], estimator, config: RunConfig, rng, prior_T
     """The network's start: the candidate (start_candidates) whose PnP gathers most inliers on a few frames.
 
     With a prior, the prior competes with the yaw hypotheses beside it: the network corrects a start ~5
-    deg off but not ~10, and a rough prior would otherwise hold every frame beyond its reach.
+    deg off but not ~10, and a rough prior would otherwise hold every frame beyond its reach. It stays
+    the start unless a hypothesis beats it by ``sweep_prior_margin``.
     """
     scored = []
     for label, T0 in start_candidates(prior_T, config.yaw_hypotheses):
@@ -189,11 +192,12 @@ def choose_start(frames: list[Frame], estimator, config: RunConfig, rng, prior_T
             if est is not None:
                 score += est.num_inliers
         scored.append((score, label, T0))
-    best = max(scored, key=lambda x: x[0])  # the first of equals: the prior, when given
     if prior_T is None:
+        best = max(scored, key=lambda x: x[0])
         return best[2], [f"no prior: picked the start with {best[0]} PnP inliers over {len(frames)} frames "
                          f"among {config.yaw_hypotheses} yaw hypotheses"]
-    if best[2] is prior_T:
+    best = max(scored[1:], key=lambda x: x[0])
+    if best[0] <= config.sweep_prior_margin * scored[0][0]:
         return prior_T, []
     return best[2], [f"the network started from the {best[1]} ({best[0]} PnP inliers over {len(frames)} frames), "
                      f"not the --init prior ({scored[0][0]}): the prior is further off than the network corrects"]
