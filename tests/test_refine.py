@@ -114,6 +114,16 @@ def test_refine_recovers_planted_offset(drive):
     assert len(res.per_frame) == N_FRAMES and all(p["after"] <= p["before"] + 0.01 for p in res.per_frame)
 
 
+def test_refine_answers_the_same_in_one_process_and_on_workers(drive):
+    """The independent solves (all frames, restarts, folds) on forked workers or one after another."""
+    frames, T_gt, _ = drive
+    T0 = perturb(T_gt, _offset(np.random.default_rng(3), 1.0, 0.05))
+    kw = dict(restarts=1, restart_jitter=(0.5, 0.05), fold_jitter=(0.5, 0.05))
+    one, two = refine_extrinsic(frames, T0, workers=1, **kw), refine_extrinsic(frames, T0, workers=2, **kw)
+    assert np.array_equal(one.delta, two.delta) and np.array_equal(one.fold_deltas, two.fold_deltas)
+    assert one.accepted == two.accepted and one.heldout_after == two.heldout_after
+
+
 def test_refine_started_at_truth_stays(drive):
     frames, T_gt, _ = drive
     res = refine_extrinsic(frames, T_gt)
