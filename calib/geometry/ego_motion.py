@@ -156,7 +156,7 @@ def deskew_frame(frame: Frame) -> tuple[Frame, EgoMotion | None, str]:
     The scan's depth edges (calib.geometry.lidar_edges) are found on the RAW scan, where neighbouring
     cells of the range image are neighbouring firings (deskewed, near points move across the azimuth
     cells of far ones by parallax and fake or hide range jumps), then deskewed with the time of their
-    foreground point: ``meta["depth_edges"]`` (E, 3), which calib.refine.prepare_frames takes.
+    foreground point: ``meta["depth_edges"]`` (E, 3), which calib.refine_scene.prepare_frames takes.
     """
     neighbour = frame.meta.pop("neighbour_cloud", None)
     cloud = frame.cloud
@@ -172,7 +172,7 @@ def deskew_frame(frame: Frame) -> tuple[Frame, EgoMotion | None, str]:
     # scan lines from the raw scan: deskewing moves points across the azimuth seam the storage order shows
     ring = cloud.ring if cloud.ring is not None else scan_lines(cloud.xyz).astype(np.int16)
     raw = np.asarray(cloud.xyz, np.float64)
-    near = np.linalg.norm(raw, axis=1) > 1.0  # as calib.refine.prepare_frames: nearer is the vehicle itself
+    near = np.linalg.norm(raw, axis=1) > 1.0  # as calib.refine_scene.prepare_frames: nearer is the vehicle itself
     edges, idx = depth_edges(raw[near], ring[near], return_near_index=True)
     edges = deskew(edges, cloud.time_s[near][idx], motion.twist, t_ref)
     out = replace(cloud, xyz=xyz, time_s=np.full(len(xyz), t_ref, np.float32), ring=ring)
