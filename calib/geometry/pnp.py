@@ -80,19 +80,24 @@ def solve_pnp_ransac(
         return fail
     xy = undistort_pixels(uv_ok, camera)
     f = float(np.sqrt(camera.K[0, 0] * camera.K[1, 1]))
-    found, rvec, tvec, idx = cv2.solvePnPRansac(
-        xyz_ok.reshape(-1, 1, 3),
-        xy.reshape(-1, 1, 2),
-        np.eye(3),
-        None,
-        iterationsCount=int(iterations),
-        reprojectionError=float(reproj_px) / f,
-        confidence=float(confidence),
-        flags=cv2.SOLVEPNP_EPNP,
-    )
+    # OpenCV's USAC. With weights, PROSAC: samples drawn first from the most confident matches, growing
+    # towards all of them (a network's matches are mostly wrong, so uniform 5-point samples are rarely all
+    # right: on the 77-frame drive's matches PROSAC gave 2.4 deg / 3.3 m median per frame against 2.9 deg /
+    # 4.2 m, in 0.02 s against 0.05). Fixed generator state: the same matches give the same pose.
+    order = np.argsort(-w_ok, kind="stable") if weights is not None else np.arange(xyz_ok.shape[0])
+    params = cv2.UsacParams()
+    params.sampler = cv2.SAMPLING_PROSAC if weights is not None else cv2.SAMPLING_UNIFORM
+    params.maxIterations, params.confidence = int(iterations), float(confidence)
+    params.threshold, params.randomGeneratorState = float(reproj_px) / f, 0
+    try:
+        found, _, rvec, tvec, idx = cv2.solvePnPRansac(xyz_ok[order].reshape(-1, 1, 3), xy[order].reshape(-1, 1, 2),
+                                                       np.eye(3), np.zeros(0), params=params)
+    except cv2.error:  # e.g. all points on one line
+        found, idx = False, None
     if not found or idx is None or len(idx) < MIN_POINTS:
         fail.message = "RANSAC found no consensus"
         return fail
+    idx = order[np.asarray(idx).reshape(-1)]
     T = make_T(so3_exp(rvec.reshape(3)), tvec.reshape(3))
     inl = np.zeros(xyz_ok.shape[0], bool)
     inl[idx.reshape(-1)] = True
