@@ -45,8 +45,9 @@ class RunConfig:
     sweep_frames: int = 3  # frames used to pick the yaw hypothesis
     sweep_with_prior: bool = True  # with --init, the prior competes with the two yaw hypotheses beside it as the
     # network's start (a prior 10 deg off is beyond what the network corrects: every frame stayed ~5 deg off)
-    sweep_prior_margin: float = 1.2  # ... and keeps it unless one gathers 20 % more PnP inliers: the counts are
-    # noisy (a start 1 deg off scored 58 against a hypothesis' 65 on the 77-frame drive)
+    sweep_prior_margin_deg: float = 1.5  # ... and keeps it unless the network's answers move this much less from
+    # a hypothesis than from the prior (synthetic drives: from a prior 10 deg off they moved 6-12 deg, from a
+    # hypothesis 0.4-5 deg off 3-5 deg, from a prior 1 deg off 2-4 deg)
     refine: bool = True  # stage 4 on/off
     refine_max_rot_deg: float = 3.0  # refinement bounds around the fused answer
     refine_max_trans_m: float = 0.2
@@ -178,29 +179,36 @@ def start_candidates(prior_T: np.ndarray | None, count: int) -> list[tuple[str, 
 
 def choose_start(frames: list[Frame], estimator, config: RunConfig, rng, prior_T: np.ndarray | None = None
                  ) -> tuple[np.ndarray, list[str]]:
-    """The network's start: the candidate (start_candidates) whose PnP gathers most inliers on a few frames.
+    """The network's start, chosen on a few frames among start_candidates.
 
-    With a prior, the prior competes with the yaw hypotheses beside it: the network corrects a start ~5
-    deg off but not ~10, and a rough prior would otherwise hold every frame beyond its reach. It stays
-    the start unless a hypothesis beats it by ``sweep_prior_margin``.
+    No prior: the yaw hypothesis whose PnP gathers most inliers. With a prior, the prior competes with the
+    two yaw hypotheses beside it (the network corrects a start ~5 deg off but not ~10, and a rough prior
+    would otherwise hold every frame beyond its reach), by how far the network's answers move from each
+    start (median rotation over the frames): near the truth they move by the network's noise alone, from a
+    start 10 deg off by ~5-10 deg, while inlier counts hardly differ (docs/results.md, session 4). The
+    prior stays the start unless a hypothesis' answers move ``sweep_prior_margin_deg`` less.
     """
     scored = []
     for label, T0 in start_candidates(prior_T, config.yaw_hypotheses):
-        score = 0
+        inliers, moved = 0, []
         for frame in frames:
             est, _, _, _ = estimate_frame(frame, T0, estimator, config, rng)
             if est is not None:
-                score += est.num_inliers
-        scored.append((score, label, T0))
+                inliers += est.num_inliers
+                moved.append(deviation(T0, est.T_cam_lidar)[0])
+        moves = float(np.median(moved)) if 2 * len(moved) > len(frames) else np.inf  # answers on most frames
+        scored.append((inliers, moves, label, T0))
     if prior_T is None:
         best = max(scored, key=lambda x: x[0])
-        return best[2], [f"no prior: picked the start with {best[0]} PnP inliers over {len(frames)} frames "
+        return best[3], [f"no prior: picked the start with {best[0]} PnP inliers over {len(frames)} frames "
                          f"among {config.yaw_hypotheses} yaw hypotheses"]
-    best = max(scored[1:], key=lambda x: x[0])
-    if best[0] <= config.sweep_prior_margin * scored[0][0]:
+    best = min(scored[1:], key=lambda x: x[1])
+    prior_moves = scored[0][1]
+    if not best[1] < prior_moves - config.sweep_prior_margin_deg:
         return prior_T, []
-    return best[2], [f"the network started from the {best[1]} ({best[0]} PnP inliers over {len(frames)} frames), "
-                     f"not the --init prior ({scored[0][0]}): the prior is further off than the network corrects"]
+    return best[3], [f"the network started from the {best[2]}, not the --init prior: from the prior its answers "
+                     f"moved {prior_moves:.1f} deg (median over {len(frames)} frames), from the hypothesis "
+                     f"{best[1]:.1f} deg; the prior's rotation is further off than the network corrects"]
 
 
 # ------------------------------------------------------------------------------------------ the run
