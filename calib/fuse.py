@@ -242,7 +242,8 @@ def fuse_estimates(
             good.append(e)
     if not good:
         raise PipelineError(
-            f"all {len(estimates)} frames have fewer than {min_frame_inliers} PnP inliers: "
+            ("the one frame has" if len(estimates) == 1 else f"all {len(estimates)} frames have")
+            + f" fewer than {min_frame_inliers} PnP inliers: "
             "the network found no usable matches; check the camera topic, intrinsics and prior"
         )
 

@@ -25,7 +25,7 @@ from calib.quality import (
     judge,
     judge_prior_refinement,
 )
-from calib.refine_starts import START_LABELS, deviation, refine_stage
+from calib.refine_starts import START_LABELS, deviation, every_frame, refine_stage
 from calib.select import frame_quality, is_near_duplicate, select_from_stamps
 from calib.types import Frame
 
@@ -330,7 +330,7 @@ def run_camera(
     frames_r = [(f.image.pixels, f.camera, f.cloud.xyz, f.cloud.intensity, f.cloud.ring, f.meta.get("depth_edges"))
                 for f in got.frames]
     if not got.estimates and (prior_T is None or not (config.refine and config.refine_from_prior)):
-        raise PipelineError(f"PnP failed on every one of {len(got.frames)} frames; check the camera topic, "
+        raise PipelineError(f"PnP failed on {every_frame(len(got.frames))}; check the camera topic, "
                             "the intrinsics and the --init prior")
     t_net = time.perf_counter()
 

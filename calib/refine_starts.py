@@ -70,10 +70,10 @@ def refine_stage(frames: list, fusion: FusionResult | None, prior_T: np.ndarray 
         kind, _, alt = refined[0]
         if not usable[kind]:
             raise PipelineError(
-                f"PnP failed on every one of {len(frames)} frames, and edge refinement from the --init prior did "
+                f"PnP failed on {every_frame(len(frames))}, and edge refinement from the --init prior did "
                 f"not converge ({alt.reason if alt else 'no depth edges in view'}); check the camera topic, "
                 "the intrinsics and the prior")
-        return alt, alt.T_cam_lidar, "prior", f"PnP failed on every one of {len(frames)} frames"
+        return alt, alt.T_cam_lidar, "prior", f"PnP failed on {every_frame(len(frames))}"
     s_net = edge_score(frames, T_net) if refined else 1.0
     eligible = []
     for kind, T_alt, alt in refined:
@@ -103,6 +103,12 @@ def refine_stage(frames: list, fusion: FusionResult | None, prior_T: np.ndarray 
     notes.append(f"the {what} scored {s_alt:.4f} on image edges, the network's answer {s_net:.4f}: kept the "
                  "network's" + ("" if usable[kind] else f" (refinement from {START_LABELS[kind]}: {alt.reason})"))
     return refine, T_net, "fused", ""
+
+
+def every_frame(n: int) -> str:
+    """"the one frame" or "every one of n frames", for messages."""
+    return "the one frame" if n == 1 else f"every one of {n} frames"
+
 
 
 def _inside(T: np.ndarray, T_fused: np.ndarray, config: RunConfig) -> bool:
