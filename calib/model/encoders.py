@@ -39,8 +39,18 @@ def farthest_point_sample(xyz: torch.Tensor, m: int, start: int = 0) -> torch.Te
 
 
 def knn(query: torch.Tensor, ref: torch.Tensor, k: int, chunk: int = 2048) -> tuple[torch.Tensor, torch.Tensor]:
-    """k nearest ``ref`` (N, 3) points of each ``query`` (M, 3): (idx (M, k), dist (M, k)), chunked in M."""
+    """k nearest ``ref`` (N, 3) points of each ``query`` (M, 3): (idx (M, k), dist (M, k)), nearest first.
+
+    On the CPU a k-d tree (5x faster than the dense distance matrix at 768 x 4096); elsewhere cdist +
+    topk, chunked in M."""
     k = min(k, ref.shape[0])
+    if query.device.type == "cpu" and ref.device.type == "cpu":
+        from scipy.spatial import cKDTree
+
+        r = ref.detach().numpy().astype(np.float64)
+        dd, ii = cKDTree(r).query(query.detach().numpy().astype(np.float64), k=k)
+        dd, ii = dd.reshape(len(dd), k), ii.reshape(len(ii), k)
+        return torch.from_numpy(ii.astype(np.int64)), torch.from_numpy(dd.astype(np.float32))
     out_i, out_d = [], []
     with torch.no_grad():
         for s in range(0, query.shape[0], chunk):
