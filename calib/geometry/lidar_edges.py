@@ -108,55 +108,39 @@ def depth_edges(xyz: np.ndarray, ring: np.ndarray | None = None, return_near_ind
     if grid.size == 0:
         return empty
     rng = np.linalg.norm(xyz, axis=1)
-    cell = lambda values: np.where(grid >= 0, values[np.maximum(grid, 0)], np.nan)  # noqa: E731
-    R = cell(rng)
-    # each cell's own ray angle: azimuth along rings, elevation across them (beams are not evenly spaced)
-    angles = (cell(np.arctan2(xyz[:, 1], xyz[:, 0])), cell(np.arctan2(xyz[:, 2], np.hypot(xyz[:, 0], xyz[:, 1]))))
+    R = np.where(grid >= 0, rng[np.maximum(grid, 0)], np.nan)
     unit = xyz / np.maximum(rng, 1e-9)[:, None]
     # The cell behind the near one only predicts where the near surface continues; an empty one (a
     # dropped return, or two returns sharing a cell) is read from its ring's neighbours (FILL_CELLS either
     # side). Taken as "unknown, so occluding", it flagged the ground wherever a ring had a gap.
-    R_pred, angles_pred = _fill_along_rings(R), tuple(_fill_along_rings(a) for a in angles)
+    grid_pred = _fill_along_rings(grid)
     out, near_idx = [], []
     for axis in (1, 0):  # along rings, then across rings
         Rp = np.moveaxis(R, axis, 0)
-        Ap = np.moveaxis(angles[0] if axis == 1 else angles[1], axis, 0)
-        Rb = np.moveaxis(R_pred, axis, 0)
-        Ab = np.moveaxis(angles_pred[0] if axis == 1 else angles_pred[1], axis, 0)
         G = np.moveaxis(grid, axis, 0)
+        Gb = np.moveaxis(grid_pred, axis, 0)
         wrap = axis == 1  # azimuth wraps around; elevation does not
         for sgn in (1, -1):  # the near cell is before / after the far one
             near = Rp[:-1] if sgn == 1 else Rp[1:]
             far = Rp[1:] if sgn == 1 else Rp[:-1]
-            a_near = Ap[:-1] if sgn == 1 else Ap[1:]
-            a_far = Ap[1:] if sgn == 1 else Ap[:-1]
-            # the cell behind the near one (continuing away from the far cell)
-            behind, a_behind = np.full_like(near, np.nan), np.full_like(near, np.nan)
+            # the cell behind the near one (continuing away from the far cell), as a point index (-1: none)
+            behind = np.full(near.shape, -1, dtype=np.int64)
             if sgn == 1:
-                behind[1:], a_behind[1:] = Rb[:-2], Ab[:-2]
+                behind[1:] = Gb[:-2]
                 if wrap:
-                    behind[0], a_behind[0] = Rb[-1], Ab[-1]
+                    behind[0] = Gb[-1]
             else:
-                behind[:-1], a_behind[:-1] = Rb[2:], Ab[2:]
+                behind[:-1] = Gb[2:]
                 if wrap:
-                    behind[-1], a_behind[-1] = Rb[0], Ab[0]
-            with np.errstate(invalid="ignore", divide="ignore"):
+                    behind[-1] = Gb[0]
+            with np.errstate(invalid="ignore"):
                 jump = (far - near) > np.maximum(JUMP_MIN_M, JUMP_REL * near)
-                # planar continuation of the near surface: in a plane through the sensor, 1/r is linear in
-                # (cos a, sin a) of the ray angle a, so the near and behind cells predict it at the far ray
-                # (sines of differences: wrap-safe). On evenly spaced rays this is 2/near - 1/behind; beams
-                # are not evenly spaced (HDL-64 blocks, VLP-32C), and there that shortcut flags ground.
-                span = np.sin(a_near - a_behind)
-                span = np.where(np.abs(span) > 1e-6, span, np.nan)
-                pred = (np.sin(a_far - a_behind) / near - np.sin(a_far - a_near) / behind) / span
-                # occluding only if the far return lies clearly BEHIND that continuation; in front of it
-                # (or level with it) is a crease or the same surface at grazing incidence
-                behind_it = 1.0 / far < pred - JUMP_REL / near
-                edge = jump & (~np.isfinite(behind) | behind_it)
             gi_near = G[:-1] if sgn == 1 else G[1:]
             gi_far = G[1:] if sgn == 1 else G[:-1]
-            i, j = np.nonzero(edge)
-            a, b = gi_near[i, j], gi_far[i, j]
+            i, j = np.nonzero(jump)
+            a, b, c = gi_near[i, j], gi_far[i, j], behind[i, j]
+            keep = _occluding(xyz, rng, a, b, c, axis)
+            a, b = a[keep], b[keep]
             mid = unit[a] + unit[b]
             mid /= np.linalg.norm(mid, axis=1, keepdims=True)
             out.append(mid * rng[a][:, None])
@@ -167,17 +151,46 @@ def depth_edges(xyz: np.ndarray, ring: np.ndarray | None = None, return_near_ind
     return (pts, np.concatenate(near_idx).astype(np.int64)) if return_near_index else pts
 
 
-def _fill_along_rings(values: np.ndarray) -> np.ndarray:
-    """(rings, columns) with empty (NaN) cells taken from the nearest filled cell of their ring, at most
-    FILL_CELLS columns away (azimuth wraps)."""
-    out = values.copy()
+def _fill_along_rings(grid: np.ndarray) -> np.ndarray:
+    """(rings, columns) point indices with empty (-1) cells taken from the nearest filled cell of their
+    ring, at most FILL_CELLS columns away (azimuth wraps)."""
+    out = grid.copy()
     for shift in range(1, FILL_CELLS + 1):
         for step in (shift, -shift):
-            gap = np.isnan(out)
+            gap = out < 0
             if not gap.any():
                 return out
-            out[gap] = np.roll(values, step, axis=1)[gap]
+            out[gap] = np.roll(grid, step, axis=1)[gap]
     return out
+
+
+def _occluding(xyz: np.ndarray, rng: np.ndarray, near: np.ndarray, far: np.ndarray, behind: np.ndarray,
+               axis: int) -> np.ndarray:
+    """Bool per range jump (point indices near, far, behind; behind -1 where unknown): the far return lies
+    clearly behind the near surface's planar continuation.
+
+    In a plane through the sensor 1/r is linear in (cos a, sin a) of the ray angle a (azimuth along rings,
+    axis 1; elevation across them, axis 0), so the near and behind returns predict 1/r on the far ray; on
+    evenly spaced rays that is 2/near - 1/behind, but beams are not evenly spaced (HDL-64 blocks, VLP-32C)
+    and there that shortcut flags ground. Sines of angle differences come from the coordinates (no trig).
+    In front of the continuation (or level with it) is a crease or the same surface at grazing incidence.
+    """
+    known = behind >= 0
+    b = np.where(known, behind, near)
+
+    def cos_sin(k: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        rho = np.hypot(xyz[k, 0], xyz[k, 1])
+        if axis == 1:
+            return xyz[k, 0] / np.maximum(rho, 1e-12), xyz[k, 1] / np.maximum(rho, 1e-12)
+        return rho / np.maximum(rng[k], 1e-12), xyz[k, 2] / np.maximum(rng[k], 1e-12)
+
+    (cn, sn), (cf, sf), (cb, sb) = cos_sin(near), cos_sin(far), cos_sin(b)
+    sin_fb, sin_fn, span = sf * cb - cf * sb, sf * cn - cf * sn, sn * cb - cn * sb
+    with np.errstate(invalid="ignore", divide="ignore"):
+        span = np.where(np.abs(span) > 1e-6, span, np.nan)
+        pred = (sin_fb / rng[near] - sin_fn / rng[b]) / span
+        behind_it = 1.0 / rng[far] < pred - JUMP_REL / rng[near]
+    return ~known | behind_it
 
 
 __all__ = ["scan_lines", "range_image", "depth_edges"]
