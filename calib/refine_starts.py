@@ -110,7 +110,6 @@ def every_frame(n: int) -> str:
     return "the one frame" if n == 1 else f"every one of {n} frames"
 
 
-
 def _inside(T: np.ndarray, T_fused: np.ndarray, config: RunConfig) -> bool:
     dr, dt = deviation(T, T_fused)
     return dr <= config.refine_max_rot_deg and dt <= config.refine_max_trans_m
@@ -139,4 +138,4 @@ def deviation(T_ref: np.ndarray, T: np.ndarray) -> tuple[float, float]:
     return float(np.degrees(np.linalg.norm(d[:3]))), float(np.linalg.norm(d[3:]))
 
 
-__all__ = ["START_LABELS", "refine_stage", "deviation"]
+__all__ = ["START_LABELS", "refine_stage", "deviation", "every_frame"]
