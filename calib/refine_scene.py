@@ -78,8 +78,15 @@ class Scene(list):
         key = tuple(ids)
         if key not in self._stacks:
             fs = [self[i] for i in ids]
-            self._stacks[key] = ([np.concatenate([f.cost_maps[k].ravel() for f in fs]) for k in range(len(fs[0].cost_maps))],
-                                 np.concatenate([f.grey.ravel() for f in fs]))
+            maps = [np.concatenate([f.cost_maps[k].ravel() for f in fs]) for k in range(len(fs[0].cost_maps))]
+            grey = np.concatenate([f.grey.ravel() for f in fs])
+            # each frame's own maps become views into the stack: one copy in memory, not two (50 frames
+            # of a 1920x1200 camera are 1.4 GB per copy)
+            for i, f in enumerate(fs):
+                h, w = f.grey.shape
+                cut = slice(i * h * w, (i + 1) * h * w)
+                f.cost_maps, f.grey = [m[cut].reshape(h, w) for m in maps], grey[cut].reshape(h, w)
+            self._stacks[key] = (maps, grey)
         return self._stacks[key]
 
 
