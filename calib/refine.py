@@ -82,9 +82,9 @@ class RefineResult:
 
 @dataclass
 class _Prepared:
+    """One frame's points at a start (its maps are in the Scene's stack)."""
+
     camera: CameraModel
-    cost_maps: list[np.ndarray]
-    grey: np.ndarray  # (H, W) float32 [0, 1]
     edge_xyz: np.ndarray  # (E, 3) LiDAR frame
     nid_xyz: np.ndarray  # (P, 3)
     nid_int: np.ndarray  # (P,) in [0, 1]
@@ -120,7 +120,7 @@ def _prepare(frame: SceneFrame, T_init: np.ndarray, rng: np.random.Generator, wa
             lo, hi = np.percentile(inten, [1, 99])
             nid_xyz = xyz[p_idx]
             nid_int = np.clip((inten - lo) / max(hi - lo, 1e-9), 0, 1)
-    return _Prepared(frame.camera, frame.cost_maps, frame.grey, edge_xyz[keep], nid_xyz, nid_int)
+    return _Prepared(frame.camera, edge_xyz[keep], nid_xyz, nid_int)
 
 
 def _soft_hist(a: np.ndarray, b: np.ndarray, bins: int) -> np.ndarray:
@@ -324,7 +324,7 @@ def refine_extrinsic(
     scene = prepare_frames(frames)
     prep = [_prepare(f, T_init, rng, want_nid, per_edge, per_nid) for f in scene]
     if objective == "nid":  # no edge term: zero the edge points so only NID is scored
-        prep = [_Prepared(p.camera, p.cost_maps, p.grey, np.zeros((0, 3)), p.nid_xyz, p.nid_int) for p in prep]
+        prep = [_Prepared(p.camera, np.zeros((0, 3)), p.nid_xyz, p.nid_int) for p in prep]
         nid_weight = 1.0
     n_pts = [len(p.edge_xyz) for p in prep]
     n_edge = sum(n_pts)

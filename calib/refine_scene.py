@@ -14,7 +14,7 @@ import cv2
 import numpy as np
 
 from calib.errors import InputError
-from calib.geometry.lidar_edges import depth_edges, scan_lines
+from calib.geometry.lidar_edges import MIN_RANGE_M, depth_edges, scan_lines
 from calib.types import CameraModel
 
 # Defaults, each with why (tuned on synthetic drives only; never on the real validation frames).
@@ -107,7 +107,7 @@ def prepare_frames(frames: list) -> Scene:
             raise InputError(f"image is {np.asarray(image).shape[:2]} (H, W) but its camera is "
                              f"{camera.height}x{camera.width}: pass the camera model of this image")
         xyz = np.asarray(xyz, dtype=np.float64).reshape(-1, 3)
-        ok = np.all(np.isfinite(xyz), axis=1) & (np.linalg.norm(xyz, axis=1) > 1.0)
+        ok = np.all(np.isfinite(xyz), axis=1) & (np.linalg.norm(xyz, axis=1) > MIN_RANGE_M)
         inten = None if intensity is None else np.asarray(intensity, dtype=np.float64).reshape(-1)[ok]
         grey = cv2.cvtColor(np.asarray(image).astype(np.uint8), cv2.COLOR_RGB2GRAY).astype(np.float32) / 255.0
         if edges is None:

@@ -27,6 +27,8 @@ START_LABELS = {
     "colocated": "the network's rotation with the camera at the LiDAR's origin",
     "prior_translation": "the network's rotation with the --init prior's translation",
 }
+START_NAMES = {"fused": "fused answer", "prior": "prior", "colocated": "co-located start",
+               "prior_translation": "prior-translation start"}  # short, for notes and plot legends
 
 
 def refine_stage(frames: list, fusion: FusionResult | None, prior_T: np.ndarray | None, config: RunConfig,
@@ -79,8 +81,7 @@ def refine_stage(frames: list, fusion: FusionResult | None, prior_T: np.ndarray 
     for kind, T_alt, alt in refined:
         if alt is None:
             continue
-        what = ("refined " if alt.accepted else "") + {"prior": "prior", "colocated": "co-located start",
-                                                       "prior_translation": "prior-translation start"}[kind]
+        what = ("refined " if alt.accepted else "") + START_NAMES[kind]
         s_alt = edge_score(frames, alt.T_cam_lidar)
         if usable[kind] or kind == "prior":
             eligible.append((not usable[kind], s_alt, kind, T_alt, alt, what))
@@ -138,4 +139,4 @@ def deviation(T_ref: np.ndarray, T: np.ndarray) -> tuple[float, float]:
     return float(np.degrees(np.linalg.norm(d[:3]))), float(np.linalg.norm(d[3:]))
 
 
-__all__ = ["START_LABELS", "refine_stage", "deviation", "every_frame"]
+__all__ = ["START_LABELS", "START_NAMES", "refine_stage", "deviation", "every_frame"]

@@ -118,8 +118,9 @@ def write_report(out_dir, run, calibration, log_name: str, extra_notes: list[str
         stages["consensus"] = run.fusion.consensus_T
         stages["fused"] = run.fusion.T_cam_lidar
     if run.refine is not None:
-        label = "refined" + {"prior": " from the prior", "colocated": " (co-located start)",
-                              "prior_translation": " (prior-translation start)"}.get(run.refine_start, "")
+        from calib.refine_starts import START_NAMES
+
+        label = "refined" + ("" if run.refine_start == "fused" else f" from the {START_NAMES[run.refine_start]}")
         stages[label if run.refine.accepted else f"{label} (not kept)"] = run.refine.T_cam_lidar
     atomic_write_bytes(out / "plots" / "stages.png", _stage_plot(stages, run.T_final))
     overlays = []

@@ -15,7 +15,7 @@ import yaml
 
 from calib.errors import InputError, OutputError, PipelineError
 from calib.export.atomic import atomic_write_text
-from calib.pipeline import CameraRun, RunConfig, deviation, run_camera
+from calib.pipeline import START_LABELS, CameraRun, RunConfig, deviation, run_camera
 
 EXIT_FAIL_VERDICT = 2
 
@@ -61,11 +61,9 @@ def build_calibration(run: CameraRun, log_name: str, method: dict):
 
     frame = run.all_frames[0]
     v = run.verdict
-    if run.refine_start == "prior":  # the network's answer lost to the prior refined on image edges
-        method = {**method, "stages": ["network (not used)", "refine from the --init prior"]}
-    elif run.refine_start in ("colocated", "prior_translation"):  # ... to its rotation from a guessed position
-        where = "camera at the LiDAR's origin" if run.refine_start == "colocated" else "the --init prior's translation"
-        method = {**method, "stages": ["network (rotation start only)", f"refine from the network's rotation, {where}"]}
+    if run.refine_start != "fused":  # the network's answer lost to a second start refined on image edges
+        network = "network (not used)" if run.refine_start == "prior" else "network (rotation start only)"
+        method = {**method, "stages": [network, f"refine from {START_LABELS[run.refine_start]}"]}
     return CalibrationResult(
         T_cam_lidar=run.T_final, camera=frame.camera, camera_topic=run.camera_topic,
         camera_frame_id=frame.image.frame_id, lidar_topic=run.lidar_topic, lidar_frame_id=frame.cloud.frame_id,

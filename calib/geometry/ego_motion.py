@@ -21,6 +21,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from calib.geometry.lidar_edges import MIN_RANGE_M as MIN_EDGE_RANGE_M
 from calib.geometry.lidar_edges import depth_edges, scan_lines
 from calib.geometry.se3 import se3_log
 from calib.types import Frame
@@ -172,7 +173,7 @@ def deskew_frame(frame: Frame) -> tuple[Frame, EgoMotion | None, str]:
     # scan lines from the raw scan: deskewing moves points across the azimuth seam the storage order shows
     ring = cloud.ring if cloud.ring is not None else scan_lines(cloud.xyz).astype(np.int16)
     raw = np.asarray(cloud.xyz, np.float64)
-    near = np.linalg.norm(raw, axis=1) > 1.0  # as calib.refine_scene.prepare_frames: nearer is the vehicle itself
+    near = np.linalg.norm(raw, axis=1) > MIN_EDGE_RANGE_M  # as calib.refine_scene.prepare_frames
     edges, idx = depth_edges(raw[near], ring[near], return_near_index=True)
     edges = deskew(edges, cloud.time_s[near][idx], motion.twist, t_ref)
     out = replace(cloud, xyz=xyz, time_s=np.full(len(xyz), t_ref, np.float32), ring=ring)

@@ -12,6 +12,7 @@ import numpy as np
 
 JUMP_MIN_M = 0.3  # a range jump smaller than this is surface relief or noise, not an occlusion
 JUMP_REL = 0.1  # ... or smaller than 10 % of the near range (grazing surfaces step by r * dtheta / tan)
+MIN_RANGE_M = 1.0  # returns nearer than this are the vehicle itself (not scene edges)
 FILL_CELLS = 2  # an empty cell behind a near one is read from its ring this many columns either side
 
 

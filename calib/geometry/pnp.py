@@ -100,7 +100,7 @@ def solve_pnp_ransac(
     idx = order[np.asarray(idx).reshape(-1)]
     T = make_T(so3_exp(rvec.reshape(3)), tvec.reshape(3))
     inl = np.zeros(xyz_ok.shape[0], bool)
-    inl[idx.reshape(-1)] = True
+    inl[idx] = True
     # SQPnP on the consensus set is globally optimal for the algebraic cost: a better start for LM.
     try:
         ok_sq, rv, tv = cv2.solvePnP(
