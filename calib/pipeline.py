@@ -60,8 +60,8 @@ class RunConfig:
     fold_jitter_m: float = 0.1  # ... jackknife spread (their covariance) shows an answer the frames do not hold
     colocated_restarts: int = 3  # the co-located start is a guess: also refine from this many starts 0.5 deg /
     # half its translation bound off it, keep the best (oblique_40: from it alone, one run in two ended 0.34 m off)
-    workers: int = 0  # processes for the refinement's independent solves (0: one per core, up to 8); answers
-    # do not depend on it
+    workers: int = 0  # processes for stage 2's frames and the refinement's independent solves (0: one per
+    # core, up to 8); answers do not depend on it
     deskew: bool = True  # move each scan to its image's time with scan-to-scan ego-motion (needs point times)
     bootstrap: int = 40  # bootstrap replicates of the joint solve for the covariance
     seed: int = 0
@@ -177,9 +177,20 @@ def start_candidates(prior_T: np.ndarray | None, count: int) -> list[tuple[str, 
     return [("the --init prior", prior_T)] + [labelled[k] for k in np.argsort(off, kind="stable")[:2]]
 
 
-def choose_start(frames: list[Frame], estimator, config: RunConfig, rng, prior_T: np.ndarray | None = None
+def frame_rng(seed: int, index: int) -> np.random.Generator:
+    """A frame's own random stream (its point subsets): the same whichever worker, and in whatever order."""
+    return np.random.default_rng([seed, index])
+
+
+def sweep_task(frame: Frame, T0: np.ndarray, estimator, config: RunConfig) -> tuple[int, float] | None:
+    """(PnP inliers, rotation move from T0 in degrees) of the network started at T0, or None."""
+    est, _, _, _ = estimate_frame(frame, T0, estimator, config, frame_rng(config.seed, frame.index))
+    return None if est is None else (est.num_inliers, deviation(T0, est.T_cam_lidar)[0])
+
+
+def choose_start(frames: list[Frame], pool, config: RunConfig, prior_T: np.ndarray | None = None
                  ) -> tuple[np.ndarray, list[str]]:
-    """The network's start, chosen on a few frames among start_candidates.
+    """The network's start, chosen on a few frames among start_candidates (every pair on ``pool``).
 
     No prior: the yaw hypothesis whose PnP gathers most inliers. With a prior, the prior competes with the
     two yaw hypotheses beside it (the network corrects a start ~5 deg off but not ~10, and a rough prior
@@ -188,15 +199,14 @@ def choose_start(frames: list[Frame], estimator, config: RunConfig, rng, prior_T
     start 10 deg off by ~5-10 deg, while inlier counts hardly differ (docs/results.md, session 4). The
     prior stays the start unless a hypothesis' answers move ``sweep_prior_margin_deg`` less.
     """
+    light = [_light_frame(f, config) for f in frames]
+    candidates = start_candidates(prior_T, config.yaw_hypotheses)
+    answers = pool.map("sweep", [(f, T0) for _, T0 in candidates for f in light])
     scored = []
-    for label, T0 in start_candidates(prior_T, config.yaw_hypotheses):
-        inliers, moved = 0, []
-        for frame in frames:
-            est, _, _, _ = estimate_frame(frame, T0, estimator, config, rng)
-            if est is not None:
-                inliers += est.num_inliers
-                moved.append(deviation(T0, est.T_cam_lidar)[0])
-        moves = float(np.median(moved)) if 2 * len(moved) > len(frames) else np.inf  # answers on most frames
+    for k, (label, T0) in enumerate(candidates):
+        got = [a for a in answers[k * len(light):(k + 1) * len(light)] if a is not None]
+        inliers = sum(a[0] for a in got)
+        moves = float(np.median([a[1] for a in got])) if 2 * len(got) > len(frames) else np.inf  # most frames
         scored.append((inliers, moves, label, T0))
     if prior_T is None:
         best = max(scored, key=lambda x: x[0])
@@ -211,7 +221,41 @@ def choose_start(frames: list[Frame], estimator, config: RunConfig, rng, prior_T
                      f"{best[1]:.1f} deg; the prior's rotation is further off than the network corrects"]
 
 
+def _light_frame(frame: Frame, config: RunConfig) -> Frame:
+    """What the sweep's workers need of a raw frame: its image and the points the network would take."""
+    cloud = frame.cloud
+    if len(cloud) > config.max_points:
+        keep = frame_rng(config.seed, frame.index).choice(len(cloud), config.max_points, replace=False)
+        cloud = replace(cloud, xyz=cloud.xyz[keep], **{name: None if getattr(cloud, name) is None else
+                                                       getattr(cloud, name)[keep] for name in ("intensity", "time_s", "ring")})
+    return replace(frame, cloud=cloud, meta={})
+
+
 # ------------------------------------------------------------------------------------------ the run
+
+
+@dataclass
+class FrameOutcome:
+    """Stage 2's result for one frame (what a worker sends back)."""
+
+    frame: Frame  # deskewed and thinned: what refinement and the review need
+    record: FrameRecord
+    estimate: FrameEstimate | None
+    note: str  # why the scan was not deskewed, or ""
+
+
+def process_frame(frame: Frame, T_init: np.ndarray, estimator, config: RunConfig) -> FrameOutcome:
+    """Stage 1b-2 for one frame: deskew, network + PnP, thin for refinement."""
+    t = time.perf_counter()
+    rng = frame_rng(config.seed, frame.index)
+    fr, motion, why = _deskew(frame, config)
+    est, reason, n_matches, _ = estimate_frame(fr, T_init, estimator, config, rng)
+    rec = FrameRecord(fr.index, fr.cloud.stamp_ns, "used" if est else "rejected", reason, num_matches=n_matches)
+    rec.speed_mps = motion.speed_mps if motion is not None and motion.ok else float("nan")
+    if est is not None:
+        rec.T_cam_lidar, rec.num_inliers, rec.rmse_px = est.T_cam_lidar, est.num_inliers, est.rmse_px
+    rec.seconds = time.perf_counter() - t
+    return FrameOutcome(_thin_frame(fr, config.refine_points, rng), rec, est, f"scans not deskewed ({why})" if why else "")
 
 
 @dataclass
@@ -223,73 +267,77 @@ class _Collected:
     notes: list[str]
 
 
-def collect_estimates(frames, prior_T, estimator, config: RunConfig, progress, rng) -> _Collected:
+def collect_estimates(frames, prior_T, estimator, config: RunConfig, progress) -> _Collected:
     """Stages 1-2 over a stream of frames: gate on content, then network + PnP per accepted frame.
 
     The first ``sweep_frames`` accepted frames pick the start (choose_start): among yaw hypotheses with no
-    prior; with one (and ``sweep_with_prior``), between the prior and the hypotheses beside it.
+    prior; with one (and ``sweep_with_prior``), between the prior and the hypotheses beside it. Accepted
+    frames are estimated on worker processes (calib.frame_workers), a few ahead of the log's reader.
     """
+    from calib.frame_workers import TaskPool, worker_count
+
     contest = prior_T is not None and config.sweep_with_prior
     out = _Collected([], [], [], None if contest else prior_T, [])
-    prev_score, pending = None, []
+    prev_score, pending, submitted = None, [], 0
+    workers = worker_count(config.workers, estimator)
+    functions = {"frame": lambda f, T: process_frame(f, T, estimator, config),
+                 "sweep": lambda f, T: sweep_task(f, T, estimator, config)}
 
-    def estimate(batch: list[Frame]) -> None:
-        for fr in batch:
-            t = time.perf_counter()
-            fr, motion = _deskew(fr, config, out.notes)
-            est, reason, n_matches, _ = estimate_frame(fr, out.T_init, estimator, config, rng)
-            rec = FrameRecord(fr.index, fr.cloud.stamp_ns, "used" if est else "rejected", reason, num_matches=n_matches)
-            rec.speed_mps = motion.speed_mps if motion is not None and motion.ok else float("nan")
-            if est is not None:
-                rec.T_cam_lidar, rec.num_inliers, rec.rmse_px = est.T_cam_lidar, est.num_inliers, est.rmse_px
-                out.estimates.append(est)
-            rec.seconds = time.perf_counter() - t
-            out.records.append(rec)
-            out.frames.append(_thin_frame(fr, config.refine_points, rng))
-            progress(len(out.frames), config.max_frames, f"frame {fr.index}: " + (reason or f"{rec.num_inliers} inliers"))
+    def record(outcomes: list[FrameOutcome]) -> None:
+        for o in outcomes:
+            out.records.append(o.record)
+            if o.estimate is not None:
+                out.estimates.append(o.estimate)
+            if o.note and o.note not in out.notes:
+                out.notes.append(o.note)
+            out.frames.append(o.frame)
+            r = o.record
+            progress(len(out.frames), config.max_frames, f"frame {r.index}: " + (r.reason or f"{r.num_inliers} inliers"))
 
-    for frame in frames:
-        if len(out.frames) + len(pending) >= config.max_frames:
-            break
-        start = next((T for T in (out.T_init, prior_T) if T is not None), T_CAM_LIDAR_FORWARD)
-        score = frame_quality(frame.image.pixels, transform_points(start, frame.cloud.xyz), frame.camera,
-                              prior_trusted=out.T_init is not None or prior_T is not None)
-        reason = score.reason
-        if reason is None and is_near_duplicate(prev_score, score):
-            reason = "near duplicate of the previous frame (vehicle stationary)"
-        if reason is not None:
-            out.records.append(FrameRecord(frame.index, frame.cloud.stamp_ns, "skipped", reason,
-                                           points_in_view=score.points_in_view, texture=score.texture))
-            continue
-        prev_score = score
-        if out.T_init is None:
-            pending.append(frame)
-            if len(pending) >= config.sweep_frames:
-                out.T_init, notes = choose_start(pending, estimator, config, rng, prior_T)
-                out.notes += notes
-                estimate(pending)
-                pending = []
-            continue
-        estimate([frame])
-    if pending:  # fewer accepted frames than the sweep wanted
-        out.T_init, notes = choose_start(pending, estimator, config, rng, prior_T)
+    def start_from(batch: list[Frame]) -> None:
+        out.T_init, notes = choose_start(batch, pool, config, prior_T)
         out.notes += notes
-        estimate(pending)
+        for fr in batch:
+            pool.submit("frame", fr, out.T_init)
+
+    with TaskPool(functions, workers) as pool:
+        for frame in frames:
+            if submitted + len(pending) >= config.max_frames:
+                break
+            start = next((T for T in (out.T_init, prior_T) if T is not None), T_CAM_LIDAR_FORWARD)
+            score = frame_quality(frame.image.pixels, transform_points(start, frame.cloud.xyz), frame.camera,
+                                  prior_trusted=out.T_init is not None or prior_T is not None)
+            reason = score.reason
+            if reason is None and is_near_duplicate(prev_score, score):
+                reason = "near duplicate of the previous frame (vehicle stationary)"
+            if reason is not None:
+                out.records.append(FrameRecord(frame.index, frame.cloud.stamp_ns, "skipped", reason,
+                                               points_in_view=score.points_in_view, texture=score.texture))
+                continue
+            prev_score = score
+            if out.T_init is None:
+                pending.append(frame)
+                if len(pending) >= config.sweep_frames:
+                    start_from(pending)
+                    submitted, pending = submitted + len(pending), []
+            else:
+                pool.submit("frame", frame, out.T_init)
+                submitted += 1
+            record(pool.collect(keep=2 * workers))  # a few frames ahead of the reader, no more
+        if pending:  # fewer accepted frames than the sweep wanted
+            start_from(pending)
+        record(pool.collect())
+    out.records.sort(key=lambda r: r.index)
     return out
 
 
-def _deskew(frame: Frame, config: RunConfig, notes: list[str]):
-    """Stage 1b: the frame's scan at its image's time (calib.geometry.ego_motion); why not goes to the notes."""
+def _deskew(frame: Frame, config: RunConfig):
+    """Stage 1b: (the frame's scan at its image's time (calib.geometry.ego_motion), motion, why not or "")."""
     from calib.geometry.ego_motion import deskew_frame
 
     if not config.deskew:  # iter_frames was not asked for neighbour scans either
-        return frame, None
-    frame, motion, why = deskew_frame(frame)
-    if why:
-        note = f"scans not deskewed ({why})"
-        if note not in notes:
-            notes.append(note)
-    return frame, motion
+        return frame, None, ""
+    return deskew_frame(frame)
 
 
 def run_camera(
@@ -307,7 +355,6 @@ def run_camera(
     """Calibrate one camera against the LiDAR. ``progress(done, total, note)`` is called per frame."""
     from calib.io import iter_frames, open_log, plan_sync
 
-    rng = np.random.default_rng(config.seed)
     t0 = time.perf_counter()
     with open_log(log_path) as log:
         # 1. Select candidates from stamps alone, spread over the drive; content gates come per frame.
@@ -318,7 +365,7 @@ def run_camera(
         candidates = [int(i) for i in select_from_stamps(stamps, n_candidates)] if stamps else []
         # 2. Per frame: network -> correspondences -> RANSAC PnP.
         got = collect_estimates(iter_frames(log, plan=plan, frame_indices=candidates, neighbour_scans=config.deskew),
-                                prior_T, estimator, config, progress, rng)
+                                prior_T, estimator, config, progress)
     if not got.frames:
         reasons = sorted({r.reason for r in got.records if r.reason})
         raise PipelineError(f"no frames left after selection ({len(got.records)} looked at): "

@@ -34,6 +34,7 @@ from calib.errors import GeometryError, InputError
 from calib.geometry.camera import project_points
 from calib.geometry.se3 import check_rigid, delta_between, perturb, transform_points
 from calib.geometry.visibility import zbuffer_visible
+from calib.refine_kernel import camera_code, edge_cost_sums
 from calib.refine_scene import REF_WIDTH, SCALES, Scene, SceneFrame, prepare_frames
 from calib.types import CameraModel
 
@@ -230,9 +231,11 @@ def _objective(T: np.ndarray, groups: list[_Group], scale: int, nid_weight: floa
     for g in groups:
         c = g.camera
         if len(g.edge_xyz):
-            cost = _sample_stack(g.maps[scale], g.edge_fid, _project(T, g.edge_xyz, c), c.width, c.height, 1.0)
-            sums.append(np.bincount(g.edge_fid, cost, minlength=g.n_frames))
-            counts.append(np.bincount(g.edge_fid, minlength=g.n_frames))
+            model, D = camera_code(c)
+            s, n = edge_cost_sums(T, g.edge_xyz, g.edge_fid, g.maps[scale], c.K, c.width, c.height, model, D,
+                                  g.n_frames)
+            sums.append(s)
+            counts.append(n)
         if nid_weight > 0 and len(g.nid_xyz):
             a.append(g.nid_int)
             b.append(_sample_stack(g.grey, g.nid_fid, _project(T, g.nid_xyz, c), c.width, c.height, np.nan))

@@ -313,3 +313,31 @@ def test_a_rough_prior_lends_its_translation_to_the_network_rotation(small_frame
     assert refine.accepted and not refine.at_bound
     e = pose_errors(T_gt, T_final)
     assert e["rot_deg"] < 1.0 and e["trans_m"] < 0.36, e
+
+
+def test_stage_two_on_worker_processes_answers_as_in_one_process(small_log):
+    """The network (a tiny untrained one: its answers are poor, but they are answers) run frame by frame
+    on two forked workers gives what one process gives, bit for bit, the sweep included."""
+    import torch
+
+    from calib.model.api import CrossI2PEstimator
+    from calib.model.config import get_config
+    from calib.model.network import build_network
+
+    log, _ = small_log
+    torch.manual_seed(0)
+    estimator = CrossI2PEstimator(build_network(get_config("tiny")))
+    runs = []
+    for workers in (1, 2):
+        config = RunConfig(max_frames=5, refine=False, bootstrap=5, yaw_hypotheses=4, sweep_frames=2, workers=workers)
+        runs.append(run_camera(str(log), None, None, None, None, estimator, config, lambda *a: None))
+    one, two = runs
+    assert [r.index for r in one.records] == [r.index for r in two.records]
+    assert [(r.status, r.num_matches, r.num_inliers) for r in one.records] == \
+        [(r.status, r.num_matches, r.num_inliers) for r in two.records]
+    assert sum(r.num_matches for r in one.records) > 0  # the network answered on some frames
+    np.testing.assert_array_equal(one.T_init, two.T_init)
+    for a, b in zip(one.all_frames, two.all_frames):
+        np.testing.assert_array_equal(a.cloud.xyz, b.cloud.xyz)
+    for a, b in zip(one.estimates, two.estimates):
+        np.testing.assert_array_equal(a.T_cam_lidar, b.T_cam_lidar)

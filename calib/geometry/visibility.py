@@ -8,6 +8,14 @@ from __future__ import annotations
 
 import cv2
 import numpy as np
+from numba import njit
+
+
+@njit(cache=True, nogil=True)
+def _scatter_min(zbuf, u, v, depth, ok):  # pragma: no cover (compiled); np.minimum.at, ~20x faster
+    for i in range(u.shape[0]):
+        if ok[i] and depth[i] < zbuf[v[i], u[i]]:
+            zbuf[v[i], u[i]] = depth[i]
 
 
 def zbuffer_visible(
@@ -29,7 +37,7 @@ def zbuffer_visible(
     if not np.any(ok):
         return visible
     zbuf = np.full((height, width), np.inf)
-    np.minimum.at(zbuf, (v[ok], u[ok]), depth[ok])
+    _scatter_min(zbuf, u, v, depth, ok)
     # the nearest depth within radius_px: a grey erosion (as scipy's minimum_filter, ~5x faster)
     near = cv2.erode(zbuf, np.ones((2 * radius_px + 1,) * 2, np.uint8), borderType=cv2.BORDER_CONSTANT,
                      borderValue=np.inf)

@@ -35,6 +35,8 @@ class Correspondences:
 class CrossI2PEstimator:
     """Weighted 2D-3D correspondences from one image and one cloud (batch size 1, deterministic)."""
 
+    parallel_safe = True  # answers depend on the inputs alone: calib.frame_workers may run it on workers
+
     def __init__(self, net: CrossI2PNet, device: str = "cpu", weights_name: str = "", sha256: str = "",
                  seed: int = 0):
         self.net = net.to(device).eval()

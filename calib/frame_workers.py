@@ -1,0 +1,112 @@
+"""Stage 2 (deskew, network, PnP) on several frames at once: one task per forked worker process.
+
+The network's layers are small. With two torch threads one process kept ~1.8 of 2 cores busy, much of
+it spinning at OpenMP barriers; on a machine with anything else running it collapsed (20 frames: 49 s
+with 2 threads, 18 s with 1). One single-threaded process per core, each on its own frame, keeps the
+cores on useful work, and the deskewing and PnP (single-threaded numpy and OpenCV) run in parallel too.
+
+An estimator may run on workers only if it says so (``parallel_safe``): its answer must depend on its
+inputs alone, not on what it was asked before (CrossI2PEstimator seeds its sampling per call). Each
+frame's random subsets are seeded by its index, so the run's answer does not depend on the number of
+workers; tests/test_pipeline.py holds one and two workers to the same answer.
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+import os
+import sys
+from collections import deque
+from contextlib import contextmanager
+
+MAX_WORKERS = 8  # processes: beyond this the frames' decoding in the parent is the bottleneck
+
+# The functions forked workers run, by name (set before the fork; never pickled)
+_FUNCTIONS: dict = {}
+
+
+def worker_count(requested: int, estimator) -> int:
+    """Processes for stage 2: ``requested`` (0: one per available core, up to MAX_WORKERS), or 1 where
+    the estimator is not parallel-safe, runs on a GPU, or the platform has no fork."""
+    if not getattr(estimator, "parallel_safe", False) or getattr(estimator, "device", "cpu") != "cpu":
+        return 1
+    if sys.platform != "linux":
+        return 1
+    return requested if requested > 0 else min(len(os.sched_getaffinity(0)), MAX_WORKERS)
+
+
+@contextmanager
+def _one_torch_thread():
+    """In-process tasks use one torch thread too, so their floating point matches the workers'."""
+    import torch
+
+    n = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(n)
+
+
+def _init_worker() -> None:
+    import torch
+
+    torch.set_num_threads(1)
+
+
+def _call(name: str, args: tuple):
+    return _FUNCTIONS[name](*args)
+
+
+class TaskPool:
+    """Ordered results of named functions over tasks, on forked workers (or in this process for 1).
+
+    ``submit(name, *args)`` queues a task; ``collect(keep)`` returns the results of the oldest tasks, in
+    submission order, until at most ``keep`` are still in flight (bounded memory over a long log);
+    ``map(name, tasks)`` does both for a batch.
+    """
+
+    def __init__(self, functions: dict, workers: int, torch_threads_one: bool = True) -> None:
+        self.functions, self.workers, self.torch_threads_one = functions, workers, torch_threads_one
+        self._pool, self._queue, self._inline = None, deque(), None
+
+    def __enter__(self) -> TaskPool:
+        global _FUNCTIONS
+        if self.workers > 1:
+            _FUNCTIONS = self.functions
+            self._pool = multiprocessing.get_context("fork").Pool(self.workers, initializer=_init_worker)
+        elif self.torch_threads_one:
+            self._inline = _one_torch_thread()
+            self._inline.__enter__()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        global _FUNCTIONS
+        if self._pool is not None:
+            self._pool.terminate() if exc[0] is not None else self._pool.close()
+            self._pool.join()
+            _FUNCTIONS = {}
+        if self._inline is not None:
+            self._inline.__exit__(*exc)
+
+    def submit(self, name: str, *args) -> None:
+        if self._pool is None:
+            self._queue.append(self.functions[name](*args))
+        else:
+            self._queue.append(self._pool.apply_async(_call, (name, args)))
+
+    def in_flight(self) -> int:
+        return len(self._queue)
+
+    def collect(self, keep: int = 0) -> list:
+        out = []
+        while len(self._queue) > keep:
+            item = self._queue.popleft()
+            out.append(item if self._pool is None else item.get())
+        return out
+
+    def map(self, name: str, tasks: list[tuple]) -> list:
+        assert not self._queue, "map() on a pool with tasks in flight"
+        for args in tasks:
+            self.submit(name, *args)
+        return self.collect()

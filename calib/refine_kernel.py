@@ -1,0 +1,87 @@
+"""The refinement objective's inner loop, compiled: project depth-edge points and read the edge cost maps.
+
+refine._objective is called ~2000 times per Powell solve and a run makes ~15 solves; as numpy (a dozen
+temporaries per call over 20000 points) it was most of stage 4's time. This is the same arithmetic, one
+pass per point, compiled once by numba (cached on disk after the first run). calib.geometry.camera is
+the reference: the projection matches project_points (OpenCV's models) and the sampling matches
+refine._sample_stack; tests/test_refine_kernel.py holds them equal.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from calib.types import CameraModel
+
+# distortion model codes for the kernel
+_NONE, _RADTAN, _EQUIDISTANT = 0, 1, 2
+
+
+def camera_code(camera: CameraModel) -> tuple[int, np.ndarray]:
+    """(model code, 8 coefficients) for edge_cost_sums: radtan = plumb_bob (k4-k6 zero) or rational."""
+    d = np.zeros(8)
+    if not camera.is_distorted:
+        return _NONE, d
+    m = min(8, camera.D.size)
+    d[:m] = camera.D[:m]
+    if camera.distortion_model == "equidistant":
+        return _EQUIDISTANT, d
+    if camera.distortion_model == "plumb_bob":
+        d[5:] = 0.0
+    return _RADTAN, d
+
+
+@njit(cache=True, nogil=True)
+def edge_cost_sums(T, xyz, fid, flat, K, width, height, model, D, n_frames):  # pragma: no cover (compiled)
+    """Per-frame sums and counts of the bilinear cost at each projected point; 1 (the truncation value)
+    for points behind the camera or outside [0, w-1] x [0, h-1], as refine._objective scores them."""
+    sums = np.zeros(n_frames)
+    counts = np.zeros(n_frames, dtype=np.int64)
+    w, h = width, height
+    cur, acc, cnt = -1, 0.0, 0  # points come grouped by frame: accumulate locally, flush on a new frame
+    for i in range(xyz.shape[0]):
+        X, Y, Z = xyz[i, 0], xyz[i, 1], xyz[i, 2]
+        xc = T[0, 0] * X + T[0, 1] * Y + T[0, 2] * Z + T[0, 3]
+        yc = T[1, 0] * X + T[1, 1] * Y + T[1, 2] * Z + T[1, 3]
+        zc = T[2, 0] * X + T[2, 1] * Y + T[2, 2] * Z + T[2, 3]
+        f = fid[i]
+        if f != cur:
+            if cur >= 0:
+                sums[cur] += acc
+                counts[cur] += cnt
+            cur, acc, cnt = f, 0.0, 0
+        cnt += 1
+        if not zc > 1e-9:
+            acc += 1.0
+            continue
+        x, y = xc / zc, yc / zc
+        if model == 1:
+            r2 = x * x + y * y
+            radial = (1 + r2 * (D[0] + r2 * (D[1] + r2 * D[4]))) / (1 + r2 * (D[5] + r2 * (D[6] + r2 * D[7])))
+            xd = x * radial + 2 * D[2] * x * y + D[3] * (r2 + 2 * x * x)
+            yd = y * radial + D[2] * (r2 + 2 * y * y) + 2 * D[3] * x * y
+            x, y = xd, yd
+        elif model == 2:
+            r = np.sqrt(x * x + y * y)
+            theta = np.arctan(r)
+            t2 = theta * theta
+            theta_d = theta * (1 + t2 * (D[0] + t2 * (D[1] + t2 * (D[2] + t2 * D[3]))))
+            s = theta_d / max(r, 1e-12) if r > 1e-12 else 1.0
+            x, y = x * s, y * s
+        u = K[0, 0] * x + K[0, 1] * y + K[0, 2]
+        v = K[1, 1] * y + K[1, 2]
+        if not (u >= 0 and v >= 0 and u <= w - 1 and v <= h - 1):
+            acc += 1.0
+            continue
+        u0 = min(max(int(np.floor(u)), 0), w - 2)
+        v0 = min(max(int(np.floor(v)), 0), h - 2)
+        fu = min(max(u - u0, 0.0), 1.0)
+        fv = min(max(v - v0, 0.0), 1.0)
+        j = f * (h * w) + v0 * w + u0
+        acc += (flat[j] * (1 - fu) * (1 - fv) + flat[j + 1] * fu * (1 - fv)
+                    + flat[j + w] * (1 - fu) * fv + flat[j + w + 1] * fu * fv)
+    if cur >= 0:
+        sums[cur] += acc
+        counts[cur] += cnt
+    return sums, counts

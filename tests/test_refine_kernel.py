@@ -1,0 +1,50 @@
+"""The compiled edge cost (calib/refine_kernel.py) against the numpy projection and sampling it replaces."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from calib.geometry.se3 import make_T, so3_exp
+from calib.refine import _project, _sample_stack
+from calib.refine_kernel import camera_code, edge_cost_sums
+from calib.types import CameraModel
+
+K = np.array([[700.0, 0.3, 320.0], [0.0, 690.0, 240.0], [0.0, 0.0, 1.0]])
+CAMERAS = {
+    "none": CameraModel(K, np.zeros(5), 640, 480, "none"),
+    "plumb_bob": CameraModel(K, np.array([-0.3, 0.12, 1e-3, -2e-3, -0.02]), 640, 480, "plumb_bob"),
+    "rational": CameraModel(K, np.array([-0.3, 0.1, 1e-3, -2e-3, 0.01, 0.05, -0.01, 0.002]), 640, 480,
+                            "rational_polynomial"),
+    "equidistant": CameraModel(K, np.array([0.05, -0.01, 0.003, -0.001]), 640, 480, "equidistant"),
+}
+
+
+def _numpy_sums(T, xyz, fid, flat, camera, n_frames):
+    cost = _sample_stack(flat, fid, _project(T, xyz, camera), camera.width, camera.height, 1.0)
+    return np.bincount(fid, cost, minlength=n_frames), np.bincount(fid, minlength=n_frames)
+
+
+@pytest.mark.parametrize("name", sorted(CAMERAS))
+def test_kernel_matches_the_numpy_projection_and_bilinear_sampling(name):
+    camera = CAMERAS[name]
+    rng = np.random.default_rng(3)
+    n_frames = 3
+    flat = rng.random(n_frames * camera.height * camera.width).astype(np.float32)
+    # in view, outside the image, behind the camera, and exactly on the last pixel row/column
+    xyz = np.c_[rng.uniform(-12, 12, 3000), rng.uniform(-6, 6, 3000), rng.uniform(-5, 30, 3000)]
+    fid = np.sort(rng.integers(0, n_frames, len(xyz)))
+    T = make_T(so3_exp([0.02, -0.03, 0.01]), [0.1, -0.05, 0.2])
+    s, n = edge_cost_sums(T, xyz, fid, flat, camera.K, camera.width, camera.height, *camera_code(camera), n_frames)
+    s_ref, n_ref = _numpy_sums(T, xyz, fid, flat, camera, n_frames)
+    np.testing.assert_array_equal(n, n_ref)
+    np.testing.assert_allclose(s, s_ref, rtol=1e-12, atol=1e-9)
+    inside = (s_ref < n_ref)  # some points landed in the image, or the test proves nothing
+    assert inside.all()
+
+
+def test_plumb_bob_ignores_rational_terms():
+    camera = CameraModel(K, np.array([-0.3, 0.1, 0.0, 0.0, 0.01, 0.5, 0.5, 0.5]), 640, 480, "plumb_bob")
+    model, D = camera_code(camera)
+    assert model == 1 and np.all(D[5:] == 0)
+    assert camera_code(CAMERAS["none"])[0] == 0
