@@ -242,6 +242,7 @@ class FrameOutcome:
     record: FrameRecord
     estimate: FrameEstimate | None
     note: str  # why the scan was not deskewed, or ""
+    scene: object = None  # its refine_scene.SceneFrame (edge maps, depth edges) when stage 4 runs
 
 
 def process_frame(frame: Frame, T_init: np.ndarray, estimator, config: RunConfig) -> FrameOutcome:
@@ -254,8 +255,16 @@ def process_frame(frame: Frame, T_init: np.ndarray, estimator, config: RunConfig
     rec.speed_mps = motion.speed_mps if motion is not None and motion.ok else float("nan")
     if est is not None:
         rec.T_cam_lidar, rec.num_inliers, rec.rmse_px = est.T_cam_lidar, est.num_inliers, est.rmse_px
+    thin = _thin_frame(fr, config.refine_points, rng)
+    scene = None
+    if config.refine:  # the pose-independent side of stage 4, here on the worker rather than later in series
+        from calib.refine_scene import prepare_frames
+
+        c = thin.cloud
+        scene = prepare_frames([(thin.image.pixels, thin.camera, c.xyz, c.intensity, c.ring,
+                                 thin.meta.get("depth_edges"))])[0]
     rec.seconds = time.perf_counter() - t
-    return FrameOutcome(_thin_frame(fr, config.refine_points, rng), rec, est, f"scans not deskewed ({why})" if why else "")
+    return FrameOutcome(thin, rec, est, f"scans not deskewed ({why})" if why else "", scene)
 
 
 @dataclass
@@ -265,6 +274,7 @@ class _Collected:
     frames: list[Frame]
     T_init: np.ndarray
     notes: list[str]
+    scene: list = field(default_factory=list)  # refine_scene.SceneFrame per frame (stage 4 on)
 
 
 def collect_estimates(frames, prior_T, estimator, config: RunConfig, progress) -> _Collected:
@@ -291,6 +301,8 @@ def collect_estimates(frames, prior_T, estimator, config: RunConfig, progress) -
             if o.note and o.note not in out.notes:
                 out.notes.append(o.note)
             out.frames.append(o.frame)
+            if o.scene is not None:
+                out.scene.append(o.scene)
             r = o.record
             progress(len(out.frames), config.max_frames, f"frame {r.index}: " + (r.reason or f"{r.num_inliers} inliers"))
 
@@ -353,8 +365,10 @@ def run_camera(
     tolerance_ns: int | None = None,
 ) -> CameraRun:
     """Calibrate one camera against the LiDAR. ``progress(done, total, note)`` is called per frame."""
+    from calib._blas import single_threaded_blas
     from calib.io import iter_frames, open_log, plan_sync
 
+    single_threaded_blas()  # small products only; BLAS threads would fight the workers
     t0 = time.perf_counter()
     with open_log(log_path) as log:
         # 1. Select candidates from stamps alone, spread over the drive; content gates come per frame.
@@ -374,8 +388,6 @@ def run_camera(
     if speeds:
         got.notes.append(f"{len(speeds)} of {len(got.frames)} scans deskewed to their image's time with "
                          f"scan-to-scan ego-motion (median speed {np.median(speeds):.1f} m/s)")
-    frames_r = [(f.image.pixels, f.camera, f.cloud.xyz, f.cloud.intensity, f.cloud.ring, f.meta.get("depth_edges"))
-                for f in got.frames]
     if not got.estimates and (prior_T is None or not (config.refine and config.refine_from_prior)):
         raise PipelineError(f"PnP failed on {every_frame(len(got.frames))}; check the camera topic, "
                             "the intrinsics and the --init prior")
@@ -390,7 +402,7 @@ def run_camera(
 
     # 4. Refine over all selected frames, bounded, kept only if held-out frames agree better; with a prior
     #    the prior is a second start, kept when image edges prefer it to the network's answer.
-    refine, T_final, start, why = refine_stage(frames_r, fusion, prior_T, config, got.notes)
+    refine, T_final, start, why = refine_stage(got.scene, fusion, prior_T, config, got.notes)
     t_refine = time.perf_counter()
 
     # 5. Judge: spread over frames, held-out reprojection, verdict with reasons.

@@ -413,6 +413,9 @@ def solve_all(jobs: list[tuple], workers: int = 0) -> list[np.ndarray]:
     """_optimise(*job) for every job, in order; on forked worker processes when there are several jobs
     and cores (Linux; elsewhere, or with workers=1, one after another). Each solve is the same either way."""
     global _JOBS
+    from calib._blas import single_threaded_blas
+
+    single_threaded_blas()  # the workers' BLAS calls are small: threads would only fight each other
     n = min(len(jobs), workers if workers > 0 else min(len(os.sched_getaffinity(0)), MAX_WORKERS))
     if n <= 1 or sys.platform != "linux":
         return [_optimise(*job) for job in jobs]

@@ -97,6 +97,36 @@ def bench_one(log: Path, topic: str | None, T_gt: np.ndarray, prior, label: str,
     return row
 
 
+class TreeMemory:
+    """Peak proportional set size (PSS) of this process and its workers together, sampled every 0.25 s:
+    the forked workers share the parent's pages, so adding their RSS would count those pages twice."""
+
+    def __init__(self) -> None:
+        import threading
+
+        self.peak_mb, self._stop = 0.0, threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        import psutil
+
+        me = psutil.Process()
+        while not self._stop.wait(0.25):
+            total = 0
+            for p in [me, *me.children(recursive=True)]:
+                try:
+                    total += p.memory_full_info().pss
+                except (psutil.Error, OSError):
+                    pass
+            self.peak_mb = max(self.peak_mb, total / 2**20)
+
+    def stop(self) -> float:
+        self._stop.set()
+        self._thread.join()
+        return self.peak_mb
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--logs", nargs="*", help="LOG:GT pairs (default: synthetic 77-frame drive + real logs)")
@@ -106,15 +136,13 @@ def main() -> None:
     ap.add_argument("--priors", default="none,10:0.3,1:0.05",
                     help="comma list of starts: none, or DEG:M (a prior that far off the truth, fixed seed)")
     args = ap.parse_args()
-    import torch
-
-    torch.set_num_threads(2)
     from calib.model.api import load_estimator
 
     estimator = load_estimator(args.weights)
     logs = [tuple(Path(x) for x in s.split(":")) for s in args.logs] if args.logs else default_logs()
     config = RunConfig(max_frames=args.max_frames)
     rows = []
+    memory = TreeMemory()
     for log, gt_path in logs:
         for topic, T_gt in ground_truth(gt_path).items():
             for label, prior in priors(T_gt, "none" if args.no_prior_only else args.priors):
@@ -125,13 +153,14 @@ def main() -> None:
                                  "error": f"{type(err).__name__}: {err}"})
                 print(_fmt(rows[-1]), flush=True)
     peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    tree_mb = memory.stop()
     print()
     print("| log | camera | prior | frames | net median (deg / m) | fused (deg / m) | final (deg / m) | refined from | verdict "
           "| stated 1-sigma (deg / m) | s/frame |")
     print("|---|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:
         print(_fmt(r))
-    print(f"\npeak RSS {peak_mb:.0f} MB; torch threads 2; machine: {sys.platform}, {len(__import__('os').sched_getaffinity(0))} cores")
+    print(f"\npeak RSS {peak_mb:.0f} MB (this process); peak PSS with its workers {tree_mb:.0f} MB; machine: {sys.platform}, {len(__import__('os').sched_getaffinity(0))} cores")
 
 
 def _fmt(r: dict) -> str:
