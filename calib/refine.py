@@ -312,92 +312,125 @@ def refine_extrinsic(
     intensity (N,) or None), or their prepare_frames (to share that work between several starts). T_init: (4, 4) start (the fused estimate). The answer stays within
     max_rot_deg (geodesic) and max_trans_m of T_init. objective: "edges", "nid" or "edges+nid".
     """
-    T_init = check_rigid(np.asarray(T_init, dtype=np.float64), "T_init")
-    if objective not in ("edges", "nid", "edges+nid"):
-        raise InputError(f"unknown refinement objective {objective!r}: use edges, nid or edges+nid")
-    if not frames:
-        raise InputError("refinement got no frames: select at least one frame")
-    if max_rot_deg < 0 or max_trans_m < 0:
-        raise InputError("refinement bounds must be non-negative")
-    rng = np.random.default_rng(seed)
-    want_nid = "nid" in objective
-    nid_weight = NID_WEIGHT if want_nid else 0.0
-    n = len(frames)
-    per_edge, per_nid = min(MAX_EDGE_POINTS, MAX_EDGE_TOTAL // n), min(MAX_NID_POINTS, MAX_NID_TOTAL // n)
-    scene = prepare_frames(frames)
-    prep = [_prepare(f, T_init, rng, want_nid, per_edge, per_nid) for f in scene]
-    if objective == "nid":  # no edge term: zero the edge points so only NID is scored
-        prep = [_Prepared(p.camera, np.zeros((0, 3)), p.nid_xyz, p.nid_int) for p in prep]
-        nid_weight = 1.0
-    n_pts = [len(p.edge_xyz) for p in prep]
-    n_edge = sum(n_pts)
-    if objective != "nid" and n_edge < 50:
-        raise GeometryError(
-            f"only {n_edge} LiDAR depth-edge points in view over {len(frames)} frames: "
-            "refinement needs scenes with objects in front of the camera (or use --no-refine)"
-        )
-    max_rot, fine = np.deg2rad(max_rot_deg), len(SCALES) - 1
+    run = Refinement(frames, T_init, max_rot_deg, max_trans_m, objective, seed, fold_jitter, restarts, restart_jitter)
+    found = solve_all(run.optimum_jobs() + run.plain_fold_jobs(), workers)  # independent: one batch
+    n_opt = len(run.optimum_jobs())
+    run.set_optimum(found[:n_opt])
+    return run.result(found[n_opt:] + solve_all(run.jittered_fold_jobs(), workers))
 
-    groups = _groups(prep, scene)
 
-    def sub(keep: list[int]) -> list[_Group]:
-        return [g.subset(set(keep)) for g in groups]
+class Refinement:
+    """refine_extrinsic in phases, so refine_stage can solve several starts' optima in one batch and then
+    cross-validate only the starts its choice depends on: ``optimum_jobs`` -> ``set_optimum`` (the
+    all-frames answer, ``T_all``) -> ``fold_jobs`` -> ``result``. Each phase draws from the same random
+    stream in the same order as one refine_extrinsic call, so the answers are the same."""
 
-    def score(T: np.ndarray, fs: list[_Group]) -> float:
-        return _objective(T, fs, fine, nid_weight)
+    def __init__(self, frames: list, T_init: np.ndarray, max_rot_deg: float = 3.0, max_trans_m: float = 0.2,
+                 objective: str = "edges", seed: int = 0, fold_jitter: tuple[float, float] = (0.0, 0.0),
+                 restarts: int = 0, restart_jitter: tuple[float, float] = (0.0, 0.0)) -> None:
+        T_init = check_rigid(np.asarray(T_init, dtype=np.float64), "T_init")
+        if objective not in ("edges", "nid", "edges+nid"):
+            raise InputError(f"unknown refinement objective {objective!r}: use edges, nid or edges+nid")
+        if not frames:
+            raise InputError("refinement got no frames: select at least one frame")
+        if max_rot_deg < 0 or max_trans_m < 0:
+            raise InputError("refinement bounds must be non-negative")
+        self.rng = rng = np.random.default_rng(seed)
+        want_nid = "nid" in objective
+        self.nid_weight = NID_WEIGHT if want_nid else 0.0
+        self.n = n = len(frames)
+        per_edge, per_nid = min(MAX_EDGE_POINTS, MAX_EDGE_TOTAL // n), min(MAX_NID_POINTS, MAX_NID_TOTAL // n)
+        scene = prepare_frames(frames)
+        prep = [_prepare(f, T_init, rng, want_nid, per_edge, per_nid) for f in scene]
+        if objective == "nid":  # no edge term: zero the edge points so only NID is scored
+            prep = [_Prepared(p.camera, np.zeros((0, 3)), p.nid_xyz, p.nid_int) for p in prep]
+            self.nid_weight = 1.0
+        self.n_pts = [len(p.edge_xyz) for p in prep]
+        n_edge = sum(self.n_pts)
+        if objective != "nid" and n_edge < 50:
+            raise GeometryError(
+                f"only {n_edge} LiDAR depth-edge points in view over {len(frames)} frames: "
+                "refinement needs scenes with objects in front of the camera (or use --no-refine)"
+            )
+        self.T_init, self.max_rot_deg, self.max_trans_m = T_init, max_rot_deg, max_trans_m
+        self.max_rot, self.fold_jitter = np.deg2rad(max_rot_deg), fold_jitter
+        self.groups = _groups(prep, scene)
+        self.k = k = FOLDS_SMALL if n < 6 else FOLDS_LARGE
+        self.trains = [self._sub([i for i in range(n) if i % k != f]) for f in range(k)] if n >= 2 else []
+        self.starts = [perturb(T_init, _jitter(rng, *restart_jitter))
+                       for _ in range(restarts if any(restart_jitter) else 0)]
+        self.bounds = (self.max_rot, max_trans_m, self.nid_weight)
+        self.d_all = self.T_all = None
 
-    def as_delta(T_s: np.ndarray, d: np.ndarray) -> np.ndarray:
-        """An optimum found from start T_s as a delta from T_init."""
-        return delta_between(T_init, perturb(T_s, d))
+    def _sub(self, keep: list[int]) -> list[_Group]:
+        return [g.subset(set(keep)) for g in self.groups]
 
-    # The solves are independent: the all-frames one, its restarts and the folds run together (solve_all).
-    k = FOLDS_SMALL if n < 6 else FOLDS_LARGE
-    trains = [sub([i for i in range(n) if i % k != f]) for f in range(k)] if n >= 2 else []
-    starts = [perturb(T_init, _jitter(rng, *restart_jitter)) for _ in range(restarts if any(restart_jitter) else 0)]
-    bounds = (max_rot, max_trans_m, nid_weight)
-    found = solve_all([(groups, T_init, *bounds)] + [(groups, T_s, *bounds) for T_s in starts]
-                      + [(train, T_init, *bounds) for train in trains], workers)
-    d_all, plain_folds = found[0], found[1 + len(starts):]
-    if starts:  # keep the best optimum over all frames
-        best = score(perturb(T_init, d_all), groups)
-        for T_s, d_s in zip(starts, found[1:1 + len(starts)]):
-            d = as_delta(T_s, d_s)
-            if np.linalg.norm(d[:3]) <= max_rot * 1.001 and np.linalg.norm(d[3:]) <= max_trans_m * 1.001:
-                s_d = score(perturb(T_init, d), groups)
-                if s_d < best:
-                    best, d_all = s_d, d
-    T_all = perturb(T_init, d_all)
-    per_frame = [{"before": score(T_init, sub([i])), "after": score(T_all, sub([i])), "edge_points": n_pts[i]}
-                 for i in range(n)]
-    before, after = score(T_init, groups), score(T_all, groups)
+    def score(self, T: np.ndarray, groups: list[_Group] | None = None) -> float:
+        return _objective(T, self.groups if groups is None else groups, len(SCALES) - 1, self.nid_weight)
 
-    if n < 2:
-        return RefineResult(T_init, False, "needs at least 2 frames to cross-validate; kept the start",
-                            before, after, float("nan"), float("nan"), d_all, per_frame)
-    ho_before, ho_after, wins, fold_deltas = 0.0, 0.0, 0, plain_folds
-    for f, d_f in enumerate(plain_folds):
-        test = sub([i for i in range(n) if i % k == f])
-        b, a = score(T_init, test), score(perturb(T_init, d_f), test)
-        ho_before += b / k
-        ho_after += a / k
-        wins += a < b
-    if any(fold_jitter):  # the spread from folds started off the answer (acceptance stays with the plain ones)
-        fold_starts = [perturb(T_all, _jitter(rng, *fold_jitter)) for _ in trains]
-        fold_deltas = [as_delta(T_s, d) for T_s, d in
-                       zip(fold_starts, solve_all([(tr, T_s, *bounds) for tr, T_s in zip(trains, fold_starts)], workers))]
-    improved = ho_after < ho_before * (1 - MIN_IMPROVEMENT) and wins > k // 2
-    dr, dt = np.rad2deg(np.linalg.norm(d_all[:3])), np.linalg.norm(d_all[3:])
-    at_bound = bool(dr >= AT_BOUND * max_rot_deg or dt >= AT_BOUND * max_trans_m)
-    extra = dict(fold_deltas=np.asarray(fold_deltas), at_bound=at_bound)
-    if improved and at_bound:
-        reason = (f"ran to its bounds ({dr:.2f} deg, {dt:.3f} m; held-out score {ho_before:.4f} -> {ho_after:.4f}): "
-                  "the optimum lies beyond them, so the point on the bound means nothing; kept the start")
+    def optimum_jobs(self) -> list[tuple]:
+        """The all-frames solve and its restarts."""
+        return [(self.groups, T_s, *self.bounds) for T_s in [self.T_init, *self.starts]]
+
+    def set_optimum(self, found: list[np.ndarray]) -> None:
+        """From optimum_jobs' answers: the best optimum within the bounds (d_all, T_all)."""
+        d_all = found[0]
+        if self.starts:  # keep the best optimum over all frames
+            best = self.score(perturb(self.T_init, d_all))
+            for T_s, d_s in zip(self.starts, found[1:]):
+                d = delta_between(self.T_init, perturb(T_s, d_s))
+                if np.linalg.norm(d[:3]) <= self.max_rot * 1.001 and np.linalg.norm(d[3:]) <= self.max_trans_m * 1.001:
+                    s_d = self.score(perturb(self.T_init, d))
+                    if s_d < best:
+                        best, d_all = s_d, d
+        self.d_all, self.T_all = d_all, perturb(self.T_init, d_all)
+        # the jittered folds' starts (drawn now, as one refine_extrinsic call draws them)
+        self._fold_starts = ([perturb(self.T_all, _jitter(self.rng, *self.fold_jitter)) for _ in self.trains]
+                             if any(self.fold_jitter) and self.n >= 2 else [])
+
+    def plain_fold_jobs(self) -> list[tuple]:
+        """Folds started at T_init: the held-out check (independent of the optimum)."""
+        return [(train, self.T_init, *self.bounds) for train in self.trains]
+
+    def jittered_fold_jobs(self) -> list[tuple]:
+        """Folds started off T_all (after set_optimum): the spread of a second start's answer."""
+        return [(tr, T_s, *self.bounds) for tr, T_s in zip(self.trains, self._fold_starts)]
+
+    def fold_jobs(self) -> list[tuple]:
+        return self.plain_fold_jobs() + self.jittered_fold_jobs()
+
+    def result(self, found_folds: list[np.ndarray]) -> RefineResult:
+        """The RefineResult from fold_jobs' answers (in that order)."""
+        n, k, T_init, T_all, d_all = self.n, self.k, self.T_init, self.T_all, self.d_all
+        per_frame = [{"before": self.score(T_init, self._sub([i])), "after": self.score(T_all, self._sub([i])),
+                      "edge_points": self.n_pts[i]} for i in range(n)]
+        before, after = self.score(T_init), self.score(T_all)
+        if n < 2:
+            return RefineResult(T_init, False, "needs at least 2 frames to cross-validate; kept the start",
+                                before, after, float("nan"), float("nan"), d_all, per_frame)
+        plain_folds, jittered = found_folds[:k], found_folds[k:]
+        ho_before, ho_after, wins = 0.0, 0.0, 0
+        for f, d_f in enumerate(plain_folds):
+            test = self._sub([i for i in range(n) if i % k == f])
+            b, a = self.score(T_init, test), self.score(perturb(T_init, d_f), test)
+            ho_before += b / k
+            ho_after += a / k
+            wins += a < b
+        fold_deltas = ([delta_between(T_init, perturb(T_s, d)) for T_s, d in zip(self._fold_starts, jittered)]
+                       if self._fold_starts else plain_folds)
+        improved = ho_after < ho_before * (1 - MIN_IMPROVEMENT) and wins > k // 2
+        dr, dt = np.rad2deg(np.linalg.norm(d_all[:3])), np.linalg.norm(d_all[3:])
+        at_bound = bool(dr >= AT_BOUND * self.max_rot_deg or dt >= AT_BOUND * self.max_trans_m)
+        extra = dict(fold_deltas=np.asarray(fold_deltas), at_bound=at_bound)
+        if improved and at_bound:
+            reason = (f"ran to its bounds ({dr:.2f} deg, {dt:.3f} m; held-out score {ho_before:.4f} -> {ho_after:.4f}): "
+                      "the optimum lies beyond them, so the point on the bound means nothing; kept the start")
+            return RefineResult(T_init, False, reason, before, after, ho_before, ho_after, d_all, per_frame, **extra)
+        if improved:
+            reason = f"held-out score {ho_before:.4f} -> {ho_after:.4f} ({wins}/{k} folds better); moved {dr:.2f} deg, {dt:.3f} m"
+            return RefineResult(T_all, True, reason, before, after, ho_before, ho_after, d_all, per_frame, **extra)
+        reason = f"held-out frames did not agree better ({ho_before:.4f} -> {ho_after:.4f}, {wins}/{k} folds); kept the start"
         return RefineResult(T_init, False, reason, before, after, ho_before, ho_after, d_all, per_frame, **extra)
-    if improved:
-        reason = f"held-out score {ho_before:.4f} -> {ho_after:.4f} ({wins}/{k} folds better); moved {dr:.2f} deg, {dt:.3f} m"
-        return RefineResult(T_all, True, reason, before, after, ho_before, ho_after, d_all, per_frame, **extra)
-    reason = f"held-out frames did not agree better ({ho_before:.4f} -> {ho_after:.4f}, {wins}/{k} folds); kept the start"
-    return RefineResult(T_init, False, reason, before, after, ho_before, ho_after, d_all, per_frame, **extra)
 
 
 # (groups, T0, max_rot, max_trans, nid_weight) per solve, read by forked workers (never pickled: the maps

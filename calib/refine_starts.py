@@ -45,14 +45,12 @@ def refine_stage(frames: list, fusion: FusionResult | None, prior_T: np.ndarray 
     the best eligible one by edge score over all frames wins if it beats the network's answer, and
     judge_prior_refinement then gives WARN at best.
     """
-    from calib.refine import edge_score, prepare_frames
+    from calib.refine import edge_score, prepare_frames, solve_all
 
     if not config.refine:
         return None, fusion.T_cam_lidar, "fused", ""
     frames = prepare_frames(frames)  # depth edges and edge maps once, for every start and score below
-    refine = _refine_from(frames, fusion.T_cam_lidar, config, notes, START_LABELS["fused"]) if fusion else None
-    T_net = None if fusion is None else (refine.T_cam_lidar if refine is not None and refine.accepted
-                                         else fusion.T_cam_lidar)
+    fused = _refinement(frames, fusion.T_cam_lidar, config, notes, START_LABELS["fused"]) if fusion else None
     alts = []  # (kind, start, translation bound, restarts)
     rotation_start = (config.colocated_max_trans_m, config.colocated_restarts)
     if prior_T is not None and config.refine_from_prior:
@@ -64,9 +62,48 @@ def refine_stage(frames: list, fusion: FusionResult | None, prior_T: np.ndarray 
         alts.append(("colocated", make_T(fusion.T_cam_lidar[:3, :3], np.zeros(3)), *rotation_start))
     if fusion is not None:  # a start inside the fused answer's box adds nothing
         alts = [a for a in alts if not _inside(a[1], fusion.T_cam_lidar, config)]
-    refined = [(kind, T_alt, _refine_from(frames, T_alt, config, notes, START_LABELS[kind], max_trans,
-                                          second_start=True, restarts=restarts))
-               for kind, T_alt, max_trans, restarts in alts]
+    runs = [(kind, T_alt, _refinement(frames, T_alt, config, notes, START_LABELS[kind], max_trans,
+                                      second_start=True, restarts=restarts))
+            for kind, T_alt, max_trans, restarts in alts]
+    # Every start's all-frames optimum in one batch; then the held-out folds of only the starts the choice
+    # below depends on (each start's answers are what refine_extrinsic would give).
+    pending = [r for r in [fused] + [r for _, _, r in runs] if r is not None]
+    found = solve_all([job for r in pending for job in r.optimum_jobs()], config.workers)
+    for r in pending:
+        r.set_optimum(found[:len(r.optimum_jobs())])
+        found = found[len(r.optimum_jobs()):]
+    validated: dict[int, object] = {}
+    scores: dict[bytes, float] = {}
+
+    def score(T: np.ndarray) -> float:  # edge_score over all frames, each pose once
+        key = np.asarray(T, np.float64).tobytes()
+        if key not in scores:
+            scores[key] = edge_score(frames, T)
+        return scores[key]
+
+    def validate(*rs) -> None:
+        todo = [r for r in rs if r is not None and id(r) not in validated]
+        answers = solve_all([job for r in todo for job in r.fold_jobs()], config.workers)
+        for r in todo:
+            validated[id(r)] = r.result(answers[:len(r.fold_jobs())])
+            answers = answers[len(r.fold_jobs()):]
+
+    if fused is not None and runs:  # an alternative that beats even the network's refined optimum wins
+        s_fusion = score(fusion.T_cam_lidar)  # if it is usable, whatever the network's held-out check
+        s_fused = score(fused.T_all)
+        s_opt, kind, T_alt, run = min(((score(r.T_all), k, T, r) for k, T, r in runs if r is not None),
+                                      key=lambda e: e[0], default=(np.inf, None, None, None))
+        if s_opt < min(s_fusion, s_fused):
+            validate(run)
+            alt = validated[id(run)]
+            if alt.accepted and not alt.at_bound:
+                return alt, alt.T_cam_lidar, kind, _why_lost(kind, T_alt, alt, fusion, prior_T, min(s_fusion, s_fused),
+                                                             s_opt, ("refined " if alt.accepted else "") + START_NAMES[kind])
+    validate(fused, *[r for _, _, r in runs])
+    refine = validated[id(fused)] if fused is not None else None
+    T_net = None if fusion is None else (refine.T_cam_lidar if refine is not None and refine.accepted
+                                         else fusion.T_cam_lidar)
+    refined = [(kind, T_alt, None if r is None else validated[id(r)]) for kind, T_alt, r in runs]
     usable = {kind: alt is not None and alt.accepted and not alt.at_bound for kind, _, alt in refined}
     if fusion is None:  # PnP failed everywhere: only the prior is there
         kind, _, alt = refined[0]
@@ -76,13 +113,13 @@ def refine_stage(frames: list, fusion: FusionResult | None, prior_T: np.ndarray 
                 f"not converge ({alt.reason if alt else 'no depth edges in view'}); check the camera topic, "
                 "the intrinsics and the prior")
         return alt, alt.T_cam_lidar, "prior", f"PnP failed on {every_frame(len(frames))}"
-    s_net = edge_score(frames, T_net) if refined else 1.0
+    s_net = score(T_net) if refined else 1.0
     eligible = []
     for kind, T_alt, alt in refined:
         if alt is None:
             continue
         what = ("refined " if alt.accepted else "") + START_NAMES[kind]
-        s_alt = edge_score(frames, alt.T_cam_lidar)
+        s_alt = score(alt.T_cam_lidar)
         if usable[kind] or kind == "prior":
             eligible.append((not usable[kind], s_alt, kind, T_alt, alt, what))
         else:
@@ -91,19 +128,25 @@ def refine_stage(frames: list, fusion: FusionResult | None, prior_T: np.ndarray 
         return refine, T_net, "fused", ""
     _, s_alt, kind, T_alt, alt, what = min(eligible, key=lambda e: e[:2])  # usable first, then by score
     if s_alt < s_net:
-        dr, dt = deviation(T_alt, fusion.T_cam_lidar)
-        where = (f"camera {dt:.2f} m from the LiDAR" if kind == "colocated" else
-                 f"{dr:.1f} deg, {dt:.2f} m from the prior" if kind == "prior" else
-                 f"translation {dt:.2f} m from the prior's")
-        why = (f"its answer ({where}) fits image edges worse than the {what} "
-               f"(edge score {s_net:.4f} vs {s_alt:.4f}, lower is better)")
-        if kind == "prior_translation":
-            pr, pt = deviation(prior_T, alt.T_cam_lidar)
-            why += f"; the answer is {pr:.1f} deg, {pt:.2f} m from the --init prior: check the prior"
-        return alt, alt.T_cam_lidar, kind, why
+        return alt, alt.T_cam_lidar, kind, _why_lost(kind, T_alt, alt, fusion, prior_T, s_net, s_alt, what)
     notes.append(f"the {what} scored {s_alt:.4f} on image edges, the network's answer {s_net:.4f}: kept the "
                  "network's" + ("" if usable[kind] else f" (refinement from {START_LABELS[kind]}: {alt.reason})"))
     return refine, T_net, "fused", ""
+
+
+def _why_lost(kind: str, T_alt: np.ndarray, alt, fusion: FusionResult, prior_T, s_net: float, s_alt: float,
+              what: str) -> str:
+    """Why the network's answer lost to a second start, for the verdict."""
+    dr, dt = deviation(T_alt, fusion.T_cam_lidar)
+    where = (f"camera {dt:.2f} m from the LiDAR" if kind == "colocated" else
+             f"{dr:.1f} deg, {dt:.2f} m from the prior" if kind == "prior" else
+             f"translation {dt:.2f} m from the prior's")
+    why = (f"its answer ({where}) fits image edges worse than the {what} "
+           f"(edge score {s_net:.4f} vs {s_alt:.4f}, lower is better)")
+    if kind == "prior_translation":
+        pr, pt = deviation(prior_T, alt.T_cam_lidar)
+        why += f"; the answer is {pr:.1f} deg, {pt:.2f} m from the --init prior: check the prior"
+    return why
 
 
 def every_frame(n: int) -> str:
@@ -116,18 +159,17 @@ def _inside(T: np.ndarray, T_fused: np.ndarray, config: RunConfig) -> bool:
     return dr <= config.refine_max_rot_deg and dt <= config.refine_max_trans_m
 
 
-def _refine_from(frames: list, T_start: np.ndarray, config: RunConfig, notes: list[str], what: str,
-                 max_trans_m: float | None = None, second_start: bool = False, restarts: int = 0):
-    """Refine from one start. A second start's covariance comes from jittered folds; its restarts start
-    fold_jitter_deg and half the translation bound off it."""
-    from calib.refine import refine_extrinsic
+def _refinement(frames: list, T_start: np.ndarray, config: RunConfig, notes: list[str], what: str,
+                max_trans_m: float | None = None, second_start: bool = False, restarts: int = 0):
+    """A refine.Refinement from one start, or None (noted) where it cannot run. A second start's covariance
+    comes from jittered folds; its restarts start fold_jitter_deg and half the translation bound off it."""
+    from calib.refine import Refinement
 
     max_trans_m = config.refine_max_trans_m if max_trans_m is None else max_trans_m
     try:
-        return refine_extrinsic(frames, T_start, max_rot_deg=config.refine_max_rot_deg, max_trans_m=max_trans_m,
-                                workers=config.workers,
-                                fold_jitter=(config.fold_jitter_deg, config.fold_jitter_m) if second_start else (0.0, 0.0),
-                                restarts=restarts, restart_jitter=(config.fold_jitter_deg, max_trans_m / 2))
+        return Refinement(frames, T_start, max_rot_deg=config.refine_max_rot_deg, max_trans_m=max_trans_m,
+                          fold_jitter=(config.fold_jitter_deg, config.fold_jitter_m) if second_start else (0.0, 0.0),
+                          restarts=restarts, restart_jitter=(config.fold_jitter_deg, max_trans_m / 2))
     except GeometryError as err:  # e.g. no depth edges in view: the start stands
         notes.append(f"refinement from {what} skipped: {err}")
         return None
