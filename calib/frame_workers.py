@@ -49,9 +49,11 @@ def _one_torch_thread():
 
 
 def _init_worker() -> None:
+    import cv2
     import torch
 
     torch.set_num_threads(1)
+    cv2.setNumThreads(1)  # OpenCV's pool, forked, fights the other workers too (130 ms -> ? per frame's maps)
 
 
 def _call(name: str, args: tuple):

@@ -32,9 +32,9 @@ from scipy.optimize import minimize
 
 from calib.errors import GeometryError, InputError
 from calib.geometry.camera import project_points
-from calib.geometry.se3 import check_rigid, delta_between, perturb, transform_points
+from calib.geometry.se3 import check_rigid, delta_between, perturb
 from calib.geometry.visibility import zbuffer_visible
-from calib.refine_kernel import camera_code, edge_cost_sums
+from calib.refine_kernel import camera_code, edge_cost_sums, project_transformed
 from calib.refine_scene import REF_WIDTH, SCALES, Scene, SceneFrame, prepare_frames
 from calib.types import CameraModel
 
@@ -105,7 +105,7 @@ def _prepare(frame: SceneFrame, T_init: np.ndarray, rng: np.random.Generator, wa
     edge_xyz, xyz = frame.edge_xyz, frame.xyz
     # occlusion culling at the start pose: z-buffer of the whole cloud, then the edge points against it
     ne = len(edge_xyz)
-    uv, depth = project_points(transform_points(T_init, np.r_[edge_xyz, xyz]), frame.camera)
+    uv, depth = project_transformed(T_init, np.r_[edge_xyz, xyz], frame.camera.K, *camera_code(frame.camera))
     vis, inside = _visible(uv, depth, frame.camera)
     keep = np.flatnonzero((vis & inside)[:ne])
     if len(keep) > max_edge:

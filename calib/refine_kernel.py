@@ -33,6 +33,45 @@ def camera_code(camera: CameraModel) -> tuple[int, np.ndarray]:
 
 
 @njit(cache=True, nogil=True)
+def _distort(x, y, model, D):  # pragma: no cover (compiled): calib.geometry.camera.distort_normalized
+    if model == 1:
+        r2 = x * x + y * y
+        radial = (1 + r2 * (D[0] + r2 * (D[1] + r2 * D[4]))) / (1 + r2 * (D[5] + r2 * (D[6] + r2 * D[7])))
+        return (x * radial + 2 * D[2] * x * y + D[3] * (r2 + 2 * x * x),
+                y * radial + D[2] * (r2 + 2 * y * y) + 2 * D[3] * x * y)
+    if model == 2:
+        r = np.sqrt(x * x + y * y)
+        theta = np.arctan(r)
+        t2 = theta * theta
+        theta_d = theta * (1 + t2 * (D[0] + t2 * (D[1] + t2 * (D[2] + t2 * D[3]))))
+        s = theta_d / max(r, 1e-12) if r > 1e-12 else 1.0
+        return x * s, y * s
+    return x, y
+
+
+@njit(cache=True, nogil=True)
+def project_transformed(T, xyz, K, model, D):  # pragma: no cover (compiled)
+    """(uv (N, 2), depth (N,)) of T @ xyz: project_points(transform_points(T, xyz)) in one pass (NaN pixels
+    behind the camera)."""
+    n = xyz.shape[0]
+    uv = np.empty((n, 2))
+    depth = np.empty(n)
+    for i in range(n):
+        X, Y, Z = xyz[i, 0], xyz[i, 1], xyz[i, 2]
+        zc = T[2, 0] * X + T[2, 1] * Y + T[2, 2] * Z + T[2, 3]
+        depth[i] = zc
+        if not zc > 1e-9:
+            uv[i, 0] = np.nan
+            uv[i, 1] = np.nan
+            continue
+        x, y = _distort((T[0, 0] * X + T[0, 1] * Y + T[0, 2] * Z + T[0, 3]) / zc,
+                        (T[1, 0] * X + T[1, 1] * Y + T[1, 2] * Z + T[1, 3]) / zc, model, D)
+        uv[i, 0] = K[0, 0] * x + K[0, 1] * y + K[0, 2]
+        uv[i, 1] = K[1, 1] * y + K[1, 2]
+    return uv, depth
+
+
+@njit(cache=True, nogil=True)
 def edge_cost_sums(T, xyz, fid, flat, K, width, height, model, D, n_frames):  # pragma: no cover (compiled)
     """Per-frame sums and counts of the bilinear cost at each projected point; 1 (the truncation value)
     for points behind the camera or outside [0, w-1] x [0, h-1], as refine._objective scores them."""
@@ -55,20 +94,7 @@ def edge_cost_sums(T, xyz, fid, flat, K, width, height, model, D, n_frames):  # 
         if not zc > 1e-9:
             acc += 1.0
             continue
-        x, y = xc / zc, yc / zc
-        if model == 1:
-            r2 = x * x + y * y
-            radial = (1 + r2 * (D[0] + r2 * (D[1] + r2 * D[4]))) / (1 + r2 * (D[5] + r2 * (D[6] + r2 * D[7])))
-            xd = x * radial + 2 * D[2] * x * y + D[3] * (r2 + 2 * x * x)
-            yd = y * radial + D[2] * (r2 + 2 * y * y) + 2 * D[3] * x * y
-            x, y = xd, yd
-        elif model == 2:
-            r = np.sqrt(x * x + y * y)
-            theta = np.arctan(r)
-            t2 = theta * theta
-            theta_d = theta * (1 + t2 * (D[0] + t2 * (D[1] + t2 * (D[2] + t2 * D[3]))))
-            s = theta_d / max(r, 1e-12) if r > 1e-12 else 1.0
-            x, y = x * s, y * s
+        x, y = _distort(xc / zc, yc / zc, model, D)
         u = K[0, 0] * x + K[0, 1] * y + K[0, 2]
         v = K[1, 1] * y + K[1, 2]
         if not (u >= 0 and v >= 0 and u <= w - 1 and v <= h - 1):

@@ -81,6 +81,9 @@ def refine_stage(frames: list, fusion: FusionResult | None, prior_T: np.ndarray 
             scores[key] = edge_score(frames, T)
         return scores[key]
 
+    for r in pending:  # a start's own points are edge_score's at that pose (same culling, same subset)
+        scores[np.asarray(r.T_init, np.float64).tobytes()] = r.score(r.T_init)
+
     def validate(*rs) -> None:
         todo = [r for r in rs if r is not None and id(r) not in validated]
         answers = solve_all([job for r in todo for job in r.fold_jobs()], config.workers)

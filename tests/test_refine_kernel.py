@@ -48,3 +48,22 @@ def test_plumb_bob_ignores_rational_terms():
     model, D = camera_code(camera)
     assert model == 1 and np.all(D[5:] == 0)
     assert camera_code(CAMERAS["none"])[0] == 0
+
+
+@pytest.mark.parametrize("name", sorted(CAMERAS))
+def test_one_pass_projection_matches_project_points(name):
+    from calib.geometry.camera import project_points
+    from calib.geometry.se3 import transform_points
+    from calib.refine_kernel import project_transformed
+
+    camera = CAMERAS[name]
+    rng = np.random.default_rng(4)
+    xyz = np.c_[rng.uniform(-12, 12, 2000), rng.uniform(-6, 6, 2000), rng.uniform(-5, 30, 2000)]
+    T = make_T(so3_exp([0.02, -0.03, 0.01]), [0.1, -0.05, 0.2])
+    uv, depth = project_transformed(T, xyz, camera.K, *camera_code(camera))
+    uv_ref, depth_ref = project_points(transform_points(T, xyz), camera)
+    np.testing.assert_allclose(depth, depth_ref, rtol=1e-12, atol=1e-12)
+    np.testing.assert_array_equal(np.isnan(uv), np.isnan(uv_ref))  # behind the camera: NaN in both
+    ok = np.isfinite(uv_ref).all(1) & (np.abs(uv_ref).max(1) < 1e6)
+    assert ok.sum() > 1000
+    np.testing.assert_allclose(uv[ok], uv_ref[ok], rtol=1e-10, atol=1e-7)
