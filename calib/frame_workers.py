@@ -20,6 +20,7 @@ from collections import deque
 from contextlib import contextmanager
 
 MAX_WORKERS = 8  # processes: beyond this the frames' decoding in the parent is the bottleneck
+TASK_TIMEOUT_S = 600.0  # a frame takes about a second; a worker silent this long has died (e.g. out of memory)
 
 # The functions forked workers run, by name (set before the fork; never pickled)
 _FUNCTIONS: dict = {}
@@ -48,12 +49,21 @@ def _one_torch_thread():
         torch.set_num_threads(n)
 
 
+def wait_for(result):
+    """A worker's answer, or one clear error where the worker died instead of hanging the run."""
+    from calib.errors import PipelineError
+
+    try:
+        return result.get(timeout=TASK_TIMEOUT_S)
+    except multiprocessing.TimeoutError:
+        raise PipelineError(f"a worker process gave no answer in {TASK_TIMEOUT_S:.0f} s (killed, e.g. out of "
+                            "memory?); rerun with fewer frames (--max-frames) or with `workers: 1` in --config") from None
+
+
 def _init_worker() -> None:
-    import cv2
     import torch
 
     torch.set_num_threads(1)
-    cv2.setNumThreads(1)  # OpenCV's pool, forked, fights the other workers too (130 ms -> ? per frame's maps)
 
 
 def _call(name: str, args: tuple):
@@ -104,7 +114,7 @@ class TaskPool:
         out = []
         while len(self._queue) > keep:
             item = self._queue.popleft()
-            out.append(item if self._pool is None else item.get())
+            out.append(item if self._pool is None else wait_for(item))
         return out
 
     def map(self, name: str, tasks: list[tuple]) -> list:

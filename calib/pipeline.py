@@ -182,10 +182,18 @@ def frame_rng(seed: int, index: int) -> np.random.Generator:
     return np.random.default_rng([seed, index])
 
 
-def sweep_task(frame: Frame, T0: np.ndarray, estimator, config: RunConfig) -> tuple[int, float] | None:
-    """(PnP inliers, rotation move from T0 in degrees) of the network started at T0, or None."""
-    est, _, _, _ = estimate_frame(frame, T0, estimator, config, frame_rng(config.seed, frame.index))
-    return None if est is None else (est.num_inliers, deviation(T0, est.T_cam_lidar)[0])
+def sweep_task(frame: Frame, starts: list[np.ndarray], estimator, config: RunConfig) -> list[tuple[int, float] | None]:
+    """Per start T0: (PnP inliers, rotation move from T0 in degrees) of the network started there, or None.
+    The frame's image is encoded once for all of them where the estimator can (``one_image``)."""
+    def one(T0: np.ndarray) -> tuple[int, float] | None:
+        est, _, _, _ = estimate_frame(frame, T0, estimator, config, frame_rng(config.seed, frame.index))
+        return None if est is None else (est.num_inliers, deviation(T0, est.T_cam_lidar)[0])
+
+    same_image = getattr(estimator, "one_image", None)
+    if same_image is None:
+        return [one(T0) for T0 in starts]
+    with same_image():
+        return [one(T0) for T0 in starts]
 
 
 def choose_start(frames: list[Frame], pool, config: RunConfig, prior_T: np.ndarray | None = None
@@ -201,10 +209,14 @@ def choose_start(frames: list[Frame], pool, config: RunConfig, prior_T: np.ndarr
     """
     light = [_light_frame(f, config) for f in frames]
     candidates = start_candidates(prior_T, config.yaw_hypotheses)
-    answers = pool.map("sweep", [(f, T0) for _, T0 in candidates for f in light])
+    # one task per frame and slice of the starts: enough tasks for every worker twice over
+    slices = max(1, min(len(candidates), -(-2 * pool.workers // len(light))))
+    cut = np.array_split(np.arange(len(candidates)), slices)
+    tasks = [(f, [candidates[k][1] for k in ks]) for f in light for ks in cut]
+    answers = [a for got in pool.map("sweep", tasks) for a in got]  # frame-major, then candidate order
     scored = []
     for k, (label, T0) in enumerate(candidates):
-        got = [a for a in answers[k * len(light):(k + 1) * len(light)] if a is not None]
+        got = [a for a in answers[k::len(candidates)] if a is not None]
         inliers = sum(a[0] for a in got)
         moves = float(np.median([a[1] for a in got])) if 2 * len(got) > len(frames) else np.inf  # most frames
         scored.append((inliers, moves, label, T0))
@@ -365,10 +377,10 @@ def run_camera(
     tolerance_ns: int | None = None,
 ) -> CameraRun:
     """Calibrate one camera against the LiDAR. ``progress(done, total, note)`` is called per frame."""
-    from calib._blas import single_threaded_blas
+    from calib._threads import one_thread_libraries
     from calib.io import iter_frames, open_log, plan_sync
 
-    single_threaded_blas()  # small products only; BLAS threads would fight the workers
+    one_thread_libraries()  # small products only; BLAS threads would fight the workers
     t0 = time.perf_counter()
     with open_log(log_path) as log:
         # 1. Select candidates from stamps alone, spread over the drive; content gates come per frame.

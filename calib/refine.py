@@ -446,16 +446,17 @@ def solve_all(jobs: list[tuple], workers: int = 0) -> list[np.ndarray]:
     """_optimise(*job) for every job, in order; on forked worker processes when there are several jobs
     and cores (Linux; elsewhere, or with workers=1, one after another). Each solve is the same either way."""
     global _JOBS
-    from calib._blas import single_threaded_blas
+    from calib._threads import one_thread_libraries
+    from calib.frame_workers import wait_for
 
-    single_threaded_blas()  # the workers' BLAS calls are small: threads would only fight each other
+    one_thread_libraries()  # the workers' BLAS calls are small: threads would only fight each other
     n = min(len(jobs), workers if workers > 0 else min(len(os.sched_getaffinity(0)), MAX_WORKERS))
     if n <= 1 or sys.platform != "linux":
         return [_optimise(*job) for job in jobs]
     _JOBS = jobs
     try:
         with multiprocessing.get_context("fork").Pool(n) as pool:
-            return pool.map(_solve_job, range(len(jobs)), chunksize=1)
+            return wait_for(pool.map_async(_solve_job, range(len(jobs)), chunksize=1))
     finally:
         _JOBS = []
 

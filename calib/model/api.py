@@ -8,6 +8,7 @@ original image's pixels.
 
 from __future__ import annotations
 
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -43,6 +44,17 @@ class CrossI2PEstimator:
         self.cfg: NetConfig = net.cfg
         self.device = device
         self.weights_name, self.sha256, self.seed = weights_name, sha256, seed
+        self._image_memo: dict | None = None  # see one_image()
+
+    @contextmanager
+    def one_image(self):
+        """Within this context the image side of the network (resize, encoder) is computed once per image
+        array and reused: the start sweep asks about one frame from many starts. Same answers."""
+        self._image_memo = {}
+        try:
+            yield self
+        finally:
+            self._image_memo = None
 
     def correspondences(self, image: np.ndarray, camera: CameraModel, xyz: np.ndarray,
                         intensity: np.ndarray | None) -> Correspondences:
@@ -65,13 +77,20 @@ class CrossI2PEstimator:
                                             self.cfg.max_range_m, rng)
         except ValueError as err:
             raise InputError(f"{err}: check the scan's units (metres) and contents") from err
-        img_net, cam_net, scale = resize_image(image, camera, self.cfg.image_area, self.cfg.image_multiple)
         dev = self.device
+        key = (id(image), camera.K.tobytes())
         with torch.no_grad():
+            if self._image_memo is not None and key in self._image_memo:
+                img_t, cam_net, scale, maps = self._image_memo[key]
+            else:
+                img_net, cam_net, scale = resize_image(image, camera, self.cfg.image_area, self.cfg.image_multiple)
+                img_t = torch.from_numpy(image_to_tensor_array(img_net))[None].to(dev)
+                maps = self.net.image_encoder(img_t) if self._image_memo is not None else None
+                if self._image_memo is not None:
+                    self._image_memo[key] = (img_t, cam_net, scale, maps)
             idx, uv_net, w = self.net.predict(
-                torch.from_numpy(image_to_tensor_array(img_net))[None].to(dev),
-                torch.from_numpy(cam_net.K.astype(np.float32)).to(dev),
-                torch.from_numpy(pts).to(dev), torch.from_numpy(inten).to(dev),
+                img_t, torch.from_numpy(cam_net.K.astype(np.float32)).to(dev),
+                torch.from_numpy(pts).to(dev), torch.from_numpy(inten).to(dev), image_maps=maps,
             )
         idx = idx.cpu().numpy()
         uv = uv_net_to_original(uv_net.cpu().numpy(), scale)

@@ -65,12 +65,12 @@ class CrossI2PNet(nn.Module):
         return fine_feat, sp
 
     def forward(self, img: torch.Tensor, K: torch.Tensor, xyz: torch.Tensor, inten: torch.Tensor,
-                st: dict | None = None) -> dict:
+                st: dict | None = None, image_maps: tuple | None = None) -> dict:
         """img (1, 3, H, W) normalised, H and W multiples of 16; K (3, 3) of that image; xyz (N, 3) metres in
         the prior camera frame; inten (N,) in [0, 1]."""
         st = st or self.structure(xyz)
         fine_feat, sp_enc = self.encode_points(xyz, inten, st)
-        fine_map, coarse_map = self.image_encoder(img)
+        fine_map, coarse_map = image_maps if image_maps is not None else self.image_encoder(img)
         Hc, Wc = coarse_map.shape[-2:]
         q_enc = coarse_map[0].flatten(1).T  # (P, dim) superpixels, row-major
         pix = cell_centres(Hc, Wc, COARSE_STRIDE, img.device)
@@ -119,9 +119,10 @@ class CrossI2PNet(nn.Module):
         return w @ out["pix"]
 
     @torch.no_grad()
-    def predict(self, img, K, xyz, inten, top_k: int | None = None) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    def predict(self, img, K, xyz, inten, top_k: int | None = None, image_maps: tuple | None = None
+                ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """Inference: (point index into xyz (M,), uv_net (M, 2), weight (M,) in [0, 1])."""
-        out = self.forward(img, K, xyz, inten)
+        out = self.forward(img, K, xyz, inten, image_maps=image_maps)
         top_k = top_k or self.cfg.top_k
         best, cell = out["prob"].max(dim=1)
         inview = torch.sigmoid(out["inview_logit"])
