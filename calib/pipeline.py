@@ -205,7 +205,9 @@ def choose_start(frames: list[Frame], pool, config: RunConfig, prior_T: np.ndarr
     would otherwise hold every frame beyond its reach), by how far the network's answers move from each
     start (median rotation over the frames): near the truth they move by the network's noise alone, from a
     start 10 deg off by ~5-10 deg, while inlier counts hardly differ (docs/results.md, session 4). The
-    prior stays the start unless a hypothesis' answers move ``sweep_prior_margin_deg`` less.
+    prior stays the start unless a hypothesis' answers move ``sweep_prior_margin_deg`` less; of those that
+    do, the one with most PnP inliers wins (answers that echo a start far beyond the network's reach move
+    little too, but gather fewer inliers).
     """
     light = [_light_frame(f, config) for f in frames]
     candidates = start_candidates(prior_T, config.yaw_hypotheses)
@@ -224,9 +226,14 @@ def choose_start(frames: list[Frame], pool, config: RunConfig, prior_T: np.ndarr
         best = max(scored, key=lambda x: x[0])
         return best[3], [f"no prior: picked the start with {best[0]} PnP inliers over {len(frames)} frames "
                          f"among {config.yaw_hypotheses} yaw hypotheses"]
-    best = min(scored[1:], key=lambda x: x[1])
     prior_moves = scored[0][1]
-    if not best[1] < prior_moves - config.sweep_prior_margin_deg:
+    # moves decide whether to leave the prior; among the hypotheses that beat it, PnP inliers pick (as with
+    # no prior): answers that echo a start beyond the network's reach move little too (77-frame drive: a
+    # hypothesis 22.7 deg off moved 3.3 deg, the one 0.4 deg off 3.7, the 10 deg prior 5.8), with fewer
+    # inliers (61 against 77)
+    eligible = [x for x in scored[1:] if x[1] < prior_moves - config.sweep_prior_margin_deg]
+    best = max(eligible, key=lambda x: x[0], default=None)
+    if best is None:
         return prior_T, []
     return best[3], [f"the network started from the {best[2]}, not the --init prior: from the prior its answers "
                      f"moved {prior_moves:.1f} deg (median over {len(frames)} frames), from the hypothesis "

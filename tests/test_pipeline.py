@@ -271,11 +271,22 @@ class StartAwareMatcher:
             fits.append((np.abs(transform_points(T, xyz) - xyz_prior).max(), T))
         return min(fits, key=lambda f: f[0])[1]
 
+    echo_beyond_deg = np.inf  # from a start further off than this, answer the start itself (see below)
+
     def correspondences(self, image, camera, xyz, intensity):
         T0 = self._start(np.asarray(xyz, np.float64))
         off = pose_errors(self.T_gt, T0)["rot_deg"]
+        if off > self.echo_beyond_deg:  # far beyond its reach, a network may echo its start: few moves
+            return GroundTruthMatcher(T0, T0, outliers=0.6, seed=int(self.rng.integers(1 << 30))
+                                      ).correspondences(image, camera, xyz, intensity)
         return GroundTruthMatcher(self.T_gt, T0, outliers=min(0.1 * off, 0.95),
                                   seed=int(self.rng.integers(1 << 30))).correspondences(image, camera, xyz, intensity)
+
+
+class EchoingMatcher(StartAwareMatcher):
+    """As StartAwareMatcher, but from a start over 15 deg off it answers that start with many wrong matches."""
+
+    echo_beyond_deg = 15.0
 
 
 @pytest.mark.parametrize("deg, prior_wins", [(10.0, False), (1.0, True)])
@@ -293,6 +304,23 @@ def test_a_rough_prior_loses_the_start_to_a_yaw_hypothesis_a_good_one_keeps_it(s
     picked_prior = run.T_init is not None and np.allclose(run.T_init, prior)
     assert picked_prior == prior_wins, run.notes
     assert any("not the --init prior" in n for n in run.notes) != prior_wins
+    assert pose_errors(T_gt, run.T_final)["rot_deg"] < 0.3
+
+
+def test_a_hypothesis_whose_answers_echo_it_does_not_win_the_start(small_log):
+    """Answers from a start far beyond the network's reach can stay near that start (they move less than
+    from a 10 deg prior); its PnP gathers fewer inliers, so the hypothesis near the truth wins."""
+    from calib.io import iter_frames
+    from calib.pipeline import start_candidates
+
+    log, T_gt = small_log
+    prior = make_T(so3_exp(np.radians(10.0) * np.array([0.6, 0.0, 0.8])) @ T_gt[:3, :3], T_gt[:3, 3] + [0.1, 0, 0])
+    offs = sorted(pose_errors(T_gt, T)["rot_deg"] for _, T in start_candidates(prior, 16)[1:])
+    assert offs[0] < 4.0 and offs[1] > 15.0  # one hypothesis near the truth, one far enough to echo
+    matcher = EchoingMatcher(T_gt, [np.asarray(f.cloud.xyz, np.float64) for f in iter_frames(str(log))])
+    config = RunConfig(max_frames=6, refine=False, bootstrap=5, deskew=False, max_points=10**7)
+    run = run_camera(str(log), None, None, None, prior, matcher, config, lambda *a: None)
+    assert pose_errors(T_gt, run.T_init)["rot_deg"] < 4.0, run.notes
     assert pose_errors(T_gt, run.T_final)["rot_deg"] < 0.3
 
 
