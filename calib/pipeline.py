@@ -388,6 +388,7 @@ def run_camera(
     from calib.io import iter_frames, open_log, plan_sync
 
     one_thread_libraries()  # small products only; BLAS threads would fight the workers
+    return_freed_memory()  # what an earlier run in this process left to the allocator
     t0 = time.perf_counter()
     with open_log(log_path) as log:
         # 1. Select candidates from stamps alone, spread over the drive; content gates come per frame.
@@ -456,6 +457,19 @@ def run_camera(
         timings={"network_s": t_net - t0, "fuse_s": t_fuse - t_net, "refine_s": t_refine - t_fuse,
                  "judge_s": t_judge - t_refine, "total_s": t_judge - t0, "frames": len(got.frames)},
     )
+
+
+def return_freed_memory() -> None:
+    """Hand the heap's free pages back to the OS (glibc; elsewhere nothing). A run's arrays are freed when
+    it ends, but glibc keeps most of that memory for reuse, fragmented: three 30-frame runs in one process
+    held 1157 MB, 435 MB after malloc_trim. With --camera all (one run per camera) it would pile up."""
+    import ctypes
+    import ctypes.util
+
+    try:
+        ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6").malloc_trim(0)
+    except (OSError, AttributeError):
+        pass
 
 
 def _edge_check(verdict: Verdict, refine) -> None:

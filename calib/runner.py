@@ -9,13 +9,14 @@ from __future__ import annotations
 import dataclasses
 import time
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import yaml
 
 from calib.errors import InputError, OutputError, PipelineError
 from calib.export.atomic import atomic_write_text
-from calib.pipeline import START_LABELS, CameraRun, RunConfig, deviation, run_camera
+from calib.pipeline import START_LABELS, CameraRun, RunConfig, deviation, return_freed_memory, run_camera
 
 EXIT_FAIL_VERDICT = 2
 
@@ -182,7 +183,11 @@ def run_from_cli(log: str, camera, lidar, intrinsics, init, max_frames, weights,
             run.notes.append(f"distance from the --init prior: {dr:.2f} deg, {dt:.3f} m")
         calibration = build_calibration(run, log_name, method)
         write_outputs(cam_out, run, calibration, config, write_rerun, name, log_name)
-        results.append((run, calibration, cam_out, prior_T))
+        # the summary needs the answer only: the run's frames (images, clouds) go now, not after every camera
+        results.append((SimpleNamespace(camera_topic=run.camera_topic, T_final=run.T_final), calibration, cam_out,
+                        prior_T))
+        del run
+        return_freed_memory()
 
     table = Table(title=f"calib run {log_name} ({time.perf_counter() - t0:.1f} s)")
     for col in ("camera", "camera in LiDAR: xyz (m)", "rpy (deg)", "1-sigma (deg / cm)", "verdict", "output"):
