@@ -19,11 +19,18 @@ import sys
 from collections import deque
 from contextlib import contextmanager
 
+import numpy as np
+
 MAX_WORKERS = 8  # processes: beyond this the frames' decoding in the parent is the bottleneck
 TASK_TIMEOUT_S = 600.0  # a frame takes about a second; a worker silent this long has died (e.g. out of memory)
 
 # The functions forked workers run, by name (set before the fork; never pickled)
 _FUNCTIONS: dict = {}
+
+
+def frame_rng(seed: int, index: int) -> np.random.Generator:
+    """A frame's own random stream (its point subsets): the same whichever worker, and in whatever order."""
+    return np.random.default_rng([seed, index])
 
 
 def worker_count(requested: int, estimator) -> int:

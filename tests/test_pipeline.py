@@ -292,7 +292,7 @@ class EchoingMatcher(StartAwareMatcher):
 @pytest.mark.parametrize("deg, prior_wins", [(10.0, False), (1.0, True)])
 def test_a_rough_prior_loses_the_start_to_a_yaw_hypothesis_a_good_one_keeps_it(small_log, deg, prior_wins):
     from calib.io import iter_frames
-    from calib.pipeline import start_candidates
+    from calib.start_sweep import start_candidates
 
     log, T_gt = small_log
     # the small rig's camera is within a few degrees of one of the 16 yaw hypotheses
@@ -311,7 +311,7 @@ def test_a_hypothesis_whose_answers_echo_it_does_not_win_the_start(small_log):
     """Answers from a start far beyond the network's reach can stay near that start (they move less than
     from a 10 deg prior); its PnP gathers fewer inliers, so the hypothesis near the truth wins."""
     from calib.io import iter_frames
-    from calib.pipeline import start_candidates
+    from calib.start_sweep import start_candidates
 
     log, T_gt = small_log
     prior = make_T(so3_exp(np.radians(10.0) * np.array([0.6, 0.0, 0.8])) @ T_gt[:3, :3], T_gt[:3, 3] + [0.1, 0, 0])
