@@ -10,8 +10,8 @@ refine._sample_stack; tests/test_refine_kernel.py holds them equal.
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
 
+from calib._jit import compiled
 from calib.types import CameraModel
 
 # distortion model codes for the kernel
@@ -32,7 +32,7 @@ def camera_code(camera: CameraModel) -> tuple[int, np.ndarray]:
     return _RADTAN, d
 
 
-@njit(cache=True, nogil=True)
+@compiled
 def _distort(x, y, model, D):  # pragma: no cover (compiled): calib.geometry.camera.distort_normalized
     if model == 1:
         r2 = x * x + y * y
@@ -49,7 +49,7 @@ def _distort(x, y, model, D):  # pragma: no cover (compiled): calib.geometry.cam
     return x, y
 
 
-@njit(cache=True, nogil=True)
+@compiled
 def project_transformed(T, xyz, K, model, D):  # pragma: no cover (compiled)
     """(uv (N, 2), depth (N,)) of T @ xyz: project_points(transform_points(T, xyz)) in one pass (NaN pixels
     behind the camera)."""
@@ -71,7 +71,7 @@ def project_transformed(T, xyz, K, model, D):  # pragma: no cover (compiled)
     return uv, depth
 
 
-@njit(cache=True, nogil=True)
+@compiled
 def edge_cost_sums(T, xyz, fid, flat, K, width, height, model, D, n_frames):  # pragma: no cover (compiled)
     """Per-frame sums and counts of the bilinear cost at each projected point; 1 (the truncation value)
     for points behind the camera or outside [0, w-1] x [0, h-1], as refine._objective scores them."""

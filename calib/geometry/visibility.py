@@ -7,10 +7,11 @@ project onto it. A point is hidden when a point within ``radius_px`` in the imag
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+
+from calib._jit import compiled
 
 
-@njit(cache=True, nogil=True)
+@compiled
 def _visible(u, v, depth, width, height, radius, rel_tol):  # pragma: no cover (compiled)
     n = u.shape[0]
     ok = np.zeros(n, np.bool_)
