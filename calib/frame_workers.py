@@ -21,7 +21,7 @@ from contextlib import contextmanager
 
 import numpy as np
 
-MAX_WORKERS = 8  # processes: beyond this the frames' decoding in the parent is the bottleneck
+MAX_WORKERS = 8  # processes; the parent decodes the log alone, so more would wait on it (measured on 2 cores only)
 TASK_TIMEOUT_S = 600.0  # a frame takes about a second; a worker silent this long has died (e.g. out of memory)
 
 # The functions forked workers run, by name (set before the fork; never pickled)
@@ -45,7 +45,8 @@ def worker_count(requested: int, estimator) -> int:
 
 @contextmanager
 def _one_torch_thread():
-    """In-process tasks use one torch thread too, so their floating point matches the workers'."""
+    """In-process tasks use one torch thread too, so their floating point matches the workers' (where
+    workers exist: on Linux; elsewhere torch keeps its threads)."""
     import torch
 
     n = torch.get_num_threads()
@@ -85,7 +86,7 @@ class TaskPool:
     ``map(name, tasks)`` does both for a batch.
     """
 
-    def __init__(self, functions: dict, workers: int, torch_threads_one: bool = True) -> None:
+    def __init__(self, functions: dict, workers: int, torch_threads_one: bool = sys.platform == "linux") -> None:
         self.functions, self.workers, self.torch_threads_one = functions, workers, torch_threads_one
         self._pool, self._queue, self._inline = None, deque(), None
 
@@ -113,9 +114,6 @@ class TaskPool:
             self._queue.append(self.functions[name](*args))
         else:
             self._queue.append(self._pool.apply_async(_call, (name, args)))
-
-    def in_flight(self) -> int:
-        return len(self._queue)
 
     def collect(self, keep: int = 0) -> list:
         out = []
