@@ -258,7 +258,8 @@ def collect_estimates(frames, prior_T, estimator, config: RunConfig, progress) -
                 break
             start = next((T for T in (out.T_init, prior_T) if T is not None), T_CAM_LIDAR_FORWARD)
             score = frame_quality(frame.image.pixels, transform_points(start, frame.cloud.xyz), frame.camera,
-                                  prior_trusted=out.T_init is not None or prior_T is not None)
+                                  prior_trusted=prior_T is not None)  # a sweep's start is a guess: with
+            # no prior only valid points and texture gate (KITTI: a start 158 deg off skipped a good frame)
             reason = score.reason
             if reason is None and is_near_duplicate(prev_score, score):
                 reason = "near duplicate of the previous frame (vehicle stationary)"
