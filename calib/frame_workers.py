@@ -1,4 +1,5 @@
-"""Stage 2 (deskew, network, PnP) on several frames at once: one task per forked worker process.
+"""Stage 2 (deskew, network, PnP) on several frames at once: one task per forked worker process
+(TaskPool, also what runs the refinement's independent solves).
 
 The network's layers are small. With two torch threads one process kept ~1.8 of 2 cores busy, much of
 it spinning at OpenMP barriers; on a machine with anything else running it collapsed (20 frames: 49 s
@@ -33,14 +34,18 @@ def frame_rng(seed: int, index: int) -> np.random.Generator:
     return np.random.default_rng([seed, index])
 
 
-def worker_count(requested: int, estimator) -> int:
-    """Processes for stage 2: ``requested`` (0: one per available core, up to MAX_WORKERS), or 1 where
-    the estimator is not parallel-safe, runs on a GPU, or the platform has no fork."""
-    if not getattr(estimator, "parallel_safe", False) or getattr(estimator, "device", "cpu") != "cpu":
-        return 1
+def process_count(requested: int) -> int:
+    """Worker processes: ``requested`` (0: one per available core, up to MAX_WORKERS); 1 without fork."""
     if sys.platform != "linux":
         return 1
     return requested if requested > 0 else min(len(os.sched_getaffinity(0)), MAX_WORKERS)
+
+
+def worker_count(requested: int, estimator) -> int:
+    """Processes for stage 2: process_count, or 1 where the estimator is not parallel-safe or runs on a GPU."""
+    if not getattr(estimator, "parallel_safe", False) or getattr(estimator, "device", "cpu") != "cpu":
+        return 1
+    return process_count(requested)
 
 
 @contextmanager
@@ -69,9 +74,9 @@ def wait_for(result):
 
 
 def _init_worker() -> None:
-    import torch
-
-    torch.set_num_threads(1)
+    torch = sys.modules.get("torch")  # a worker that never runs the network need not import it
+    if torch is not None:
+        torch.set_num_threads(1)
 
 
 def _call(name: str, args: tuple):
@@ -93,6 +98,9 @@ class TaskPool:
     def __enter__(self) -> TaskPool:
         global _FUNCTIONS
         if self.workers > 1:
+            from calib._threads import one_thread_libraries
+
+            one_thread_libraries()  # before the fork: a worker must not inherit OpenCV's or BLAS' pools
             _FUNCTIONS = self.functions
             self._pool = multiprocessing.get_context("fork").Pool(self.workers, initializer=_init_worker)
         elif self.torch_threads_one:

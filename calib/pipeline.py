@@ -9,6 +9,7 @@ the hand-over between stages.
 from __future__ import annotations
 
 import time
+from contextlib import nullcontext
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -164,10 +165,7 @@ def sweep_task(frame: Frame, starts: list[np.ndarray], estimator, config: RunCon
         est, _, _, _ = estimate_frame(frame, T0, estimator, config, frame_rng(config.seed, frame.index))
         return None if est is None else (est.num_inliers, deviation(T0, est.T_cam_lidar)[0])
 
-    same_image = getattr(estimator, "one_image", None)
-    if same_image is None:
-        return [one(T0) for T0 in starts]
-    with same_image():
+    with getattr(estimator, "one_image", nullcontext)():
         return [one(T0) for T0 in starts]
 
 

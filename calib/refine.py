@@ -22,10 +22,8 @@ moving points onto strong texture. So here:
 
 from __future__ import annotations
 
-import multiprocessing
-import os
-import sys
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
 from scipy.optimize import minimize
@@ -53,7 +51,6 @@ NID_WEIGHT = 0.5  # the NID term is weaker evidence than edges (intensity and gr
 MARGIN_PX = 10.0  # edge points must project this far inside the image at the start
 FOLDS_SMALL, FOLDS_LARGE = 2, 3  # cross-validation folds below / from 6 frames
 MIN_IMPROVEMENT = 1e-4  # held-out score must drop by at least this (relative) to accept the refinement
-MAX_WORKERS = 8  # processes for independent solves (restarts, folds): more than the solves buys nothing
 AT_BOUND = 0.9  # a move this close to a bound means the objective's minimum lies at or beyond it
 
 
@@ -170,6 +167,11 @@ class _Group:
     nid_int: np.ndarray
     frame_ids: list[int] = field(default_factory=list)  # global frame index of each group frame
 
+    @cached_property
+    def camera_code(self) -> tuple[int, np.ndarray]:
+        """The camera for refine_kernel (once per group, not per objective evaluation)."""
+        return camera_code(self.camera)
+
     def subset(self, keep: set[int]) -> _Group:
         """The same maps with only the points of the frames in ``keep`` (global indices): no copy of maps."""
         local = np.array([i in keep for i in self.frame_ids], dtype=bool)
@@ -231,8 +233,7 @@ def _objective(T: np.ndarray, groups: list[_Group], scale: int, nid_weight: floa
     for g in groups:
         c = g.camera
         if len(g.edge_xyz):
-            model, D = camera_code(c)
-            s, n = edge_cost_sums(T, g.edge_xyz, g.edge_fid, g.maps[scale], c.K, c.width, c.height, model, D,
+            s, n = edge_cost_sums(T, g.edge_xyz, g.edge_fid, g.maps[scale], c.K, c.width, c.height, *g.camera_code,
                                   g.n_frames)
             sums.append(s)
             counts.append(n)
@@ -306,17 +307,16 @@ def refine_extrinsic(
     all-frames solves from starts ``restart_jitter`` (deg, m) off T_init; the best-scoring optimum within
     the bounds is the answer (for a start that is a guess, e.g. the sensors co-located, whose basin may be
     the wrong one). workers: processes for those independent solves (0: one per available core, at most
-    MAX_WORKERS; 1: in this process); the answer does not depend on it.
+    frame_workers.MAX_WORKERS; 1: in this process); the answer does not depend on it.
 
     frames: list of (image_rgb (H, W, 3) uint8, camera, xyz_lidar (N, 3) m in the LiDAR frame,
     intensity (N,) or None), or their prepare_frames (to share that work between several starts). T_init: (4, 4) start (the fused estimate). The answer stays within
     max_rot_deg (geodesic) and max_trans_m of T_init. objective: "edges", "nid" or "edges+nid".
     """
     run = Refinement(frames, T_init, max_rot_deg, max_trans_m, objective, seed, fold_jitter, restarts, restart_jitter)
-    found = solve_all(run.optimum_jobs() + run.plain_fold_jobs(), workers)  # independent: one batch
-    n_opt = len(run.optimum_jobs())
-    run.set_optimum(found[:n_opt])
-    return run.result(found[n_opt:] + solve_all(run.jittered_fold_jobs(), workers))
+    optimum, plain = solve_grouped([run.optimum_jobs(), run.plain_fold_jobs()], workers)  # independent: one batch
+    run.set_optimum(optimum)
+    return run.result(plain + solve_all(run.jittered_fold_jobs(), workers))
 
 
 class Refinement:
@@ -433,32 +433,25 @@ class Refinement:
         return RefineResult(T_init, False, reason, before, after, ho_before, ho_after, d_all, per_frame, **extra)
 
 
-# (groups, T0, max_rot, max_trans, nid_weight) per solve, read by forked workers (never pickled: the maps
-# are shared copy-on-write)
-_JOBS: list[tuple] = []
-
-
-def _solve_job(i: int) -> np.ndarray:
-    return _optimise(*_JOBS[i])
-
-
 def solve_all(jobs: list[tuple], workers: int = 0) -> list[np.ndarray]:
-    """_optimise(*job) for every job, in order; on forked worker processes when there are several jobs
-    and cores (Linux; elsewhere, or with workers=1, one after another). Each solve is the same either way."""
-    global _JOBS
-    from calib._threads import one_thread_libraries
-    from calib.frame_workers import wait_for
+    """_optimise(*job) for every job (groups, T0, max_rot, max_trans, nid_weight), in order; on forked
+    worker processes when there are several jobs and cores (calib.frame_workers: the jobs reach the
+    workers by the fork, copy-on-write, never pickled). Each solve is the same either way."""
+    from calib.frame_workers import TaskPool, process_count
 
-    one_thread_libraries()  # the workers' BLAS calls are small: threads would only fight each other
-    n = min(len(jobs), workers if workers > 0 else min(len(os.sched_getaffinity(0)), MAX_WORKERS))
-    if n <= 1 or sys.platform != "linux":
-        return [_optimise(*job) for job in jobs]
-    _JOBS = jobs
-    try:
-        with multiprocessing.get_context("fork").Pool(n) as pool:
-            return wait_for(pool.map_async(_solve_job, range(len(jobs)), chunksize=1))
-    finally:
-        _JOBS = []
+    n = min(len(jobs), process_count(workers))
+    with TaskPool({"solve": lambda i: _optimise(*jobs[i])}, n, torch_threads_one=False) as pool:
+        return pool.map("solve", [(i,) for i in range(len(jobs))])
+
+
+def solve_grouped(job_lists: list[list[tuple]], workers: int = 0) -> list[list[np.ndarray]]:
+    """solve_all over several lists of jobs in one batch; the answers split back per list."""
+    found = solve_all([job for jobs in job_lists for job in jobs], workers)
+    out = []
+    for jobs in job_lists:
+        out.append(found[:len(jobs)])
+        found = found[len(jobs):]
+    return out
 
 
 def _jitter(rng: np.random.Generator, deg: float, m: float) -> np.ndarray:

@@ -45,7 +45,7 @@ def refine_stage(frames: list, fusion: FusionResult | None, prior_T: np.ndarray 
     the best eligible one by edge score over all frames wins if it beats the network's answer, and
     judge_prior_refinement then gives WARN at best.
     """
-    from calib.refine import edge_score, prepare_frames, solve_all
+    from calib.refine import edge_score, prepare_frames, solve_grouped
 
     if not config.refine:
         return None, fusion.T_cam_lidar, "fused", ""
@@ -68,10 +68,8 @@ def refine_stage(frames: list, fusion: FusionResult | None, prior_T: np.ndarray 
     # Every start's all-frames optimum in one batch; then the held-out folds of only the starts the choice
     # below depends on (each start's answers are what refine_extrinsic would give).
     pending = [r for r in [fused] + [r for _, _, r in runs] if r is not None]
-    found = solve_all([job for r in pending for job in r.optimum_jobs()], config.workers)
-    for r in pending:
-        r.set_optimum(found[:len(r.optimum_jobs())])
-        found = found[len(r.optimum_jobs()):]
+    for r, found in zip(pending, solve_grouped([r.optimum_jobs() for r in pending], config.workers)):
+        r.set_optimum(found)
     validated: dict[int, object] = {}
     scores: dict[bytes, float] = {}
 
@@ -86,10 +84,8 @@ def refine_stage(frames: list, fusion: FusionResult | None, prior_T: np.ndarray 
 
     def validate(*rs) -> None:
         todo = [r for r in rs if r is not None and id(r) not in validated]
-        answers = solve_all([job for r in todo for job in r.fold_jobs()], config.workers)
-        for r in todo:
-            validated[id(r)] = r.result(answers[:len(r.fold_jobs())])
-            answers = answers[len(r.fold_jobs()):]
+        for r, found in zip(todo, solve_grouped([r.fold_jobs() for r in todo], config.workers)):
+            validated[id(r)] = r.result(found)
 
     if fused is not None and runs:  # an alternative that beats even the network's refined optimum wins
         s_fusion = score(fusion.T_cam_lidar)  # if it is usable, whatever the network's held-out check
@@ -101,7 +97,7 @@ def refine_stage(frames: list, fusion: FusionResult | None, prior_T: np.ndarray 
             alt = validated[id(run)]
             if alt.accepted and not alt.at_bound:
                 return alt, alt.T_cam_lidar, kind, _why_lost(kind, T_alt, alt, fusion, prior_T, min(s_fusion, s_fused),
-                                                             s_opt, ("refined " if alt.accepted else "") + START_NAMES[kind])
+                                                             s_opt, "refined " + START_NAMES[kind])
     validate(fused, *[r for _, _, r in runs])
     refine = validated[id(fused)] if fused is not None else None
     T_net = None if fusion is None else (refine.T_cam_lidar if refine is not None and refine.accepted

@@ -16,7 +16,7 @@ import yaml
 
 from calib.errors import InputError, OutputError, PipelineError
 from calib.export.atomic import atomic_write_text
-from calib.pipeline import START_LABELS, CameraRun, RunConfig, deviation, return_freed_memory, run_camera
+from calib.pipeline import START_LABELS, CameraRun, RunConfig, deviation, run_camera
 
 EXIT_FAIL_VERDICT = 2
 
@@ -186,8 +186,7 @@ def run_from_cli(log: str, camera, lidar, intrinsics, init, max_frames, weights,
         # the summary needs the answer only: the run's frames (images, clouds) go now, not after every camera
         results.append((SimpleNamespace(camera_topic=run.camera_topic, T_final=run.T_final), calibration, cam_out,
                         prior_T))
-        del run
-        return_freed_memory()
+        del run  # (the next run_camera hands the freed memory back to the OS)
 
     table = Table(title=f"calib run {log_name} ({time.perf_counter() - t0:.1f} s)")
     for col in ("camera", "camera in LiDAR: xyz (m)", "rpy (deg)", "1-sigma (deg / cm)", "verdict", "output"):

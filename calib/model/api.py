@@ -78,16 +78,16 @@ class CrossI2PEstimator:
         except ValueError as err:
             raise InputError(f"{err}: check the scan's units (metres) and contents") from err
         dev = self.device
-        key = (id(image), camera.K.tobytes())
+        memo, key = self._image_memo, (id(image), camera.K.tobytes())
         with torch.no_grad():
-            if self._image_memo is not None and key in self._image_memo:
-                img_t, cam_net, scale, maps = self._image_memo[key]
-            else:
+            seen = None if memo is None else memo.get(key)
+            if seen is None:
                 img_net, cam_net, scale = resize_image(image, camera, self.cfg.image_area, self.cfg.image_multiple)
                 img_t = torch.from_numpy(image_to_tensor_array(img_net))[None].to(dev)
-                maps = self.net.image_encoder(img_t) if self._image_memo is not None else None
-                if self._image_memo is not None:
-                    self._image_memo[key] = (img_t, cam_net, scale, maps)
+                seen = (img_t, cam_net, scale, None if memo is None else self.net.image_encoder(img_t))
+                if memo is not None:
+                    memo[key] = seen
+            img_t, cam_net, scale, maps = seen
             idx, uv_net, w = self.net.predict(
                 img_t, torch.from_numpy(cam_net.K.astype(np.float32)).to(dev),
                 torch.from_numpy(pts).to(dev), torch.from_numpy(inten).to(dev), image_maps=maps,
