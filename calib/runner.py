@@ -74,6 +74,15 @@ def build_calibration(run: CameraRun, log_name: str, method: dict):
     )
 
 
+def method_record(estimator, weights, config: RunConfig) -> dict:
+    """calibration.yaml's ``method``: the weights by name and by the sha256 of the file that was loaded
+    (so a result can be traced to the exact weights), the stages and the resolved config."""
+    return {"weights": getattr(estimator, "weights_name", "") or str(weights),
+            "sha256": getattr(estimator, "sha256", ""),
+            "stages": ["network", "fuse"] + (["refine"] if config.refine else []),
+            "config": dataclasses.asdict(config)}
+
+
 def write_outputs(out_dir: Path, run: CameraRun, calibration, config: RunConfig, write_rerun: bool,
                   camera_name: str, log_name: str) -> None:
     """Every file of a camera's run; calibration.yaml last so its presence means the rest is there."""
@@ -150,10 +159,7 @@ def run_from_cli(log: str, camera, lidar, intrinsics, init, max_frames, weights,
 
     t0 = time.perf_counter()
     estimator = load_estimator(weights, device=device)
-    method = {"weights": getattr(estimator, "weights_name", str(weights)),
-              "sha256": getattr(estimator, "weights_sha256", ""),
-              "stages": ["network", "fuse"] + (["refine"] if config.refine else []),
-              "config": dataclasses.asdict(config)}
+    method = method_record(estimator, weights, config)
     topics = _camera_topics(log_path, camera)
     results, failed = [], []
     for topic in topics:

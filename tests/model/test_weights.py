@@ -7,6 +7,8 @@ from calib.errors import WeightsError
 from calib.model import api, registry
 from calib.model.config import get_config
 from calib.model.network import build_network
+from calib.pipeline import RunConfig
+from calib.runner import method_record
 
 
 def test_shipped_weights_match_registry_and_load_strict():
@@ -16,6 +18,8 @@ def test_shipped_weights_match_registry_and_load_strict():
     assert registry.sha256_of(path) == entry["sha256"]
     est = api.load_estimator()
     assert est.sha256 == entry["sha256"] and est.cfg.name == entry["config"]
+    method = method_record(est, None, RunConfig())  # what calibration.yaml records of them
+    assert method["weights"] == registry.DEFAULT_WEIGHTS and method["sha256"] == entry["sha256"]
     state = torch.load(path, map_location="cpu", weights_only=True)
     for k, v in est.net.state_dict().items():  # every tensor came from the file
         assert torch.equal(v, state["model"][k])
