@@ -27,6 +27,8 @@ from calib.quality import (
     judge,
     judge_prior_refinement,
 )
+from calib.intensity_check import apply_check, intensity_check, widen
+from calib.refine_scene import Scene
 from calib.refine_starts import START_LABELS, deviation, every_frame, refine_stage
 from calib.select import frame_quality, is_near_duplicate, select_from_stamps
 from calib.start_sweep import choose_start
@@ -67,6 +69,8 @@ class RunConfig:
     # core, up to 8); answers do not depend on it
     deskew: bool = True  # move each scan to its image's time with scan-to-scan ego-motion (needs point times)
     bootstrap: int = 40  # bootstrap replicates of the joint solve for the covariance
+    intensity_check: bool = True  # stage 5: NID (LiDAR intensity vs image grey) refined from the answer; its
+    # disagreement with image edges widens the covariance and, beyond 0.3 deg / 5 cm, warns (calib/intensity_check.py)
     seed: int = 0
 
     @classmethod
@@ -116,6 +120,7 @@ class CameraRun:
     notes: list[str] = field(default_factory=list)
     timings: dict = field(default_factory=dict)
     refine_start: str = "fused"  # what the refinement that gave T_final started from: a key of START_LABELS
+    intensity_check: object = None  # intensity_check.IntensityCheck of T_final, or None where it did not run
 
 
 # ------------------------------------------------------------------------------------------ stage 2
@@ -342,7 +347,8 @@ def run_camera(
 
     # 4. Refine over all selected frames, bounded, kept only if held-out frames agree better; with a prior
     #    the prior is a second start, kept when image edges prefer it to the network's answer.
-    refine, T_final, start, why = refine_stage(got.scene, fusion, prior_T, config, got.notes)
+    scene = Scene(got.scene)  # one stack of edge maps for every start, score and the bias check
+    refine, T_final, start, why = refine_stage(scene, fusion, prior_T, config, got.notes)
     t_refine = time.perf_counter()
 
     # 5. Judge: spread over frames, held-out reprojection, verdict with reasons.
@@ -355,6 +361,9 @@ def run_camera(
         verdict = judge(fusion, refine, covariance, prior_T=prior_T, heldout_rmse=heldout,
                         frames_total=len(got.frames))
         _edge_check(verdict, refine)
+    check = intensity_check(scene, T_final, config, got.notes) if config.refine and scene else None
+    covariance = widen(covariance, check)
+    apply_check(verdict, covariance, check, got.notes)
     t_judge = time.perf_counter()
     return CameraRun(
         camera_topic=plan.camera_topic,
@@ -374,6 +383,7 @@ def run_camera(
         all_frames=got.frames,
         notes=got.notes,
         refine_start=start,
+        intensity_check=check,
         timings={"network_s": t_net - t0, "fuse_s": t_fuse - t_net, "refine_s": t_refine - t_fuse,
                  "judge_s": t_judge - t_refine, "total_s": t_judge - t0, "frames": len(got.frames)},
     )

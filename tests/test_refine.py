@@ -10,6 +10,9 @@ from calib.geometry.camera import resize_camera
 from calib.geometry.lidar_edges import depth_edges, scan_lines
 from calib.geometry.metrics import pose_errors
 from calib.geometry.se3 import delta_between, perturb
+from calib.intensity_check import apply_check, intensity_check, widen
+from calib.pipeline import RunConfig
+from calib.quality import Verdict
 from calib.refine import refine_extrinsic
 from calib.sim.rig import Rig, kitti_like
 from calib.sim.sampler import SimSampler
@@ -195,3 +198,35 @@ def test_restarts_keep_the_best_optimum_inside_the_bounds(drive):
     assert np.linalg.norm(multi.delta[3:]) <= 0.3 * 1.001 and np.degrees(np.linalg.norm(multi.delta[:3])) <= 3.0 * 1.001
     e = pose_errors(T_gt, perturb(start, multi.delta))
     assert e["rot_deg"] < 0.3 and e["trans_m"] < 0.05, e
+
+
+def test_intensity_check_is_quiet_at_the_truth_and_flags_a_biased_answer(drive):
+    """The bias check (NID from the answer): agreeing at the truth is a note; an answer 1 deg / 5 cm off
+    (as a biased edge objective would give) is a WARN reason, with the 1-sigma widened to cover it."""
+    frames, T_gt, _ = drive
+    config = RunConfig()
+    notes: list[str] = []
+    at_truth = intensity_check(frames, T_gt, config, notes)
+    assert at_truth is not None and at_truth.rot_deg < 0.2 and at_truth.trans_m < 0.02, at_truth
+    passed = Verdict("PASS", [], 6, 6, 0.8, 1.0, 1.0, np.zeros(3), np.zeros(3))
+    apply_check(passed, widen(np.zeros((6, 6)), at_truth), at_truth, notes)
+    assert passed.verdict == "PASS" and not passed.reasons and notes[-1].startswith("bias check")
+
+    T_off = perturb(T_gt, _offset(np.random.default_rng(0), 1.0, 0.05))
+    off = intensity_check(frames, T_off, config, notes)
+    assert off.rot_deg > 0.5, off  # NID pulls back towards the truth
+    assert pose_errors(T_gt, perturb(T_off, off.delta))["rot_deg"] < 0.6
+    verdict = Verdict("PASS", [], 6, 6, 0.8, 1.0, 1.0, np.zeros(3), np.zeros(3))
+    covariance = widen(np.diag(np.full(6, 1e-8)), off)
+    apply_check(verdict, covariance, off, notes)
+    assert verdict.verdict == "WARN" and "NID" in verdict.reasons[0]
+    assert np.all(np.deg2rad(verdict.sigma_rot_deg) >= np.abs(off.delta[:3]) - 1e-9)
+    assert np.all(verdict.sigma_trans_m >= np.abs(off.delta[3:]) - 1e-9)
+
+
+def test_intensity_check_needs_intensity(drive):
+    frames, T_gt, _ = drive
+    notes: list[str] = []
+    assert intensity_check([f[:3] + (None,) for f in frames], T_gt, RunConfig(), notes) is None
+    assert "carry no intensity" in notes[0]
+    assert intensity_check(frames, T_gt, RunConfig(intensity_check=False), []) is None

@@ -1,0 +1,99 @@
+"""Stage 5's bias check: does a second, independent objective put the optimum where image edges do?
+
+The jittered folds' spread (the stated 1-sigma) measures how well the frames pin the edge objective's
+optimum, not whether that optimum is the truth. Where it is not, the spread says nothing: on the shipped
+sample log (textured facades and road under a 32-beam LiDAR's sparse upper beams; docs/results.md,
+session 5) the edge optimum sits 1 deg / 25 cm from the truth with folds agreeing to 0.34 deg / 8 cm,
+a 3-sigma miss stated as a WARN with a confident 1-sigma.
+
+NID between LiDAR intensity and image grey uses none of the edge objective's inputs (no depth edges, no
+Canny edges), so its bias, where it has one, is a different one. Started at the final answer and bounded
+like the refinement, its optimum's distance from the answer is a lower bound on the error of one of the
+two. The answer stays the edge optimum (NID is weaker evidence on real LiDARs, whose intensity follows
+the 905 nm reflectance far more loosely than the image's grey: on the four real KITTI frames it drifts
+1.6 deg from the truth where edges stay within 0.07 deg), but the disagreement is added to the covariance
+as a possible bias (its outer product: the 1-sigma along it is at least the disagreement) and, when it
+is beyond the spread a user is advised to accept, named in the verdict.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from calib.quality import SIGMA_ROT_WARN_DEG, SIGMA_TRANS_WARN_M, Verdict, sigmas
+
+if TYPE_CHECKING:
+    from calib.pipeline import RunConfig
+
+MIN_POINTS = 500  # intensity samples over all frames below this make no histogram worth trusting
+MIN_INTENSITY_LEVELS = 8  # a LiDAR that writes one constant (or a few codes) has no intensity to compare
+
+
+@dataclass
+class IntensityCheck:
+    """NID's optimum started at the answer: delta (6,) perturb() tangent [w rad, v m] from the answer."""
+
+    delta: np.ndarray
+    rot_deg: float
+    trans_m: float
+    at_bound: bool
+    points: int
+
+    def describe(self) -> str:
+        where = " (at the bound: further apart still)" if self.at_bound else ""
+        return (f"LiDAR intensity against image grey (NID) puts the optimum {self.rot_deg:.2f} deg, "
+                f"{self.trans_m:.3f} m from the answer{where}")
+
+
+def intensity_check(frames: list, T_final: np.ndarray, config: RunConfig, notes: list[str]) -> IntensityCheck | None:
+    """NID refined from T_final over ``frames`` (prepare_frames' Scene or its inputs) within the refinement
+    bounds; None (noted) where the frames carry no usable intensity."""
+    from calib.refine import Refinement, prepare_frames, solve_all
+
+    if not config.intensity_check:
+        return None
+    scene = prepare_frames(frames)
+    levels = [np.unique(f.intensity).size for f in scene if f.intensity is not None]
+    if not levels or max(levels) < MIN_INTENSITY_LEVELS:
+        notes.append("no bias check against LiDAR intensity: the scans carry no intensity values")
+        return None
+    run = Refinement(scene, T_final, max_rot_deg=config.refine_max_rot_deg, max_trans_m=config.refine_max_trans_m,
+                     objective="nid", seed=config.seed)
+    points = sum(len(g.nid_xyz) for g in run.groups)
+    if points < MIN_POINTS:
+        notes.append(f"no bias check against LiDAR intensity: only {points} points with intensity in view")
+        return None
+    (d,) = solve_all(run.optimum_jobs()[:1], config.workers)
+    rot_deg, trans_m = float(np.degrees(np.linalg.norm(d[:3]))), float(np.linalg.norm(d[3:]))
+    at_bound = rot_deg >= 0.9 * config.refine_max_rot_deg or trans_m >= 0.9 * config.refine_max_trans_m
+    return IntensityCheck(np.asarray(d, dtype=np.float64), rot_deg, trans_m, bool(at_bound), int(points))
+
+
+def widen(covariance: np.ndarray, check: IntensityCheck | None) -> np.ndarray:
+    """The (6, 6) covariance plus the disagreement as a possible bias: + delta delta^T."""
+    cov = np.asarray(covariance, dtype=np.float64)
+    if check is None or not np.all(np.isfinite(cov)):
+        return cov
+    return cov + np.outer(check.delta, check.delta)
+
+
+def apply_check(verdict: Verdict, covariance: np.ndarray, check: IntensityCheck | None, notes: list[str]) -> None:
+    """The verdict's 1-sigma from the widened ``covariance``; a WARN reason when the two objectives
+    disagree beyond the advised spread (0.3 deg / 5 cm), a note when they agree. Never FAIL on its own:
+    which of the two is off cannot be told from here."""
+    if check is None:
+        return
+    verdict.sigma_rot_deg, verdict.sigma_trans_m = sigmas(covariance)
+    if check.rot_deg > SIGMA_ROT_WARN_DEG or check.trans_m > SIGMA_TRANS_WARN_M:
+        verdict.reasons.append(f"{check.describe()}: an error of that size is possible whatever the spread "
+                               "says, and the 1-sigma includes it; check the overlays")
+        if verdict.verdict == "PASS":
+            verdict.verdict = "WARN"
+    else:
+        notes.append(f"bias check: {check.describe()}")
+
+
+__all__ = ["IntensityCheck", "intensity_check", "widen", "apply_check"]
