@@ -100,6 +100,32 @@ class Log:
     def close(self) -> None:
         raise NotImplementedError
 
+    def mcap_index(self) -> Any:
+        """A ``calib.io.mcap_index.McapIndex`` when the log is one MCAP file with a chunk index (so stamps and
+        single messages can be read without inflating every chunk), else None. Opened once, closed with the
+        log."""
+        cached = getattr(self, "_mcap_index", None)
+        if cached is None:
+            from calib.io.mcap_index import IndexMismatch, McapIndex
+
+            path = self._mcap_file()
+            try:
+                cached = McapIndex(path, getattr(self, "_summary", None)) if path is not None else False
+            except (IndexMismatch, OSError):
+                cached = False
+            self._mcap_index = cached
+        return cached or None
+
+    def _mcap_file(self) -> Path | None:
+        """The one MCAP file the backend reads, when it reads it as-is (see ``mcap_index``)."""
+        return None
+
+    def _close_index(self) -> None:
+        index = getattr(self, "_mcap_index", None)
+        if index:
+            index.close()
+        self._mcap_index = False
+
     def __enter__(self) -> Log:
         return self
 
@@ -192,7 +218,23 @@ class _RosbagsLog(Log):
         except Exception as err:  # rosbags raises AnyReaderError, but also struct/index errors on bad bytes
             raise LogError(f"cannot decode a message on {topic} ({err}): the log is corrupt") from err
 
+    def _mcap_file(self) -> Path | None:
+        """A bare .mcap, or a bag folder with one uncompressed .mcap storage file (rosbags reads several one
+        after the other and inflates per-message compression: not what the index addresses)."""
+        if self.fmt == "mcap-ros2":
+            return self.path
+        if self.fmt != "ros2-mcap" or len(self._reader.readers) != 1:
+            return None
+        from rosbags.rosbag2.storage_mcap import McapReader
+
+        storage = getattr(self._reader.readers[0], "storage", None)
+        storages = getattr(storage, "storages", [])
+        if len(storages) != 1 or not isinstance(storages[0], McapReader) or self._reader.readers[0].compression_mode:
+            return None
+        return Path(storages[0].path)
+
     def close(self) -> None:
+        self._close_index()
         if self._reader.stack:
             self._reader.close()
 
@@ -220,6 +262,7 @@ class _McapLog(Log):
             self._file.close()
             raise LogError(f"{path} has no MCAP summary section: run `mcap recover` on it and pass the result")
         self.fmt = "mcap-ros1" if header.profile == "ros1" else "mcap-ros2"
+        self._summary = summary
         self._schemas = summary.schemas
         self._channels = summary.channels
         counts = summary.statistics.channel_message_counts if summary.statistics else {}
@@ -259,7 +302,11 @@ class _McapLog(Log):
         except Exception as err:
             raise LogError(f"cannot decode a message on {topic} ({err}): the log is corrupt") from err
 
+    def _mcap_file(self) -> Path | None:
+        return self.path
+
     def close(self) -> None:
+        self._close_index()
         self._file.close()
 
 

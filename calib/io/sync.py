@@ -1,10 +1,17 @@
 """Pair LiDAR scans with camera images by stamp, then decode only the chosen pairs.
 
-Two streaming passes. ``plan_sync`` reads stamps only (header stamps parsed from the first bytes of each
-raw message, no pixel or point decoding) and the first CameraInfo of the camera, and pairs every scan
-with the nearest image within a tolerance (default: half the LiDAR period, the median scan-stamp
-difference). ``iter_frames`` then decodes only the messages of the chosen pairs, holding raw bytes of at
-most the pairs in flight.
+Two passes. ``plan_sync`` reads stamps only (header stamps parsed from the first bytes of each raw
+message, no pixel or point decoding) and the first CameraInfo of the camera, and pairs every scan with the
+nearest image within a tolerance (default: half the LiDAR period, the median scan-stamp difference).
+``iter_frames`` then decodes only the messages of the chosen pairs, holding raw bytes of at most the pairs
+in flight.
+
+On one indexed MCAP file (``Log.mcap_index``) neither pass streams the log: ``plan_sync`` reads each
+message's 16 header bytes through the message index, inflating each chunk only up to its last wanted
+header, and records every message's log time in the plan; ``iter_frames`` finds each wanted message from
+its log time and rank and inflates only the chunks that hold one, so its cost follows the frames wanted,
+not the log's length. Same plans and frames, bit for bit; anything the index cannot vouch for streams as
+before (``INDEXED_READS = False`` forces that, for comparisons).
 """
 
 from __future__ import annotations
@@ -19,11 +26,13 @@ from calib.errors import IntrinsicsError, LogError, SyncError
 from calib.io.camera_info import camera_from_info, load_intrinsics_file
 from calib.io.image import decode_compressed_image, decode_image
 from calib.io.log import CAMERA_INFO, COMPRESSED_IMAGE, IMAGE, POINTCLOUD2, Log, camera_info_topic, open_log
+from calib.io.mcap_index import IndexMismatch, McapIndex, Ref
 from calib.io.pointcloud import decode_pointcloud2
 from calib.types import CameraModel, Frame
 
 _NEIGHBOUR = "neighbour scan"  # key of the extra raw scan in a pending pair
 DEFAULT_TOLERANCE_NS = 50_000_000  # used only when the log has a single scan (no period to measure)
+INDEXED_READS = True  # False: always stream every message (the reference path tests and tools/bench_read.py compare)
 
 
 @dataclass(frozen=True)
@@ -58,6 +67,11 @@ class SyncPlan:
     gap_stats_ms: dict[str, float] = field(default_factory=dict)  # |gap| of kept pairs: min, median, p90, max
     camera_frame_id: str = ""  # header.frame_id of the first image / scan (to look up a tf_static prior)
     lidar_frame_id: str = ""
+    # log time of every message on the camera / LiDAR topic in log order, and whether they came from a
+    # checked MCAP index (then iter_frames reads only the chosen messages; see the module docstring)
+    image_log_ns: np.ndarray | None = field(default=None, repr=False, compare=False)
+    scan_log_ns: np.ndarray | None = field(default=None, repr=False, compare=False)
+    indexed: bool = field(default=False, compare=False)
 
     def describe(self) -> str:
         """One line for logs and the CLI."""
@@ -170,7 +184,7 @@ def plan_sync(
     info_topic = find_camera_info_topic(log, camera_topic)
     camera, source = _resolve_intrinsics(intrinsics)
     info_topics = [info_topic] if info_topic and camera is None else []
-    stamps, infos, frame_ids = collect_stamps(log, [camera_topic, lidar_topic], info_topics, use_receive_time)
+    stamps, infos, frame_ids, log_ns, indexed = _collect(log, [camera_topic, lidar_topic], info_topics, use_receive_time)
     if camera is None and info_topic:
         info = infos.get(info_topic)
         if isinstance(info, Exception):
@@ -179,6 +193,7 @@ def plan_sync(
     plan = plan_from_stamps(stamps[camera_topic], stamps[lidar_topic], camera_topic, lidar_topic, info_topic, camera,
                             source, use_receive_time, tolerance_ns)
     plan.camera_frame_id, plan.lidar_frame_id = frame_ids.get(camera_topic, ""), frame_ids.get(lidar_topic, "")
+    plan.image_log_ns, plan.scan_log_ns, plan.indexed = log_ns[camera_topic], log_ns[lidar_topic], indexed
     return plan
 
 
@@ -193,20 +208,75 @@ def collect_stamps(
 
     Header stamps are parsed from the raw bytes (``Log.header_stamp_ns``); only CameraInfo is deserialized.
     """
+    stamps, infos, frame_ids, _log_ns, _indexed = _collect(log, topics, info_topics, use_receive_time)
+    return stamps, infos, frame_ids
+
+
+_Collected = tuple[dict[str, np.ndarray], dict[str, CameraModel | IntrinsicsError], dict[str, str], dict[str, np.ndarray], bool]
+
+
+def _collect(log: Log, topics: list[str], info_topics: list[str], use_receive_time: bool) -> _Collected:
+    """``collect_stamps`` plus each topic's log times and whether they came from the MCAP index."""
+    index = log.mcap_index() if INDEXED_READS else None
+    if index is not None:
+        try:
+            return _collect_indexed(log, index, topics, info_topics, use_receive_time)
+        except IndexMismatch:
+            pass  # the index cannot vouch for what the reader yields: stream
     stamps: dict[str, list[int]] = {t: [] for t in topics}
+    log_ns: dict[str, list[int]] = {t: [] for t in topics}
     infos: dict[str, CameraModel | IntrinsicsError] = {}
     frame_ids: dict[str, str] = {}
-    for topic, log_ns, raw in log.raw_messages(sorted(set(topics) | set(info_topics))):
+    for topic, t_ns, raw in log.raw_messages(sorted(set(topics) | set(info_topics))):
         if topic in stamps:
             if topic not in frame_ids:
                 frame_ids[topic] = log.header_frame_id(topic, raw).lstrip("/")
-            stamps[topic].append(int(log_ns) if use_receive_time else log.header_stamp_ns(topic, raw))
+            stamps[topic].append(int(t_ns) if use_receive_time else log.header_stamp_ns(topic, raw))
+            log_ns[topic].append(int(t_ns))
         if topic in info_topics and topic not in infos:
-            try:
-                infos[topic] = camera_from_info(log.decode(topic, raw), topic)
-            except IntrinsicsError as err:
-                infos[topic] = err
-    return {t: np.asarray(v, dtype=np.int64) for t, v in stamps.items()}, infos, frame_ids
+            _read_info(log, topic, raw, infos)
+    return _arrays(stamps), infos, frame_ids, _arrays(log_ns), False
+
+
+def _arrays(lists: dict[str, list[int]]) -> dict[str, np.ndarray]:
+    return {t: np.asarray(v, dtype=np.int64) for t, v in lists.items()}
+
+
+def _read_info(log: Log, topic: str, raw: bytes | memoryview, infos: dict) -> None:
+    try:
+        infos[topic] = camera_from_info(log.decode(topic, raw), topic)
+    except IntrinsicsError as err:
+        infos[topic] = err
+
+
+def _collect_indexed(log: Log, index: McapIndex, topics: list[str], info_topics: list[str],
+                     use_receive_time: bool) -> _Collected:
+    """``_collect`` through the MCAP message index: 16 header bytes per message, whole first messages.
+
+    Raises IndexMismatch when a topic's indexed count is not the log's count (messages the index misses).
+    """
+    topics = list(dict.fromkeys(topics))
+    refs = {t: index.refs(t) for t in sorted(set(topics) | set(info_topics))}
+    for t, r in refs.items():
+        if t in log.topics and len(r) != log.topics[t].count:
+            raise IndexMismatch(f"{t}: {len(r)} indexed messages, {log.topics[t].count} in the log")
+    heads = [] if use_receive_time else index.heads([(t, r) for t in topics for r in refs[t]])
+    stamps: dict[str, list[int]] = {}
+    frame_ids: dict[str, str] = {}
+    for t in topics:
+        if refs[t]:
+            frame_ids[t] = log.header_frame_id(t, index.read(t, refs[t][0])).lstrip("/")
+        if use_receive_time:
+            stamps[t] = [r.log_ns for r in refs[t]]
+        else:
+            stamps[t] = [log.header_stamp_ns(t, h) for h in heads[: len(refs[t])]]
+            heads = heads[len(refs[t]):]
+    infos: dict[str, CameraModel | IntrinsicsError] = {}
+    for t in info_topics:
+        if refs[t]:
+            _read_info(log, t, index.read(t, refs[t][0]), infos)
+    log_ns = {t: [r.log_ns for r in refs[t]] for t in topics}
+    return _arrays(stamps), infos, frame_ids, _arrays(log_ns), True
 
 
 def plan_from_stamps(
@@ -275,12 +345,60 @@ def iter_frames(
     _check_plan(plan)
     wanted = None if frame_indices is None else {int(i) for i in frame_indices}
     pairs = plan.pairs if wanted is None else [p for p in plan.pairs if p.index in wanted]
+    need = 3 if neighbour_scans and plan.num_scans > 1 else 2  # image, scan[, neighbour scan]
+    jobs = _indexed_jobs(log, plan, pairs, need)
+    if jobs is not None:
+        index = log.mcap_index()
+        for at, (pair, parts) in enumerate(jobs):
+            try:
+                halves = {key: (ref.log_ns, index.read(topic, ref)) for key, (topic, ref) in parts.items()}
+            except IndexMismatch:  # a chunk disagrees with its index: stream the rest (same order)
+                pairs = [p for p, _ in jobs[at:]]
+                break
+            yield _decode_pair(log, plan, pair, halves)
+        else:
+            return
+    yield from _stream_frames(log, plan, pairs, need)
+
+
+def _indexed_jobs(log: Log, plan: SyncPlan, pairs: list[SyncPair],
+                  need: int) -> list[tuple[SyncPair, dict[str, tuple[str, Ref]]]] | None:
+    """Where each part of each pair is in the MCAP file, pairs in the order streaming completes them;
+    None when the plan or the log cannot be addressed that way.
+
+    Streaming yields a pair when its last part arrives: its scan or its image, whichever comes later (the
+    scan before it comes earlier still), or scan 1 for the first scan's neighbour; a scan that completes two
+    pairs (scan 1: its own, and scan 0's as neighbour) yields the earlier scan's first.
+    """
+    index = log.mcap_index() if INDEXED_READS and plan.indexed else None
+    if index is None or plan.image_log_ns is None or plan.scan_log_ns is None:
+        return None
+    if (plan.scan_log_ns.size, plan.image_log_ns.size) != (plan.num_scans, plan.num_images):
+        return None
+    lidar, camera = plan.lidar_topic, plan.camera_topic
+    try:
+        jobs = []
+        for pair in pairs:
+            parts = {lidar: (lidar, index.ref_at(lidar, pair.scan_seq, plan.scan_log_ns)),
+                     camera: (camera, index.ref_at(camera, pair.image_seq, plan.image_log_ns))}
+            if need == 3:
+                k = pair.scan_seq - 1 if pair.scan_seq > 0 else 1
+                parts[_NEIGHBOUR] = (lidar, index.ref_at(lidar, k, plan.scan_log_ns))
+            done = max(ref[:3] for _, ref in parts.values())
+            jobs.append(((done, pair.scan_seq), pair, parts))
+    except IndexMismatch:
+        return None
+    jobs.sort(key=lambda job: job[0])
+    return [(pair, parts) for _, pair, parts in jobs]
+
+
+def _stream_frames(log: Log, plan: SyncPlan, pairs: list[SyncPair], need: int) -> Iterator[Frame]:
+    """Decode ``pairs`` streaming every message of both topics up to the last one wanted."""
     by_scan = {p.scan_seq: p for p in pairs}
     by_image = {p.image_seq: p for p in pairs}
     pending: dict[int, dict[str, tuple[int, bytes]]] = {}  # pair index -> raw parts
     seq = {plan.camera_topic: -1, plan.lidar_topic: -1}
     remaining = len(pairs)
-    need = 3 if neighbour_scans and plan.num_scans > 1 else 2  # image, scan[, neighbour scan]
     previous_scan: tuple[int, tuple[int, bytes]] | None = None  # (seq, part) of the last scan a pair wants next
 
     def put(pair: SyncPair, key: str, part: tuple[int, bytes]) -> dict | None:

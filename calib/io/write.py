@@ -50,7 +50,7 @@ def _to_dict(obj: Any) -> Any:
 class LogWriter:
     """One output log; ``write(topic, msgtype, log_time_ns, msg)`` with ``msg`` a ``self.ts`` object."""
 
-    def __init__(self, path: str | Path, fmt: str) -> None:
+    def __init__(self, path: str | Path, fmt: str, chunk_size: int | None = None, compression: str | None = None) -> None:
         if fmt not in FORMATS:
             raise OutputError(f"unknown log format {fmt!r}: use one of {FORMATS}")
         self.path, self.fmt, self.ts = Path(path), fmt, typestore_for(fmt)
@@ -70,15 +70,22 @@ class LogWriter:
             self._w = Writer(self.path, version=9, storage_plugin=plugin)
             self._w.open()
         else:
+            from mcap.writer import CompressionType
+
+            # chunk_size / compression (zstd, lz4, none): only bare MCAP's writers take them (tests of
+            # chunk-indexed reads want many small chunks)
+            kw: dict[str, Any] = {} if chunk_size is None else {"chunk_size": int(chunk_size)}
+            if compression is not None:
+                kw["compression"] = CompressionType[compression.upper()]
             self._file = self.path.open("wb")
             if fmt == "mcap-ros2":
                 from mcap_ros2.writer import Writer as Ros2Writer
 
-                self._w = Ros2Writer(self._file)
+                self._w = Ros2Writer(self._file, **kw)
             else:
                 from mcap_ros1.writer import Writer as Ros1Writer
 
-                self._w = Ros1Writer(self._file)
+                self._w = Ros1Writer(self._file, **kw)
 
     def header(self, stamp_ns: int, frame_id: str, seq: int = 0) -> Any:
         Time = self.ts.types["builtin_interfaces/msg/Time"]
@@ -206,6 +213,8 @@ def write_log(
     camera_delay_ns: int = 0,
     lidar_delay_ns: int = 0,
     row_padding: int = 0,
+    chunk_size: int | None = None,
+    compression: str | None = None,
 ) -> Path:
     """Write Frames to a real log in ``fmt`` (one of FORMATS), streaming.
 
@@ -213,10 +222,11 @@ def write_log(
     a scan shared by several frames (same LiDAR topic and stamp) is written once. Header stamps are the
     Frame stamps; log (receive) time = stamp + the sensor's delay. CameraInfo goes to ``<ns>/camera_info``
     next to each image, static_tf ``{(parent, child): T_parent_child}`` to /tf_static before the first frame.
-    Returns the path. ``fmt="ros2-db3"``/``"ros2-mcap"`` write a bag folder.
+    Returns the path. ``fmt="ros2-db3"``/``"ros2-mcap"`` write a bag folder. ``chunk_size`` / ``compression``
+    (``zstd``, ``lz4``, ``none``) go to the bare MCAP writers (``mcap-ros2``, ``mcap-ros1``) only.
     """
     written_scans: set[tuple[str, int]] = set()
-    with LogWriter(path, fmt) as w:
+    with LogWriter(path, fmt, chunk_size, compression) as w:
         first = True
         for frame in frames:
             if first and static_tf:
