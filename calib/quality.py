@@ -237,6 +237,8 @@ def judge_prior_refinement(refine, covariance: np.ndarray, frames_total: int, wh
 
     Never PASS: one source of evidence (edge alignment), from a start the network did not give. FAIL when
     the refinement was not kept, sits at its bounds, or its folds disagree beyond the spread limits of judge().
+    Its inlier ratio and reprojection RMSEs are NaN (not 0.0, which reads as "no match fitted"): the
+    network's matches are not part of the answer.
     """
     fails: list[str] = []
     warns = [f"the network's answer was not used: {why_not_network}",
@@ -257,5 +259,5 @@ def judge_prior_refinement(refine, covariance: np.ndarray, frames_total: int, wh
     elif r_max > SIGMA_ROT_WARN_DEG or t_max > SIGMA_TRANS_WARN_M:
         warns.append(f"refinement folds spread: 1-sigma {r_max:.2f} deg, {t_max:.3f} m")
     return Verdict(verdict="FAIL" if fails else "WARN", reasons=fails + warns, frames_total=int(frames_total),
-                   frames_used=int(frames_total), inlier_ratio=0.0, reprojection_rmse_px=float("nan"),
+                   frames_used=int(frames_total), inlier_ratio=float("nan"), reprojection_rmse_px=float("nan"),
                    heldout_rmse_px=float("nan"), sigma_rot_deg=sig_r, sigma_trans_m=sig_t)

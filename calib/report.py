@@ -164,7 +164,8 @@ def write_report(out_dir, run, calibration, log_name: str, extra_notes: list[str
         (f"- pooled inlier ratio: {v.inlier_ratio:.2f}; joint reprojection RMSE: {v.reprojection_rmse_px:.2f} px; "
          f"held-out RMSE: {v.heldout_rmse_px:.2f} px") if run.refine_start == "fused" else
         "- the network's matches are not part of this answer (see the verdict); the 1-sigma above is the "
-        "jackknife spread of the refinement's held-out folds",
+        "jackknife spread of the refinement's held-out folds"
+        + (" plus the bias check's disagreement" if run.intensity_check is not None else ""),
     ]
     if run.refine is not None:
         r = run.refine
