@@ -30,7 +30,7 @@ from calib.quality import (
 from calib.intensity_check import apply_check, intensity_check, widen
 from calib.refine_scene import Scene
 from calib.refine_starts import START_LABELS, deviation, every_frame, refine_stage
-from calib.select import frame_quality, is_near_duplicate, select_from_stamps
+from calib.select import frame_quality, is_near_duplicate, replacements, select_from_stamps
 from calib.start_sweep import choose_start
 from calib.types import Frame
 
@@ -40,7 +40,7 @@ class RunConfig:
     """Pipeline settings; every default is what `calib run` uses with no --config."""
 
     max_frames: int = 50  # frames estimated, spread over the drive
-    candidate_factor: float = 1.6  # decode up to this many x max_frames: selection rejects some
+    candidate_factor: float = 1.6  # decode up to this many x max_frames: skipped frames get replacements
     max_points: int = 60000  # random subset of each scan handed to the network (bounds time and memory)
     ransac_px: float = 8.0  # RANSAC threshold, CoFiI2P's setting (anchors.md trap 5)
     ransac_iterations: int = 1000  # 3000 gave the same final answers on the 77-frame drive at +0.1 s per frame
@@ -220,8 +220,10 @@ class _Collected:
     scene: list = field(default_factory=list)  # refine_scene.SceneFrame per frame (stage 4 on)
 
 
-def collect_estimates(frames, prior_T, estimator, config: RunConfig, progress) -> _Collected:
+def collect_estimates(frames, prior_T, estimator, config: RunConfig, progress, skipped: list[int] | None = None
+                      ) -> _Collected:
     """Stages 1-2 over a stream of frames: gate on content, then network + PnP per accepted frame.
+    ``skipped``: where given, the index of each frame the gates skip is appended as it is skipped.
 
     The first ``sweep_frames`` accepted frames pick the start (choose_start): among yaw hypotheses with no
     prior; with one (and ``sweep_with_prior``), between the prior and the hypotheses beside it. Accepted
@@ -231,7 +233,7 @@ def collect_estimates(frames, prior_T, estimator, config: RunConfig, progress) -
 
     contest = prior_T is not None and config.sweep_with_prior
     out = _Collected([], [], [], None if contest else prior_T, [])
-    prev_score, pending, submitted = None, [], 0
+    accepted_scores, pending, submitted = {}, [], 0  # frame index -> its gate score, for near duplicates
     workers = worker_count(config.workers, estimator)
     functions = {"frame": lambda f, T: process_frame(f, T, estimator, config),
                  "sweep": lambda f, T: sweep_task(f, T, estimator, config)}
@@ -264,13 +266,16 @@ def collect_estimates(frames, prior_T, estimator, config: RunConfig, progress) -
                                   prior_trusted=prior_T is not None)  # a sweep's start is a guess: with
             # no prior only valid points and texture gate (KITTI: a start 158 deg off skipped a good frame)
             reason = score.reason
-            if reason is None and is_near_duplicate(prev_score, score):
+            earlier = [k for k in accepted_scores if k < frame.index]  # the accepted frame before it in the log
+            if reason is None and earlier and is_near_duplicate(accepted_scores[max(earlier)], score):
                 reason = "near duplicate of the previous frame (vehicle stationary)"
             if reason is not None:
                 out.records.append(FrameRecord(frame.index, frame.cloud.stamp_ns, "skipped", reason,
                                                points_in_view=score.points_in_view, texture=score.texture))
+                if skipped is not None:
+                    skipped.append(frame.index)
                 continue
-            prev_score = score
+            accepted_scores[frame.index] = score
             if out.T_init is None:
                 pending.append(frame)
                 if len(pending) >= config.sweep_frames:
@@ -285,6 +290,25 @@ def collect_estimates(frames, prior_T, estimator, config: RunConfig, progress) -
         record(pool.collect())
     out.records.sort(key=lambda r: r.index)
     return out
+
+
+def _spread_frames(log, plan, config: RunConfig, skipped: list[int]):
+    """Stage 1's frames, decoded: ``max_frames`` spread evenly over the drive's time span; then, for each
+    one the content gates skipped (``skipped``, filled while the first pass streams), a frame in its part
+    of the drive (select.replacements; ``candidate_factor`` x max_frames decoded at most). Each pass
+    streams in log order. Taking the first max_frames of candidate_factor x max_frames spread candidates
+    (as before) left the end of a drive unused: its last 38 %, when no frame was skipped."""
+    from calib.io import iter_frames
+
+    stamps = [p.scan_stamp_ns for p in plan.pairs]
+    if not stamps:
+        return
+    primary = [int(i) for i in select_from_stamps(stamps, config.max_frames)]
+    yield from iter_frames(log, plan=plan, frame_indices=primary, neighbour_scans=config.deskew)
+    spare = int(np.ceil(config.max_frames * config.candidate_factor)) - len(primary)
+    more = replacements(stamps, primary, skipped, spare)
+    if more:
+        yield from iter_frames(log, plan=plan, frame_indices=more, neighbour_scans=config.deskew)
 
 
 def _deskew(frame: Frame, config: RunConfig):
@@ -310,7 +334,7 @@ def run_camera(
 ) -> CameraRun:
     """Calibrate one camera against the LiDAR. ``progress(done, total, note)`` is called per frame."""
     from calib._threads import one_thread_libraries
-    from calib.io import iter_frames, open_log, plan_sync
+    from calib.io import open_log, plan_sync
 
     one_thread_libraries()  # small products only; BLAS threads would fight the workers
     return_freed_memory()  # what an earlier run in this process left to the allocator
@@ -319,12 +343,10 @@ def run_camera(
         # 1. Select candidates from stamps alone, spread over the drive; content gates come per frame.
         plan = plan_sync(log, camera_topic=camera_topic, lidar_topic=lidar_topic, intrinsics=intrinsics,
                          use_receive_time=use_receive_time, tolerance_ns=tolerance_ns)
-        n_candidates = max(config.max_frames, int(np.ceil(config.max_frames * config.candidate_factor)))
-        stamps = [p.scan_stamp_ns for p in plan.pairs]
-        candidates = [int(i) for i in select_from_stamps(stamps, n_candidates)] if stamps else []
+        skipped: list[int] = []  # filled by the content gates as the frames stream past
         # 2. Per frame: network -> correspondences -> RANSAC PnP.
-        got = collect_estimates(iter_frames(log, plan=plan, frame_indices=candidates, neighbour_scans=config.deskew),
-                                prior_T, estimator, config, progress)
+        got = collect_estimates(_spread_frames(log, plan, config, skipped), prior_T, estimator, config, progress,
+                                skipped)
     if not got.frames:
         reasons = sorted({r.reason for r in got.records if r.reason})
         raise PipelineError(f"no frames left after selection ({len(got.records)} looked at): "

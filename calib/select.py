@@ -80,6 +80,39 @@ def select_from_stamps(stamps_ns: np.ndarray | list[int], max_frames: int = MAX_
     return np.sort(np.asarray(picks, dtype=np.int64))
 
 
+def replacements(stamps_ns, primary, skipped, limit: int) -> list[int]:
+    """Frames (indices into stamps_ns) to try in place of the ``skipped`` primary ones, at most ``limit``,
+    sorted.
+
+    A skipped frame is replaced by the frame a third of the primary frames' median spacing later (earlier
+    at the end of the drive), nearest to that time: far enough that a car that stood still or a view that
+    was blocked has likely changed, near enough that the replacement stays in the skipped frame's part of
+    the drive (within half the spacing; none where no frame lies there). Each frame is taken once.
+    """
+    stamps = np.asarray(stamps_ns, dtype=np.int64).reshape(-1)
+    primary = np.sort(np.asarray(list(primary), dtype=np.int64))
+    if len(primary) < 2 or not len(skipped) or limit < 1:
+        return []
+    spacing = float(np.median(np.diff(stamps[primary])))
+    order = np.argsort(stamps, kind="stable")
+    s = stamps[order]
+    used = set(primary.tolist())
+    out: list[int] = []
+    for k in sorted(int(k) for k in skipped):
+        t = int(stamps[k])
+        target = t + spacing / 3 if t + spacing / 3 <= s[-1] else t - spacing / 3
+        j = int(np.searchsorted(s, target))
+        near = [int(order[m]) for m in range(max(j - 2, 0), min(j + 2, len(s)))]
+        near = [f for f in near if f not in used and 0 < abs(int(stamps[f]) - t) <= spacing / 2]
+        if near:
+            f = min(near, key=lambda f: abs(int(stamps[f]) - target))
+            used.add(f)
+            out.append(f)
+            if len(out) >= limit:
+                break
+    return sorted(out)
+
+
 def _grey01(image_rgb: np.ndarray) -> np.ndarray:
     img = np.asarray(image_rgb)
     if img.ndim != 3 or img.shape[2] != 3:

@@ -369,3 +369,24 @@ def test_stage_two_on_worker_processes_answers_as_in_one_process(small_log):
         np.testing.assert_array_equal(a.cloud.xyz, b.cloud.xyz)
     for a, b in zip(one.estimates, two.estimates):
         np.testing.assert_array_equal(a.T_cam_lidar, b.T_cam_lidar)
+
+
+def test_frames_spread_over_the_whole_drive_and_skipped_ones_are_replaced_nearby(small_log):
+    """max_frames of 8: the first pass spreads over all of it (not the first max_frames of the 1.6x
+    candidates, which left the drive's end unused); a frame the gates skip gets the spare nearest it."""
+    from calib.io import open_log, plan_sync
+    from calib.pipeline import _spread_frames
+
+    path, _ = small_log
+    config = RunConfig(max_frames=4, deskew=False)
+    with open_log(path) as log:
+        plan = plan_sync(log)
+        skipped: list[int] = []
+        seen = []
+        for frame in _spread_frames(log, plan, config, skipped):
+            seen.append(frame.index)
+            if len(seen) == 2:
+                skipped.append(frame.index)  # as collect_estimates records a gate's skip
+    first, more = seen[:4], seen[4:]
+    assert first[0] == 0 and first[-1] == len(plan.pairs) - 1, seen
+    assert len(more) == 1 and more[0] not in first and abs(more[0] - first[1]) <= 1, seen

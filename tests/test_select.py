@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from calib.errors import InputError
-from calib.select import frame_quality, is_near_duplicate, select_from_stamps
+from calib.select import frame_quality, is_near_duplicate, replacements, select_from_stamps
 from calib.types import CameraModel
 
 CAM = CameraModel(np.array([[500.0, 0, 320], [0, 500.0, 240], [0, 0, 1]]), np.zeros(5), 640, 480, "plumb_bob")
@@ -69,3 +69,18 @@ def test_near_duplicate_detects_a_stationary_car_not_a_moving_one():
     assert is_near_duplicate(s0, frame_quality(noisy, xyz, CAM))
     assert not is_near_duplicate(s0, frame_quality(moved, xyz, CAM))
     assert not is_near_duplicate(None, s0)
+
+
+def test_replacements_stay_in_the_skipped_frames_part_of_the_drive():
+    stamps = (np.arange(1000) * 1e8).astype(np.int64)  # 100 s at 10 Hz
+    primary = select_from_stamps(stamps, 10)  # 11.1 s apart
+    skipped = [int(primary[3]), int(primary[7]), int(primary[9])]
+    got = replacements(stamps, primary, skipped, limit=10)
+    assert len(got) == 3 and not set(got) & set(primary.tolist())
+    for k, r in zip(skipped, sorted(got)):
+        assert 3e9 < abs(int(stamps[r]) - int(stamps[k])) < 4.5e9  # a third of the spacing away
+    assert int(stamps[max(got)]) < int(stamps[primary[9]])  # the last frame's replacement comes before it
+    assert len(replacements(stamps, primary, skipped, limit=2)) == 2
+    assert replacements(stamps, primary, [], 10) == []
+    sparse = np.array([0, 1, 2, 50, 100]) * 10**9  # nothing within half the spacing of the skipped frame 50
+    assert replacements(sparse, [0, 3, 4], [3], 5) == []
