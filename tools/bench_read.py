@@ -32,7 +32,7 @@ def _size(path: Path) -> int:
     return sum(p.stat().st_size for p in path.rglob("*") if p.is_file()) if path.is_dir() else path.stat().st_size
 
 
-def run(path: Path, indexed: bool, frames: int, neighbours: bool, read_only: bool) -> dict:
+def run(path: Path, indexed: bool, frames: int, neighbours: bool, read_only: bool, topics: tuple = (None, None)) -> dict:
     """One pass of plan_sync + iter_frames on a fresh log; times and what was read."""
     sync.INDEXED_READS = indexed
     decode = sync._decode_pair
@@ -41,7 +41,7 @@ def run(path: Path, indexed: bool, frames: int, neighbours: bool, read_only: boo
     try:
         with open_log(path) as log:
             t0 = time.perf_counter()
-            plan = plan_sync(log)
+            plan = plan_sync(log, *topics)
             t1 = time.perf_counter()
             index = log.mcap_index()
             before = dict(index.stats) if index is not None else {}
@@ -87,13 +87,16 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--frames", type=int, default=50, help="frames read, spread over the drive (default 50)")
     ap.add_argument("--repeat", type=int, default=2, help="runs per path; the best is shown (default 2)")
     ap.add_argument("--no-neighbours", action="store_true", help="do not read each frame's neighbour scan")
+    ap.add_argument("--camera", help="camera topic (when the log has several)")
+    ap.add_argument("--lidar", help="LiDAR topic (when the log has several)")
     args = ap.parse_args(argv)
     mb = _size(args.log) / 1e6
     neighbours = not args.no_neighbours
     rows = {}
     for name, indexed in (("old (stream)", False), ("new (indexed)", True)):
-        full = [run(args.log, indexed, args.frames, neighbours, False) for _ in range(args.repeat)]
-        raw = [run(args.log, indexed, args.frames, neighbours, True) for _ in range(args.repeat)]
+        topics = (args.camera, args.lidar)
+        full = [run(args.log, indexed, args.frames, neighbours, False, topics) for _ in range(args.repeat)]
+        raw = [run(args.log, indexed, args.frames, neighbours, True, topics) for _ in range(args.repeat)]
         rows[name] = (min(full, key=lambda r: r["plan_s"] + r["frames_s"]), min(r["frames_s"] for r in raw),
                       min(r["plan_s"] for r in full + raw))
     old, new = rows["old (stream)"][0], rows["new (indexed)"][0]

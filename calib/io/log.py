@@ -97,6 +97,14 @@ class Log:
         """Deserialize one message of ``topic`` into an object with attribute access."""
         raise NotImplementedError
 
+    time_range_reads = False  # raw_messages_between skips to the range (the backend has a time index)
+
+    def raw_messages_between(self, topics: Iterable[str], start_ns: int, stop_ns: int) -> Iterator[tuple[str, int, bytes | memoryview]]:
+        """``raw_messages`` with log time in ``[start_ns, stop_ns)``, in the same order."""
+        for topic, log_ns, raw in self.raw_messages(topics):
+            if start_ns <= log_ns < stop_ns:
+                yield topic, log_ns, raw
+
     def close(self) -> None:
         raise NotImplementedError
 
@@ -204,12 +212,23 @@ class _RosbagsLog(Log):
         }
         self.start_ns = reader.start_time if reader.message_count else 0
         self.end_ns = reader.end_time if reader.message_count else 0
+        # one storage file: its messages come in log-time order, so a time range is a slice of the stream
+        # (a folder of several files is read file after file)
+        storages = getattr(getattr(reader.readers[0], "storage", None), "storages", None) if len(reader.readers) == 1 else None
+        self.time_range_reads = len(reader.readers) == 1 and (kind == "bag" or storages is None or len(storages) == 1)
 
     def raw_messages(self, topics: Iterable[str]) -> Iterator[tuple[str, int, bytes | memoryview]]:
         conns = [c for t in topics for c in self._conns.get(t, [])]
         if not conns:
             return
         for conn, log_time, raw in self._reader.messages(connections=conns):
+            yield conn.topic, log_time, raw
+
+    def raw_messages_between(self, topics: Iterable[str], start_ns: int, stop_ns: int) -> Iterator[tuple[str, int, bytes | memoryview]]:
+        conns = [c for t in topics for c in self._conns.get(t, [])]
+        if not conns:
+            return
+        for conn, log_time, raw in self._reader.messages(connections=conns, start=start_ns, stop=stop_ns):
             yield conn.topic, log_time, raw
 
     def decode(self, topic: str, raw: bytes | memoryview) -> Any:

@@ -10,8 +10,10 @@ On one indexed MCAP file (``Log.mcap_index``) neither pass streams the log: ``pl
 message's 16 header bytes through the message index, inflating each chunk only up to its last wanted
 header, and records every message's log time in the plan; ``iter_frames`` finds each wanted message from
 its log time and rank and inflates only the chunks that hold one, so its cost follows the frames wanted,
-not the log's length. Same plans and frames, bit for bit; anything the index cannot vouch for streams as
-before (``INDEXED_READS = False`` forces that, for comparisons).
+not the log's length. Other rosbags logs (ROS1 bag, ROS2 db3) still plan by streaming, but iter_frames
+reads each wanted message by a time-range read where that cannot differ from streaming
+(``calib.io.frame_reads``). Same plans and frames, bit for bit; anything the index cannot vouch for
+streams as before (``INDEXED_READS = False`` forces that, for comparisons).
 """
 
 from __future__ import annotations
@@ -26,7 +28,8 @@ from calib.errors import IntrinsicsError, LogError, SyncError
 from calib.io.camera_info import camera_from_info, load_intrinsics_file
 from calib.io.image import decode_compressed_image, decode_image
 from calib.io.log import CAMERA_INFO, COMPRESSED_IMAGE, IMAGE, POINTCLOUD2, Log, camera_info_topic, open_log
-from calib.io.mcap_index import IndexMismatch, McapIndex, Ref
+from calib.io.frame_reads import indexed_jobs, windowed_jobs
+from calib.io.mcap_index import IndexMismatch, McapIndex
 from calib.io.pointcloud import decode_pointcloud2
 from calib.types import CameraModel, Frame
 
@@ -67,8 +70,8 @@ class SyncPlan:
     gap_stats_ms: dict[str, float] = field(default_factory=dict)  # |gap| of kept pairs: min, median, p90, max
     camera_frame_id: str = ""  # header.frame_id of the first image / scan (to look up a tf_static prior)
     lidar_frame_id: str = ""
-    # log time of every message on the camera / LiDAR topic in log order, and whether they came from a
-    # checked MCAP index (then iter_frames reads only the chosen messages; see the module docstring)
+    # log time of every message on the camera / LiDAR topic in log order (iter_frames addresses the chosen
+    # messages by them), and whether they came from a checked MCAP index (see the module docstring)
     image_log_ns: np.ndarray | None = field(default=None, repr=False, compare=False)
     scan_log_ns: np.ndarray | None = field(default=None, repr=False, compare=False)
     indexed: bool = field(default=False, compare=False)
@@ -346,50 +349,21 @@ def iter_frames(
     wanted = None if frame_indices is None else {int(i) for i in frame_indices}
     pairs = plan.pairs if wanted is None else [p for p in plan.pairs if p.index in wanted]
     need = 3 if neighbour_scans and plan.num_scans > 1 else 2  # image, scan[, neighbour scan]
-    jobs = _indexed_jobs(log, plan, pairs, need)
-    if jobs is not None:
-        index = log.mcap_index()
+    got = None
+    if INDEXED_READS:
+        got = indexed_jobs(log, plan, pairs, need, _NEIGHBOUR) or windowed_jobs(log, plan, pairs, need, _NEIGHBOUR)
+    if got is not None:
+        jobs, read = got
         for at, (pair, parts) in enumerate(jobs):
             try:
-                halves = {key: (ref.log_ns, index.read(topic, ref)) for key, (topic, ref) in parts.items()}
-            except IndexMismatch:  # a chunk disagrees with its index: stream the rest (same order)
+                halves = {key: read(part) for key, part in parts.items()}
+            except IndexMismatch:  # the log disagrees with its index: stream the pairs left (same order)
                 pairs = [p for p, _ in jobs[at:]]
                 break
             yield _decode_pair(log, plan, pair, halves)
         else:
             return
     yield from _stream_frames(log, plan, pairs, need)
-
-
-def _indexed_jobs(log: Log, plan: SyncPlan, pairs: list[SyncPair],
-                  need: int) -> list[tuple[SyncPair, dict[str, tuple[str, Ref]]]] | None:
-    """Where each part of each pair is in the MCAP file, pairs in the order streaming completes them;
-    None when the plan or the log cannot be addressed that way.
-
-    Streaming yields a pair when its last part arrives: its scan or its image, whichever comes later (the
-    scan before it comes earlier still), or scan 1 for the first scan's neighbour; a scan that completes two
-    pairs (scan 1: its own, and scan 0's as neighbour) yields the earlier scan's first.
-    """
-    index = log.mcap_index() if INDEXED_READS and plan.indexed else None
-    if index is None or plan.image_log_ns is None or plan.scan_log_ns is None:
-        return None
-    if (plan.scan_log_ns.size, plan.image_log_ns.size) != (plan.num_scans, plan.num_images):
-        return None
-    lidar, camera = plan.lidar_topic, plan.camera_topic
-    try:
-        jobs = []
-        for pair in pairs:
-            parts = {lidar: (lidar, index.ref_at(lidar, pair.scan_seq, plan.scan_log_ns)),
-                     camera: (camera, index.ref_at(camera, pair.image_seq, plan.image_log_ns))}
-            if need == 3:
-                k = pair.scan_seq - 1 if pair.scan_seq > 0 else 1
-                parts[_NEIGHBOUR] = (lidar, index.ref_at(lidar, k, plan.scan_log_ns))
-            done = max(ref[:3] for _, ref in parts.values())
-            jobs.append(((done, pair.scan_seq), pair, parts))
-    except IndexMismatch:
-        return None
-    jobs.sort(key=lambda job: job[0])
-    return [(pair, parts) for _, pair, parts in jobs]
 
 
 def _stream_frames(log: Log, plan: SyncPlan, pairs: list[SyncPair], need: int) -> Iterator[Frame]:

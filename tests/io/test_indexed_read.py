@@ -174,3 +174,26 @@ def test_plan_from_another_log_is_not_misread(tmp_path, monkeypatch):
     with open_log(b) as log:
         got = list(iter_frames(log, plan=plan))
     assert plan.indexed and [f.meta["scan_log_time_ns"] for f in got] == [T0 + i * LIDAR_PERIOD + 1 for i in range(8)]
+
+
+@pytest.mark.parametrize("fmt", ["ros1-bag", "ros2-db3"])
+@pytest.mark.parametrize("tied", [False, True])
+def test_time_range_reads_equal_streaming(tmp_path, monkeypatch, fmt, tied):
+    """ROS1 bags and db3 plan by streaming, then read the chosen messages by time range; with ties a bag
+    still does (rank in the window), db3 streams (SQL order among ties is not promised)."""
+    name = "log.bag" if fmt == "ros1-bag" else "bag_db3"
+    path = _tied_log(tmp_path / name, fmt, chunk_size=None) if tied else write_log(tmp_path / name, frames(20), fmt)
+    want = [0, 1, 3, 4, 5, 6, 7, 10, 11, 15, 16, 19]
+    for kw in ({"frame_indices": want, "neighbour_scans": True}, {"frame_indices": want}, {"neighbour_scans": True}):
+        old_plan, old, _ = _read(path, False, monkeypatch, tolerance_ns=60_000_000, **dict(kw))
+        monkeypatch.setattr(sync, "INDEXED_READS", True)
+        with open_log(path) as log:
+            plan = plan_sync(log, tolerance_ns=60_000_000)
+            streams = tied and fmt == "ros2-db3"
+            if not streams:  # nothing may stream the log: only time-range reads
+                monkeypatch.setattr(log, "raw_messages", lambda topics: pytest.fail("streamed"))
+            new = list(iter_frames(log, plan=plan, **kw))
+        assert log.time_range_reads and not plan.indexed
+        _same_plan(old_plan, plan)
+        _same_frames(old, new)
+        assert len(new) > 8
