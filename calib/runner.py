@@ -85,18 +85,27 @@ def method_record(estimator, weights, config: RunConfig) -> dict:
 
 def write_outputs(out_dir: Path, run: CameraRun, calibration, config: RunConfig, write_rerun: bool,
                   camera_name: str, log_name: str) -> None:
-    """Every file of a camera's run; calibration.yaml last so its presence means the rest is there."""
+    """Every file of a camera's run; calibration.yaml last so its presence means the rest is there.
+
+    run.rrd is written on a forked process while this one writes the report (both are mostly
+    single-threaded projection and encoding: 3.6 s and 2.7 s for 50 frames, one after the other before)."""
     from calib.export.canonical import write_calibration
+    from calib.frame_workers import TaskPool, process_count
     from calib.report import frames_csv, write_report
 
-    atomic_write_text(out_dir / "frames.csv", frames_csv(run))
-    resolved = {"pipeline": dataclasses.asdict(config), "method": calibration.method, "sync": run.sync_stats}
-    atomic_write_text(out_dir / "config.yaml", yaml.safe_dump(_plain(resolved), sort_keys=False))
-    write_report(out_dir, run, calibration, log_name, run.notes + [f"sync: {run.sync_stats.get('summary', '')}"])
-    if write_rerun:
+    def rerun_file() -> None:
         from calib.viz.rerun import log_run
 
         log_run(out_dir / "run.rrd", run, camera_name)
+
+    with TaskPool({"rerun": rerun_file}, min(2, process_count(config.workers)), torch_threads_one=False) as pool:
+        if write_rerun:
+            pool.submit("rerun")
+        atomic_write_text(out_dir / "frames.csv", frames_csv(run))
+        resolved = {"pipeline": dataclasses.asdict(config), "method": calibration.method, "sync": run.sync_stats}
+        atomic_write_text(out_dir / "config.yaml", yaml.safe_dump(_plain(resolved), sort_keys=False))
+        write_report(out_dir, run, calibration, log_name, run.notes + [f"sync: {run.sync_stats.get('summary', '')}"])
+        pool.collect()
     write_calibration(out_dir / "calibration.yaml", calibration)
 
 
