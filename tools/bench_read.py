@@ -93,14 +93,15 @@ def main(argv: list[str] | None = None) -> int:
     mb = _size(args.log) / 1e6
     neighbours = not args.no_neighbours
     rows = {}
-    for name, indexed in (("old (stream)", False), ("new (indexed)", True)):
+    for name, indexed in (("old (stream)", False), ("new", True)):
         topics = (args.camera, args.lidar)
         full = [run(args.log, indexed, args.frames, neighbours, False, topics) for _ in range(args.repeat)]
         raw = [run(args.log, indexed, args.frames, neighbours, True, topics) for _ in range(args.repeat)]
         rows[name] = (min(full, key=lambda r: r["plan_s"] + r["frames_s"]), min(r["frames_s"] for r in raw),
                       min(r["plan_s"] for r in full + raw))
-    old, new = rows["old (stream)"][0], rows["new (indexed)"][0]
-    print(f"{args.log}: {mb:.0f} MB, {old['chunks']} chunks, {len(old['plan'].pairs)} pairs; "
+    old, new = rows["old (stream)"][0], rows["new"][0]
+    chunks = f"{old['chunks']} MCAP chunks, " if old["chunks"] else ""
+    print(f"{args.log}: {mb:.0f} MB, {chunks}{len(old['plan'].pairs)} pairs; "
           f"{len(new['frames'])} frames read{' with neighbour scans' if neighbours else ''}; "
           f"indexed plan: {new['plan'].indexed}")
     print(f"{'path':14s} {'plan_sync s':>11s} {'MB/s':>7s} {'iter_frames s':>13s} {'read only s':>11s} {'MB/s':>7s} "

@@ -114,12 +114,12 @@ class Log:
         log."""
         cached = getattr(self, "_mcap_index", None)
         if cached is None:
-            from calib.io.mcap_index import IndexMismatch, McapIndex
+            from calib.io.mcap_index import McapIndex
 
             path = self._mcap_file()
             try:
                 cached = McapIndex(path, getattr(self, "_summary", None)) if path is not None else False
-            except (IndexMismatch, OSError):
+            except Exception:  # noqa: BLE001 - no index (or one mcap cannot parse): the backend streams
                 cached = False
             self._mcap_index = cached
         return cached or None

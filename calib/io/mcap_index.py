@@ -18,6 +18,7 @@ indexed message, an unknown compression) raises IndexMismatch, and the caller st
 from __future__ import annotations
 
 import struct
+import zlib
 from collections import OrderedDict
 from pathlib import Path
 from typing import Any, BinaryIO, NamedTuple
@@ -66,10 +67,20 @@ class _Cursor:
     """The decompressed prefix of one chunk, extended on demand (never inflates past what was asked)."""
 
     def __init__(self, f: BinaryIO, chunk: Any, stats: dict[str, int]) -> None:
-        data_start = chunk.chunk_start_offset + 9 + 28 + 4 + len(chunk.compression) + 8
-        self.src, self.stats = _Source(f, data_start, chunk.compressed_size, stats), stats
-        self.size = chunk.uncompressed_size
+        head_size = 9 + 28 + 4 + len(chunk.compression) + 8
+        f.seek(chunk.chunk_start_offset)
+        head = f.read(head_size)
+        if len(head) < head_size or head[0] != 0x06:
+            raise IndexMismatch(f"no chunk record at {chunk.chunk_start_offset}")
+        usize, crc, n = struct.unpack_from("<QII", head, 25)
+        (records,) = struct.unpack_from("<Q", head, head_size - 8)
+        if (usize, n, head[41 : 41 + n].decode("utf-8", "replace"), records) != (
+                chunk.uncompressed_size, len(chunk.compression), chunk.compression, chunk.compressed_size):
+            raise IndexMismatch(f"the chunk at {chunk.chunk_start_offset} is not the one indexed")
+        self.src, self.stats = _Source(f, chunk.chunk_start_offset + head_size, chunk.compressed_size, stats), stats
+        self.size, self.crc = chunk.uncompressed_size, crc
         self.buf = bytearray()
+        self.checked = False
         self.compression = chunk.compression
         if chunk.compression == "zstd":
             import zstandard  # what mcap's own reader uses
@@ -87,18 +98,29 @@ class _Cursor:
         """The prefix, at least ``end`` bytes long (or the whole chunk)."""
         end = min(end, self.size)
         while len(self.buf) < end:
-            if self.compression == "zstd":
-                got = self._zstd.read(end - len(self.buf))
-            elif self.compression == "lz4":
-                piece = self.src.read(_READ_SIZE)
-                got = self._lz4.decompress(piece) if piece else b""
-            else:
-                got = self.src.read(end - len(self.buf))
+            try:
+                if self.compression == "zstd":
+                    got = self._zstd.read(end - len(self.buf))
+                elif self.compression == "lz4":
+                    piece = self.src.read(_READ_SIZE)
+                    got = self._lz4.decompress(piece) if piece else b""
+                else:
+                    got = self.src.read(end - len(self.buf))
+            except Exception as err:  # noqa: BLE001 - a corrupt chunk: streaming reports it in its own words
+                raise IndexMismatch(f"cannot inflate the chunk ({err})") from err
             if not got:
                 raise IndexMismatch("chunk ends before its indexed messages")
             self.buf += got
             self.stats["bytes_inflated"] += len(got)
         return self.buf
+
+    def check(self) -> None:
+        """Inflate the whole chunk and check its CRC (what rosbags' reader does for every chunk it reads)."""
+        if not self.checked:
+            self.upto(self.size)
+            if self.crc and zlib.crc32(self.buf) != self.crc:
+                raise IndexMismatch("chunk checksum mismatch")
+            self.checked = True
 
 
 class McapIndex:
@@ -213,9 +235,11 @@ class McapIndex:
         return cur
 
     def _record(self, ref: Ref, cids: set[int], want: int | None) -> bytes:
-        """The data of the message at ``ref`` (its first ``want`` bytes; all of it for None), after checking
-        that the record is the indexed message."""
+        """The data of the message at ``ref`` (its first ``want`` bytes; all of it, from a CRC-checked chunk,
+        for None), after checking that the record is the indexed message."""
         cur = self._cursor(ref.chunk)
+        if want is None:
+            cur.check()
         buf = cur.upto(ref.offset + _RECORD_HEAD)
         op, length, cid, _seq, log_ns = struct.unpack_from("<BQHIQ", buf, ref.offset)
         if op != _MESSAGE_OP or cid not in cids or log_ns != ref.log_ns or length < 22:
@@ -230,7 +254,8 @@ class McapIndex:
             return bytes(view[start:stop])  # one copy, as raw_messages consumers make
 
     def read(self, topic: str, ref: Ref) -> bytes:
-        """The raw bytes of one message of ``topic``."""
+        """The raw bytes of one message of ``topic``. Its chunk is inflated whole to check its CRC: a frame
+        is never decoded from bytes the streaming reader would have refused."""
         return self._record(ref, self.channels.get(topic, set()), None)
 
     def heads(self, items: list[tuple[str, Ref]], n: int = 16) -> list[bytes]:

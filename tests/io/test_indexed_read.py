@@ -197,3 +197,23 @@ def test_time_range_reads_equal_streaming(tmp_path, monkeypatch, fmt, tied):
         _same_plan(old_plan, plan)
         _same_frames(old, new)
         assert len(new) > 8
+
+
+def test_a_corrupt_chunk_fails_as_streaming_does(tmp_path, monkeypatch):
+    """Bytes that go into a frame come from CRC-checked chunks: a corrupt one fails like the streaming read
+    (rosbags' checksum error), not with a silently wrong frame."""
+    path = write_log(tmp_path / "c.mcap", frames(30, n_points=3000), "mcap-ros2", chunk_size=20_000)
+    with open_log(path) as log:
+        chunk = log.mcap_index().chunks[15]
+    data = bytearray(path.read_bytes())
+    start = chunk.chunk_start_offset + 9 + 28 + 4 + len(chunk.compression) + 8
+    data[start + 200 : start + 400] = bytes(b ^ 0x55 for b in data[start + 200 : start + 400])
+    bad = tmp_path / "bad.mcap"
+    bad.write_bytes(bytes(data))
+    errors = []
+    for indexed in (False, True):
+        monkeypatch.setattr(sync, "INDEXED_READS", indexed)
+        with pytest.raises(Exception) as err, open_log(bad) as log:
+            list(iter_frames(log, plan=plan_sync(log), neighbour_scans=True))
+        errors.append((type(err.value), str(err.value)))
+    assert errors[0] == errors[1]
