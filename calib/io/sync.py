@@ -26,9 +26,9 @@ import numpy as np
 
 from calib.errors import IntrinsicsError, LogError, SyncError
 from calib.io.camera_info import camera_from_info, load_intrinsics_file
+from calib.io.frame_reads import indexed_jobs, windowed_jobs
 from calib.io.image import decode_compressed_image, decode_image
 from calib.io.log import CAMERA_INFO, COMPRESSED_IMAGE, IMAGE, POINTCLOUD2, Log, camera_info_topic, open_log
-from calib.io.frame_reads import indexed_jobs, windowed_jobs
 from calib.io.mcap_index import IndexMismatch, McapIndex
 from calib.io.pointcloud import decode_pointcloud2
 from calib.types import CameraModel, Frame
