@@ -28,7 +28,7 @@ import numpy as np
 _MESSAGE_OP = 0x05
 _INDEX_OP = 0x07
 _RECORD_HEAD = 31  # opcode u8, length u64, channel_id u16, sequence u32, log_time u64, publish_time u64
-_READ_SIZE = 1 << 16  # compressed bytes fed to the decompressor at a time
+_FIRST_READ, _READ_SIZE = 1 << 13, 1 << 20  # compressed bytes read at a time: 8 KiB first, doubling to 1 MiB
 _CURSORS = 4  # decompressed chunk prefixes kept (a pair's image, scan and neighbour scan span 1-3 chunks)
 
 
@@ -51,9 +51,13 @@ class _Source:
 
     def __init__(self, f: BinaryIO, start: int, size: int, stats: dict[str, int]) -> None:
         self.f, self.pos, self.end, self.stats = f, start, start + size, stats
+        self.step = _FIRST_READ
 
     def read(self, n: int = -1) -> bytes:
+        """Up to ``n`` bytes; the first reads are short and grow, so a header near the start of a chunk
+        costs a few KiB of file, not the chunk."""
         n = self.end - self.pos if n is None or n < 0 else min(n, self.end - self.pos)
+        n, self.step = min(n, self.step), min(2 * self.step, _READ_SIZE)
         if n <= 0:
             return b""
         self.f.seek(self.pos)
@@ -104,6 +108,8 @@ class _Cursor:
                 elif self.compression == "lz4":
                     piece = self.src.read(_READ_SIZE)
                     got = self._lz4.decompress(piece) if piece else b""
+                    if piece and not got:
+                        continue  # inside an lz4 block: more input before any output
                 else:
                     got = self.src.read(end - len(self.buf))
             except Exception as err:  # noqa: BLE001 - a corrupt chunk: streaming reports it in its own words
