@@ -38,6 +38,14 @@ HELDOUT_RMSE_WARN_PX = 4.0  # a held-out frame's matches should land within a fe
 HELDOUT_RMSE_FAIL_PX = 10.0  # held-out frames do not agree: the pose overfits the frames it saw
 PRIOR_ROT_WARN_DEG = 10.0  # a CAD/URDF prior is good to a few degrees; more means the prior or the result is off
 PRIOR_TRANS_WARN_M = 0.3  # same for translation: mounts are measured to ~ten centimetres
+MAX_LEVER_ARM_M = 5.0  # no vehicle mounts a camera this far from its LiDAR (a bus or truck: ~3 m). Beyond it
+# the answer is degenerate: seen from 50 m away the scan shrinks into a patch of image texture, and on the
+# real KITTI frames such a network answer scored better on image edges than a prior 10 deg off
+
+
+def lever_arm_m(T_cam_lidar: np.ndarray) -> float:
+    """Distance between the two sensors (m): the camera's position in the LiDAR frame, or vice versa."""
+    return float(np.linalg.norm(np.asarray(T_cam_lidar, dtype=np.float64)[:3, 3]))
 
 
 @dataclass
@@ -199,6 +207,10 @@ def judge(
             fails.append(f"held-out frames reproject at {heldout_rmse:.1f} px RMSE (limit {heldout_fail_px:g})")
         elif heldout_rmse > heldout_warn_px:
             warns.append(f"held-out frames reproject at {heldout_rmse:.1f} px RMSE (advised < {heldout_warn_px:g})")
+
+    if lever_arm_m(T_final) > MAX_LEVER_ARM_M:
+        fails.append(f"the answer puts the camera {lever_arm_m(T_final):.1f} m from the LiDAR (no rig is wider than "
+                     f"{MAX_LEVER_ARM_M:g} m): the network's answer is degenerate; give an --init prior")
 
     if prior_T is not None:
         d = delta_between(np.asarray(prior_T, dtype=np.float64), T_final)

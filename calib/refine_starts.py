@@ -15,6 +15,7 @@ import numpy as np
 from calib.errors import GeometryError, PipelineError
 from calib.fuse import FusionResult
 from calib.geometry.se3 import delta_between, make_T
+from calib.quality import MAX_LEVER_ARM_M, lever_arm_m
 
 if TYPE_CHECKING:
     from calib.pipeline import RunConfig
@@ -73,14 +74,15 @@ def refine_stage(frames: list, fusion: FusionResult | None, prior_T: np.ndarray 
     validated: dict[int, object] = {}
     scores: dict[bytes, float] = {}
 
-    def score(T: np.ndarray) -> float:  # edge_score over all frames, each pose once
-        key = np.asarray(T, np.float64).tobytes()
-        if key not in scores:
-            scores[key] = edge_score(frames, T)
+    def score(T: np.ndarray) -> float:  # edge_score over all frames, each pose once; inf for an implausible
+        key = np.asarray(T, np.float64).tobytes()  # lever arm (seen from far away the scan shrinks into a
+        if key not in scores:  # patch of texture, which can score better than a rough prior: quality.py)
+            scores[key] = edge_score(frames, T) if lever_arm_m(T) <= MAX_LEVER_ARM_M else np.inf
         return scores[key]
 
     for r in pending:  # a start's own points are edge_score's at that pose (same culling, same subset)
-        scores[np.asarray(r.T_init, np.float64).tobytes()] = r.score(r.T_init)
+        plausible = lever_arm_m(r.T_init) <= MAX_LEVER_ARM_M
+        scores[np.asarray(r.T_init, np.float64).tobytes()] = r.score(r.T_init) if plausible else np.inf
 
     def validate(*rs) -> None:
         todo = [r for r in rs if r is not None and id(r) not in validated]
@@ -141,7 +143,9 @@ def _why_lost(kind: str, T_alt: np.ndarray, alt, fusion: FusionResult, prior_T, 
              f"{dr:.1f} deg, {dt:.2f} m from the prior" if kind == "prior" else
              f"translation {dt:.2f} m from the prior's")
     why = (f"its answer ({where}) fits image edges worse than the {what} "
-           f"(edge score {s_net:.4f} vs {s_alt:.4f}, lower is better)")
+           f"(edge score {s_net:.4f} vs {s_alt:.4f}, lower is better)" if np.isfinite(s_net) else
+           f"its answer puts the camera {lever_arm_m(fusion.T_cam_lidar):.1f} m from the LiDAR (no rig is wider than "
+           f"{MAX_LEVER_ARM_M:g} m): degenerate")
     if kind == "prior_translation":
         pr, pt = deviation(prior_T, alt.T_cam_lidar)
         why += f"; the answer is {pr:.1f} deg, {pt:.2f} m from the --init prior: check the prior"

@@ -390,3 +390,18 @@ def test_frames_spread_over_the_whole_drive_and_skipped_ones_are_replaced_nearby
     first, more = seen[:4], seen[4:]
     assert first[0] == 0 and first[-1] == len(plan.pairs) - 1, seen
     assert len(more) == 1 and more[0] not in first and abs(more[0] - first[1]) <= 1, seen
+
+
+def test_a_network_answer_metres_away_never_beats_the_prior_on_edges(small_log):
+    """A network consistently 50 m off (seen from there the scan shrinks into a patch of texture, which
+    on real KITTI frames scored better on image edges than a rough prior): a start with the prior's
+    translation wins (here the network's exact rotation with it)."""
+    log, T_gt = small_log
+    prior = _prior(T_gt, deg=8.0, m=0.25)  # rough: the refinement from it may or may not be kept
+    wrong = make_T(T_gt[:3, :3], T_gt[:3, 3] + [14.0, -3.0, 48.0])
+    matcher = GroundTruthMatcher(wrong, prior, outliers=0.0)
+    run = run_camera(str(log), None, None, None, prior, matcher,
+                     RunConfig(max_frames=8, bootstrap=5, sweep_with_prior=False), lambda *a: None)
+    assert run.refine_start in ("prior", "prior_translation"), run.notes
+    assert np.linalg.norm(run.T_final[:3, 3] - prior[:3, 3]) < 0.25
+    assert any("m from the LiDAR (no rig is wider" in r for r in run.verdict.reasons), run.verdict.reasons

@@ -7,7 +7,7 @@ import dataclasses
 import numpy as np
 
 from calib.fuse import fuse_estimates
-from calib.geometry.se3 import perturb
+from calib.geometry.se3 import make_T, perturb
 from calib.quality import (
     bootstrap_covariance,
     heldout_rmse_px,
@@ -111,3 +111,13 @@ def test_prior_refinement_is_never_a_pass_and_fails_at_its_bound():
     assert judge_prior_refinement(_refined(accepted=False), small, 8, "x").verdict == "FAIL"
     spread = np.diag([np.radians(2.0) ** 2] * 3 + [1e-5] * 3)
     assert judge_prior_refinement(_refined(), spread, 8, "x").verdict == "FAIL"
+
+
+def test_a_lever_arm_no_rig_has_fails():
+    ests = planted_set(seed=6, n_bad=0, n_good=10)
+    fus = fuse_estimates(ests)
+    cov = np.diag([1e-8] * 3 + [1e-6] * 3)
+    assert judge(fus, None, cov).verdict == "PASS"
+    far = dataclasses.replace(fus, T_cam_lidar=make_T(fus.T_cam_lidar[:3, :3], [14.6, -3.3, 48.9]))  # KITTI's
+    v = judge(far, None, cov)
+    assert v.verdict == "FAIL" and any("51.1 m from the LiDAR" in r for r in v.reasons), v.reasons
