@@ -28,6 +28,9 @@ from calib.quality import SIGMA_ROT_WARN_DEG, SIGMA_TRANS_WARN_M, Verdict, sigma
 if TYPE_CHECKING:
     from calib.pipeline import RunConfig
 
+CHECK_POINTS = 10000  # intensity samples over all frames: from the truth of the 77-frame, oblique and sample
+# drives NID moved 0.03-0.04 deg / 0.1-0.5 cm with 10000 as with 20000 (the refinement's NID setting), in a third
+# of the time (0.4-0.55 s against 1.4-1.7 s); 6000 moved 1.6 cm on the 77-frame drive
 MIN_POINTS = 500  # intensity samples over all frames below this make no histogram worth trusting
 MIN_INTENSITY_LEVELS = 8  # a LiDAR that writes one constant (or a few codes) has no intensity to compare
 
@@ -61,7 +64,7 @@ def intensity_check(frames: list, T_final: np.ndarray, config: RunConfig, notes:
         notes.append("no bias check against LiDAR intensity: the scans carry no intensity values")
         return None
     run = Refinement(scene, T_final, max_rot_deg=config.refine_max_rot_deg, max_trans_m=config.refine_max_trans_m,
-                     objective="nid", seed=config.seed)
+                     objective="nid", seed=config.seed, nid_points=CHECK_POINTS)
     points = sum(len(g.nid_xyz) for g in run.groups)
     if points < MIN_POINTS:
         notes.append(f"no bias check against LiDAR intensity: only {points} points with intensity in view")
