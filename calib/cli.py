@@ -188,5 +188,25 @@ def sim(output, seed, frames, camera, lidar_model, fmt, time_offset_ms, image_en
     click.echo(f"wrote {paths['log']} and {paths['ground_truth']}")
 
 
+def entry() -> None:
+    """The console script: ``main``, then an immediate exit with its code. After a run every output is on
+    disk, and tearing down the ~1.4 GB of arrays a run leaves (module cleanup, garbage collection) took
+    1.2 s after the summary was printed."""
+    import os
+
+    code = 0
+    try:
+        main()
+    except SystemExit as done:
+        if isinstance(done.code, str):  # sys.exit("message"): print it as Python would
+            print(done.code, file=sys.stderr)
+            code = 1
+        else:
+            code = int(done.code or 0)
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(code)
+
+
 if __name__ == "__main__":
-    main()
+    entry()
