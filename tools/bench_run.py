@@ -135,6 +135,9 @@ def main() -> None:
     ap.add_argument("--no-prior-only", action="store_true")
     ap.add_argument("--priors", default="none,10:0.3,1:0.05",
                     help="comma list of starts: none, or DEG:M (a prior that far off the truth, fixed seed)")
+    ap.add_argument("--end-to-end", nargs="*", default=None,
+                    help="logs to time as `calib run` in a fresh process (default: the first log)")
+    ap.add_argument("--no-end-to-end", action="store_true")
     args = ap.parse_args()
     from calib.model.api import load_estimator
 
@@ -161,6 +164,29 @@ def main() -> None:
     for r in rows:
         print(_fmt(r))
     print(f"\npeak RSS {peak_mb:.0f} MB (this process); peak PSS with its workers {tree_mb:.0f} MB; machine: {sys.platform}, {len(__import__('os').sched_getaffinity(0))} cores")
+    if not args.no_end_to_end:
+        print()
+        for log, _ in logs[:1] if args.end_to_end is None else [(Path(p), None) for p in args.end_to_end]:
+            print(end_to_end(log, args.max_frames, args.weights), flush=True)
+
+
+def end_to_end(log: Path, max_frames: int, weights: str | None) -> str:
+    """`calib run LOG` in a fresh process, as a user runs it (start-up, model load, reading, every stage,
+    report.md, run.rrd, calibration.yaml), timed from launch to exit; the table's s/frame is run_camera's."""
+    import subprocess
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as tmp:
+        cmd = [sys.executable, "-m", "calib.cli", "run", str(log), "--max-frames", str(max_frames), "--out", tmp]
+        cmd += ["--weights", weights] if weights else []
+        t0 = time.perf_counter()
+        done = subprocess.run(cmd, capture_output=True, text=True)
+        dt = time.perf_counter() - t0
+        if done.returncode not in (0, 2):
+            return f"end to end, {log.name}: exit {done.returncode}: {done.stderr.strip()[-300:]}"
+        n = yaml.safe_load((Path(tmp) / "calibration.yaml").read_text())["quality"]["frames_total"]
+    return (f"end to end (`calib run {log.name}`, a fresh process, launch to exit): {dt:.1f} s for {n} frames, "
+            f"{dt / max(n, 1):.2f} s per frame, {log.stat().st_size / 1e6:.0f} MB log")
 
 
 def _fmt(r: dict) -> str:
