@@ -206,8 +206,8 @@ def _groups(frames: list[_Prepared], scene: Scene) -> list[_Group]:
 
 def _sample_stack(flat: np.ndarray, fid: np.ndarray, uv: np.ndarray, w: int, h: int, fill: float) -> np.ndarray:
     """Bilinear samples of stacked (F, H, W) maps (flattened) at (N, 2) pixels of frames fid (N,)."""
-    u = np.nan_to_num(uv[:, 0], nan=-10.0)
-    v = np.nan_to_num(uv[:, 1], nan=-10.0)
+    u = np.nan_to_num(uv[:, 0], nan=-10.0, posinf=-10.0, neginf=-10.0)  # outside, and no int overflow
+    v = np.nan_to_num(uv[:, 1], nan=-10.0, posinf=-10.0, neginf=-10.0)
     inside = (u >= 0) & (v >= 0) & (u <= w - 1) & (v <= h - 1)
     u0 = np.clip(np.floor(u).astype(np.int64), 0, w - 2)
     v0 = np.clip(np.floor(v).astype(np.int64), 0, h - 2)

@@ -51,7 +51,12 @@ def refine_stage(frames: list, fusion: FusionResult | None, prior_T: np.ndarray 
     if not config.refine:
         return None, fusion.T_cam_lidar, "fused", ""
     frames = prepare_frames(frames)  # depth edges and edge maps once, for every start and score below
-    fused = _refinement(frames, fusion.T_cam_lidar, config, notes, START_LABELS["fused"]) if fusion else None
+    fused = None
+    if fusion is not None and lever_arm_m(fusion.T_cam_lidar) > MAX_LEVER_ARM_M:  # no 0.2 m box makes it plausible
+        notes.append(f"the fused answer was not refined: it puts the camera {lever_arm_m(fusion.T_cam_lidar):.1f} m "
+                     f"from the LiDAR (no rig is wider than {MAX_LEVER_ARM_M:g} m)")
+    elif fusion is not None:
+        fused = _refinement(frames, fusion.T_cam_lidar, config, notes, START_LABELS["fused"])
     alts = []  # (kind, start, translation bound, restarts)
     rotation_start = (config.colocated_max_trans_m, config.colocated_restarts)
     if prior_T is not None and config.refine_from_prior:
