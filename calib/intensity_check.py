@@ -44,6 +44,7 @@ class IntensityCheck:
     trans_m: float
     at_bound: bool
     points: int
+    warned: bool = False  # the disagreement is beyond the advised spread (a verdict reason; run.rrd shows it)
 
     def describe(self) -> str:
         where = " (at the bound: further apart still)" if self.at_bound else ""
@@ -91,8 +92,9 @@ def apply_check(verdict: Verdict, covariance: np.ndarray, check: IntensityCheck 
         return
     verdict.sigma_rot_deg, verdict.sigma_trans_m = sigmas(covariance)
     if check.rot_deg > SIGMA_ROT_WARN_DEG or check.trans_m > SIGMA_TRANS_WARN_M:
+        check.warned = True
         verdict.reasons.append(f"{check.describe()}: an error of that size is possible whatever the spread "
-                               "says, and the 1-sigma includes it; check the overlays")
+                               "says, and the 1-sigma includes it; compare the two overlays in run.rrd")
         if verdict.verdict == "PASS":
             verdict.verdict = "WARN"
     else:

@@ -38,7 +38,7 @@ from calib.types import CameraModel
 
 log = logging.getLogger(__name__)
 SCALARS = ("rotation_deviation_deg", "translation_deviation_m", "inliers", "rmse_px")
-OVERLAY_ORDER = ("initial", "estimate", "fused", "refined")
+OVERLAY_ORDER = ("initial", "estimate", "fused", "refined", "intensity_check")
 
 
 def entity_name(name: str) -> str:
@@ -251,7 +251,8 @@ def log_run(path: str | os.PathLike, run: Any, camera_name: str, spawn: bool = F
     """Write a whole camera run (calib.pipeline.CameraRun, read by attribute) to ``path`` and return it.
 
     Logs the first frame's scan, the camera at the final answer (T_final: refined when accepted, else
-    fused), and per frame the image with the initial / estimate / fused / refined overlays, the inlier
+    fused), and per frame the image with the initial / estimate / fused / refined overlays (and, where the
+    bias check warned, its NID optimum: ``intensity_check``), the inlier
     correspondences with their weights, and the frame's deviation from the final answer, inliers and RMSE.
     """
     frames = list(run.all_frames)
@@ -264,6 +265,9 @@ def log_run(path: str | os.PathLike, run: Any, camera_name: str, spawn: bool = F
         shared["fused"] = np.asarray(run.fusion.T_cam_lidar, dtype=np.float64)
     if run.refine is not None and getattr(run.refine, "accepted", False):
         shared["refined"] = np.asarray(run.refine.T_cam_lidar, dtype=np.float64)
+    check = getattr(run, "intensity_check", None)
+    if check is not None and getattr(check, "warned", False):  # NID's optimum, to compare by eye
+        shared["intensity_check"] = se3.perturb(T_final, np.asarray(check.delta, dtype=np.float64))
     with RerunRecorder(path, spawn=spawn, **kwargs) as rec:
         if frames:
             rec.log_lidar(frames[0].cloud.xyz, frames[0].cloud.intensity)

@@ -228,3 +228,28 @@ def test_log_run_writes_a_whole_camera_run(tmp_path):
     assert rot[9] == pytest.approx(np.degrees(0.01), rel=1e-4)
     cols = {n: rb.column(n).to_pylist()[0] for _, rb in ents["/world/lidar/camera"] for n in rb.schema.names}
     np.testing.assert_allclose(cols["Transform3D:translation"][0], se3.invert(T_CAM_LIDAR)[:3, 3], atol=1e-6)
+    assert f"{base}/intensity_check" not in ents  # no bias check ran
+
+
+def test_log_run_shows_the_bias_check_optimum_where_it_warned(tmp_path):
+    """Where NID disagreed with the answer, run.rrd carries its optimum as an overlay to compare by eye."""
+    from calib.intensity_check import IntensityCheck
+    from calib.pipeline import CameraRun
+    from calib.quality import Verdict
+    from calib.types import Frame, Image, PointCloud
+    from calib.viz.rerun import log_run, visible_projection
+
+    xyz, intensity, _ = _scene()
+    frames = [Frame(i, PointCloud(xyz.astype(np.float32), intensity.astype(np.float32), frame_id="velo"),
+                    Image(np.full((480, 640, 3), 40, np.uint8), frame_id="cam"), CAMERA) for i in (1, 2)]
+    delta = np.array([0.0, 0.0, np.deg2rad(0.8), 0.0, 0.15, 0.0])  # 0.8 deg about the optical axis, 15 cm down
+    check = IntensityCheck(delta, 0.8, 0.15, False, 5000, warned=True)
+    run = CameraRun(camera_topic="/cam/image_raw", lidar_topic="/velo", T_init=None, prior_given=False, records=[],
+                    estimates=[], fusion=None, refine=None, T_final=T_CAM_LIDAR, covariance=np.eye(6) * 1e-6,
+                    verdict=Verdict("WARN", []), sync_stats={}, all_frames=frames, intensity_check=check)
+    ents = _read(log_run(tmp_path / "run.rrd", run, "cam"))
+    shown = {f: _points(rb) for f, rb in ents["/frames/cam/image/intensity_check"]}
+    assert sorted(shown) == [1, 2] and len(shown[1]) > 100
+    uv, _ = visible_projection(se3.perturb(T_CAM_LIDAR, delta), xyz, CAMERA)  # where NID's pose puts the points
+    nearest = np.linalg.norm(shown[1][:5, None, :] - uv[None, :, :], axis=2).min(axis=1)
+    assert nearest.max() < 1e-3, nearest  # each logged point is one of that projection's (float32)
