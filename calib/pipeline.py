@@ -19,6 +19,7 @@ from calib.frame_workers import frame_rng
 from calib.fuse import FrameEstimate, FusionResult, fuse_estimates
 from calib.geometry.pnp import solve_pnp_ransac
 from calib.geometry.se3 import T_CAM_LIDAR_FORWARD, invert, transform_points
+from calib.intensity_check import apply_check, intensity_check, widen
 from calib.quality import (
     Verdict,
     bootstrap_covariance,
@@ -27,7 +28,6 @@ from calib.quality import (
     judge,
     judge_prior_refinement,
 )
-from calib.intensity_check import apply_check, intensity_check, widen
 from calib.refine_scene import Scene
 from calib.refine_starts import START_LABELS, deviation, every_frame, refine_stage
 from calib.select import frame_quality, is_near_duplicate, replacements, select_from_stamps

@@ -79,9 +79,11 @@ def refine_stage(frames: list, fusion: FusionResult | None, prior_T: np.ndarray 
     validated: dict[int, object] = {}
     scores: dict[bytes, float] = {}
 
-    def score(T: np.ndarray) -> float:  # edge_score over all frames, each pose once; inf for an implausible
-        key = np.asarray(T, np.float64).tobytes()  # lever arm (seen from far away the scan shrinks into a
-        if key not in scores:  # patch of texture, which can score better than a rough prior: quality.py)
+    # edge_score over all frames, each pose once; inf for an implausible lever arm (seen from far away the
+    # scan shrinks into a patch of texture, which can score better than a rough prior: quality.py)
+    def score(T: np.ndarray) -> float:
+        key = np.asarray(T, np.float64).tobytes()
+        if key not in scores:
             scores[key] = edge_score(frames, T) if lever_arm_m(T) <= MAX_LEVER_ARM_M else np.inf
         return scores[key]
 
