@@ -31,6 +31,12 @@ if TYPE_CHECKING:
 CHECK_POINTS = 10000  # intensity samples over all frames: from the truth of the 77-frame, oblique and sample
 # drives NID moved 0.03-0.04 deg / 0.1-0.5 cm with 10000 as with 20000 (the refinement's NID setting), in a third
 # of the time (0.4-0.55 s against 1.4-1.7 s); 6000 moved 1.6 cm on the 77-frame drive
+JOINT_NID_WEIGHT = 4.0  # the joint objective edges + w * NID where the two disagree. Sample log, from its edge
+# answer (1.02 deg / 24.8 cm; 4 restarts, best joint score), seeds 0 and 1: w 2 -> 0.60 / 0.40 deg, 9.4 / 8.1 cm;
+# w 3 -> 0.27 deg / 8.2 cm, and once at the bound (edges kept); w 4 -> 0.42 / 0.45 deg, 7.6 / 9.8 cm. Cached
+# frames of the real KITTI four from their edge answer (0.066 deg / 5.4 cm): w 4 -> 0.059 deg / 5.0 cm
+JOINT_RESTARTS = 4  # the joint objective is ragged: from single starts 0.13-0.85 deg on the sample log
+JOINT_JITTER = (0.3, 0.05)  # deg, m: the restarts' distance from the edge answer
 MIN_POINTS = 500  # intensity samples over all frames below this make no histogram worth trusting
 MIN_INTENSITY_LEVELS = 8  # a LiDAR that writes one constant (or a few codes) has no intensity to compare
 
@@ -76,6 +82,31 @@ def intensity_check(frames: list, T_final: np.ndarray, config: RunConfig, notes:
     return IntensityCheck(np.asarray(d, dtype=np.float64), rot_deg, trans_m, bool(at_bound), int(points))
 
 
+def joint_answer(frames: list, T_edges: np.ndarray, config: RunConfig, notes: list[str]) -> np.ndarray | None:
+    """Where edges and NID disagree: the optimum of edges + JOINT_NID_WEIGHT * NID from the edge answer
+    (JOINT_RESTARTS restarts, the best joint score over all frames), or None (noted) where it runs to the
+    refinement's bounds. Neither objective is trusted alone then; on synthetic drives (whose intensity
+    follows albedo) the joint optimum sits near the truth where edges alone are biased."""
+    from calib.refine import Refinement, prepare_frames, solve_all
+    from calib.refine_starts import deviation
+
+    run = Refinement(prepare_frames(frames), T_edges, max_rot_deg=config.refine_max_rot_deg,
+                     max_trans_m=config.refine_max_trans_m, objective="edges+nid", seed=config.seed,
+                     restarts=JOINT_RESTARTS, restart_jitter=JOINT_JITTER, nid_weight=JOINT_NID_WEIGHT)
+    run.set_optimum(solve_all(run.optimum_jobs(), config.workers))
+    dr, dt = deviation(T_edges, run.T_all)
+    if dr >= 0.9 * config.refine_max_rot_deg or dt >= 0.9 * config.refine_max_trans_m:
+        notes.append(f"the joint optimum of image edges and NID ran to the refinement's bounds ({dr:.2f} deg, "
+                     f"{dt:.3f} m): kept the edge answer")
+        return None
+    return run.T_all
+
+
+def disagrees(check: IntensityCheck | None) -> bool:
+    """NID's optimum lies beyond the spread a user is advised to accept (0.3 deg / 5 cm) from the answer."""
+    return check is not None and (check.rot_deg > SIGMA_ROT_WARN_DEG or check.trans_m > SIGMA_TRANS_WARN_M)
+
+
 def widen(covariance: np.ndarray, check: IntensityCheck | None) -> np.ndarray:
     """The (6, 6) covariance plus the disagreement as a possible bias: + delta delta^T."""
     cov = np.asarray(covariance, dtype=np.float64)
@@ -91,7 +122,7 @@ def apply_check(verdict: Verdict, covariance: np.ndarray, check: IntensityCheck 
     if check is None:
         return
     verdict.sigma_rot_deg, verdict.sigma_trans_m = sigmas(covariance)
-    if check.rot_deg > SIGMA_ROT_WARN_DEG or check.trans_m > SIGMA_TRANS_WARN_M:
+    if disagrees(check):
         check.warned = True
         verdict.reasons.append(f"{check.describe()}: an error of that size is possible whatever the spread "
                                "says, and the 1-sigma includes it; compare the two overlays in run.rrd")
@@ -101,4 +132,4 @@ def apply_check(verdict: Verdict, covariance: np.ndarray, check: IntensityCheck 
         notes.append(f"bias check: {check.describe()}")
 
 
-__all__ = ["IntensityCheck", "intensity_check", "widen", "apply_check"]
+__all__ = ["IntensityCheck", "intensity_check", "disagrees", "joint_answer", "widen", "apply_check"]

@@ -18,8 +18,15 @@ from calib.errors import InputError, PipelineError
 from calib.frame_workers import frame_rng
 from calib.fuse import FrameEstimate, FusionResult, fuse_estimates
 from calib.geometry.pnp import solve_pnp_ransac
-from calib.geometry.se3 import T_CAM_LIDAR_FORWARD, invert, transform_points
-from calib.intensity_check import apply_check, intensity_check, widen
+from calib.geometry.se3 import T_CAM_LIDAR_FORWARD, delta_between, invert, transform_points
+from calib.intensity_check import (
+    JOINT_NID_WEIGHT,
+    apply_check,
+    disagrees,
+    intensity_check,
+    joint_answer,
+    widen,
+)
 from calib.quality import (
     Verdict,
     bootstrap_covariance,
@@ -71,6 +78,8 @@ class RunConfig:
     bootstrap: int = 40  # bootstrap replicates of the joint solve for the covariance
     intensity_check: bool = True  # stage 5: NID (LiDAR intensity vs image grey) refined from the answer; its
     # disagreement with image edges widens the covariance and, beyond 0.3 deg / 5 cm, warns (calib/intensity_check.py)
+    joint_refine: bool = True  # ... and then the answer is the joint optimum of edges + 4 x NID (the move counted
+    # in the covariance): sample log 1.02 deg / 25 cm -> 0.4 deg / 8-10 cm (calib/intensity_check.py)
     seed: int = 0
 
     @classmethod
@@ -121,6 +130,7 @@ class CameraRun:
     timings: dict = field(default_factory=dict)
     refine_start: str = "fused"  # what the refinement that gave T_final started from: a key of START_LABELS
     intensity_check: object = None  # intensity_check.IntensityCheck of T_final, or None where it did not run
+    joint: bool = False  # T_final is the joint optimum of edges and NID (they disagreed; intensity_check.py)
 
 
 # ------------------------------------------------------------------------------------------ stage 2
@@ -384,6 +394,18 @@ def run_camera(
                         frames_total=len(got.frames))
         _edge_check(verdict, refine)
     check = intensity_check(scene, T_final, config, got.notes) if config.refine and scene else None
+    edge_answer = refine is not None and refine.accepted  # T_final is an edge optimum, not a start kept as it is
+    joint = config.joint_refine and edge_answer and disagrees(check)
+    T_joint = joint_answer(scene, T_final, config, got.notes) if joint else None
+    if T_joint is not None:  # neither objective alone is trusted: their joint optimum, and the move to it
+        moved = delta_between(T_final, T_joint)  # counted as a possible error (the edge answer may be right)
+        dr, dt = deviation(T_final, T_joint)
+        verdict.reasons.append(f"{check.describe()}: the answer is the joint optimum of both (edges + "
+                               f"{JOINT_NID_WEIGHT:g} x NID), {dr:.2f} deg, {dt:.3f} m from the edge answer; "
+                               "the 1-sigma includes that move")
+        verdict.verdict = "WARN" if verdict.verdict == "PASS" else verdict.verdict
+        covariance, T_final = covariance + np.outer(moved, moved), T_joint
+        check = intensity_check(scene, T_final, config, got.notes)  # what disagreement remains
     covariance = widen(covariance, check)
     apply_check(verdict, covariance, check, got.notes)
     t_judge = time.perf_counter()
@@ -406,6 +428,7 @@ def run_camera(
         notes=got.notes,
         refine_start=start,
         intensity_check=check,
+        joint=T_joint is not None,
         timings={"network_s": t_net - t0, "fuse_s": t_fuse - t_net, "refine_s": t_refine - t_fuse,
                  "judge_s": t_judge - t_refine, "total_s": t_judge - t0, "frames": len(got.frames)},
     )

@@ -328,7 +328,7 @@ class Refinement:
     def __init__(self, frames: list, T_init: np.ndarray, max_rot_deg: float = 3.0, max_trans_m: float = 0.2,
                  objective: str = "edges", seed: int = 0, fold_jitter: tuple[float, float] = (0.0, 0.0),
                  restarts: int = 0, restart_jitter: tuple[float, float] = (0.0, 0.0),
-                 nid_points: int = MAX_NID_TOTAL) -> None:
+                 nid_points: int = MAX_NID_TOTAL, nid_weight: float = NID_WEIGHT) -> None:
         T_init = check_rigid(np.asarray(T_init, dtype=np.float64), "T_init")
         if objective not in ("edges", "nid", "edges+nid"):
             raise InputError(f"unknown refinement objective {objective!r}: use edges, nid or edges+nid")
@@ -338,7 +338,7 @@ class Refinement:
             raise InputError("refinement bounds must be non-negative")
         self.rng = rng = np.random.default_rng(seed)
         want_nid = "nid" in objective
-        self.nid_weight = NID_WEIGHT if want_nid else 0.0
+        self.nid_weight = nid_weight if want_nid else 0.0
         self.n = n = len(frames)
         per_edge, per_nid = min(MAX_EDGE_POINTS, MAX_EDGE_TOTAL // n), min(MAX_NID_POINTS, nid_points // n)
         scene = prepare_frames(frames)

@@ -65,6 +65,8 @@ def build_calibration(run: CameraRun, log_name: str, method: dict):
     if run.refine_start != "fused":  # the network's answer lost to a second start refined on image edges
         network = "network (not used)" if run.refine_start == "prior" else "network (rotation start only)"
         method = {**method, "stages": [network, f"refine from {START_LABELS[run.refine_start]}"]}
+    if run.joint:  # edges and NID disagreed: the answer is their joint optimum
+        method = {**method, "stages": [*method["stages"], "joint refine (edges + NID)"]}
     return CalibrationResult(
         T_cam_lidar=run.T_final, camera=frame.camera, camera_topic=run.camera_topic,
         camera_frame_id=frame.image.frame_id, lidar_topic=run.lidar_topic, lidar_frame_id=frame.cloud.frame_id,

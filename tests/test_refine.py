@@ -10,7 +10,7 @@ from calib.geometry.camera import resize_camera
 from calib.geometry.lidar_edges import depth_edges, scan_lines
 from calib.geometry.metrics import pose_errors
 from calib.geometry.se3 import delta_between, perturb
-from calib.intensity_check import apply_check, intensity_check, widen
+from calib.intensity_check import apply_check, intensity_check, joint_answer, widen
 from calib.pipeline import RunConfig
 from calib.quality import Verdict
 from calib.refine import refine_extrinsic
@@ -230,3 +230,18 @@ def test_intensity_check_needs_intensity(drive):
     assert intensity_check([f[:3] + (None,) for f in frames], T_gt, RunConfig(), notes) is None
     assert "carry no intensity" in notes[0]
     assert intensity_check(frames, T_gt, RunConfig(intensity_check=False), []) is None
+
+
+def test_joint_answer_of_edges_and_nid_lands_near_the_truth(drive):
+    """Where edges and NID disagree the answer is their joint optimum, refined from the edge answer: from
+    one 1 deg / 5 cm off (as a biased edge objective would give) it lands near the truth; one that would
+    run to the refinement's bounds is refused."""
+    frames, T_gt, _ = drive
+    T_off = perturb(T_gt, _offset(np.random.default_rng(0), 1.0, 0.05))
+    T_joint = joint_answer(frames, T_off, RunConfig(), [])
+    e = pose_errors(T_gt, T_joint)
+    assert e["rot_deg"] < 0.3 and e["trans_m"] < 0.03, e
+    notes: list[str] = []
+    far = perturb(T_gt, _offset(np.random.default_rng(1), 2.0, 0.15))
+    assert joint_answer(frames, far, RunConfig(refine_max_rot_deg=0.5, refine_max_trans_m=0.02), notes) is None
+    assert "bounds" in notes[0]
