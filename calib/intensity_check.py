@@ -23,6 +23,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from calib.geometry.se3 import perturb
 from calib.quality import SIGMA_ROT_WARN_DEG, SIGMA_TRANS_WARN_M, Verdict, sigmas
 
 if TYPE_CHECKING:
@@ -35,7 +36,8 @@ JOINT_NID_WEIGHT = 4.0  # the joint objective edges + w * NID where the two disa
 # answer (1.02 deg / 24.8 cm; 4 restarts, best joint score), seeds 0 and 1: w 2 -> 0.60 / 0.40 deg, 9.4 / 8.1 cm;
 # w 3 -> 0.27 deg / 8.2 cm, and once at the bound (edges kept); w 4 -> 0.42 / 0.45 deg, 7.6 / 9.8 cm. Cached
 # frames of the real KITTI four from their edge answer (0.066 deg / 5.4 cm): w 4 -> 0.059 deg / 5.0 cm
-JOINT_RESTARTS = 4  # the joint objective is ragged: from single starts 0.13-0.85 deg on the sample log
+JOINT_RESTARTS = 3  # the joint objective is ragged: from single starts 0.13-0.85 deg on the sample log; 3 and 4
+# restarts gave the same answers on it (seeds 0, 1), 5 found a better-scoring optimum at the bound
 JOINT_JITTER = (0.3, 0.05)  # deg, m: the restarts' distance from the edge answer
 MIN_POINTS = 500  # intensity samples over all frames below this make no histogram worth trusting
 MIN_INTENSITY_LEVELS = 8  # a LiDAR that writes one constant (or a few codes) has no intensity to compare
@@ -83,23 +85,28 @@ def intensity_check(frames: list, T_final: np.ndarray, config: RunConfig, notes:
 
 
 def joint_answer(frames: list, T_edges: np.ndarray, config: RunConfig, notes: list[str]) -> np.ndarray | None:
-    """Where edges and NID disagree: the optimum of edges + JOINT_NID_WEIGHT * NID from the edge answer
-    (JOINT_RESTARTS restarts, the best joint score over all frames), or None (noted) where it runs to the
-    refinement's bounds. Neither objective is trusted alone then; on synthetic drives (whose intensity
-    follows albedo) the joint optimum sits near the truth where edges alone are biased."""
+    """Where edges and NID disagree: the optimum of edges + JOINT_NID_WEIGHT * NID from the edge answer and
+    JOINT_RESTARTS starts around it, the best joint score over all frames among the optima inside 0.9 of
+    the refinement's bounds (one at a bound only says the minimum lies beyond it), or None (noted) where
+    every one is at a bound. Neither objective is trusted alone then; on synthetic drives (whose
+    intensity follows albedo) the joint optimum sits nearer the truth where edges alone are biased."""
     from calib.refine import Refinement, prepare_frames, solve_all
     from calib.refine_starts import deviation
 
     run = Refinement(prepare_frames(frames), T_edges, max_rot_deg=config.refine_max_rot_deg,
                      max_trans_m=config.refine_max_trans_m, objective="edges+nid", seed=config.seed,
                      restarts=JOINT_RESTARTS, restart_jitter=JOINT_JITTER, nid_weight=JOINT_NID_WEIGHT)
-    run.set_optimum(solve_all(run.optimum_jobs(), config.workers))
-    dr, dt = deviation(T_edges, run.T_all)
-    if dr >= 0.9 * config.refine_max_rot_deg or dt >= 0.9 * config.refine_max_trans_m:
-        notes.append(f"the joint optimum of image edges and NID ran to the refinement's bounds ({dr:.2f} deg, "
-                     f"{dt:.3f} m): kept the edge answer")
-        return None
-    return run.T_all
+    found = solve_all(run.optimum_jobs(), config.workers)
+    best, best_score = None, np.inf
+    for T_start, d in zip([run.T_init, *run.starts], found):
+        T = perturb(T_start, d)
+        dr, dt = deviation(T_edges, T)
+        if dr < 0.9 * config.refine_max_rot_deg and dt < 0.9 * config.refine_max_trans_m and run.score(T) < best_score:
+            best, best_score = T, run.score(T)
+    if best is None:
+        notes.append("the joint optimum of image edges and NID ran to the refinement's bounds from every start: "
+                     "kept the edge answer")
+    return best
 
 
 def disagrees(check: IntensityCheck | None) -> bool:
