@@ -165,6 +165,7 @@ def write_report(out_dir, run, calibration, log_name: str, extra_notes: list[str
          f"held-out RMSE: {v.heldout_rmse_px:.2f} px") if run.refine_start == "fused" else
         "- the network's matches are not part of this answer (see the verdict); the 1-sigma above is the "
         "jackknife spread of the refinement's held-out folds"
+        + (" plus the move to the joint answer of edges and NID" if run.joint else "")
         + (" plus the bias check's disagreement" if run.intensity_check is not None else ""),
     ]
     if run.refine is not None:
@@ -177,7 +178,8 @@ def write_report(out_dir, run, calibration, log_name: str, extra_notes: list[str
     lines += [
         f"- time: {run.timings.get('total_s', 0):.1f} s for {run.timings.get('frames', 0)} frames "
         f"(network+PnP {run.timings.get('network_s', 0):.1f} s, fuse {run.timings.get('fuse_s', 0):.1f} s, "
-        f"refine {run.timings.get('refine_s', 0):.1f} s)",
+        f"refine {run.timings.get('refine_s', 0):.1f} s, judge with the bias check "
+        f"{run.timings.get('judge_s', 0):.1f} s)",
         "",
         "## Stages",
         "",
