@@ -9,11 +9,13 @@ a 3-sigma miss stated as a WARN with a confident 1-sigma.
 NID between LiDAR intensity and image grey uses none of the edge objective's inputs (no depth edges, no
 Canny edges), so its bias, where it has one, is a different one. Started at the final answer and bounded
 like the refinement, its optimum's distance from the answer is a lower bound on the error of one of the
-two. The answer stays the edge optimum (NID is weaker evidence on real LiDARs, whose intensity follows
-the 905 nm reflectance far more loosely than the image's grey: on the four real KITTI frames it drifts
-1.6 deg from the truth where edges stay within 0.07 deg), but the disagreement is added to the covariance
-as a possible bias (its outer product: the 1-sigma along it is at least the disagreement) and, when it
-is beyond the spread a user is advised to accept, named in the verdict.
+two. That disagreement is added to the covariance as a possible bias (its outer product: the 1-sigma
+along it is at least the disagreement) and, beyond the spread a user is advised to accept, named in the
+verdict. Then neither objective is trusted alone: where the answer is an accepted edge refinement it
+becomes the joint optimum of edges + JOINT_NID_WEIGHT * NID (``joint_answer``), and the move to it is
+counted in the covariance too, since the edge answer may be the right one: NID is weaker evidence on real
+LiDARs, whose intensity follows the 905 nm reflectance far more loosely than the image's grey (on the
+four real KITTI frames NID alone drifts 1.6 deg from the truth where edges stay within 0.07 deg).
 """
 
 from __future__ import annotations
