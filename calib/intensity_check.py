@@ -83,8 +83,15 @@ def intensity_check(frames: list, T_final: np.ndarray, config: RunConfig, notes:
         return None
     (d,) = solve_all(run.optimum_jobs()[:1], config.workers)
     rot_deg, trans_m = float(np.degrees(np.linalg.norm(d[:3]))), float(np.linalg.norm(d[3:]))
-    at_bound = rot_deg >= 0.9 * config.refine_max_rot_deg or trans_m >= 0.9 * config.refine_max_trans_m
-    return IntensityCheck(np.asarray(d, dtype=np.float64), rot_deg, trans_m, bool(at_bound), int(points))
+    return IntensityCheck(np.asarray(d, dtype=np.float64), rot_deg, trans_m, _at_bound(rot_deg, trans_m, config),
+                          int(points))
+
+
+def _at_bound(rot_deg: float, trans_m: float, config: RunConfig) -> bool:
+    """A move this close to the refinement's bounds says the minimum lies at or beyond them (refine.AT_BOUND)."""
+    from calib.refine import AT_BOUND
+
+    return bool(rot_deg >= AT_BOUND * config.refine_max_rot_deg or trans_m >= AT_BOUND * config.refine_max_trans_m)
 
 
 def joint_answer(frames: list, T_edges: np.ndarray, config: RunConfig, notes: list[str]) -> np.ndarray | None:
@@ -100,12 +107,9 @@ def joint_answer(frames: list, T_edges: np.ndarray, config: RunConfig, notes: li
                      max_trans_m=config.refine_max_trans_m, objective="edges+nid", seed=config.seed,
                      restarts=JOINT_RESTARTS, restart_jitter=JOINT_JITTER, nid_weight=JOINT_NID_WEIGHT)
     found = solve_all(run.optimum_jobs(), config.workers)
-    best, best_score = None, np.inf
-    for T_start, d in zip([run.T_init, *run.starts], found):
-        T = perturb(T_start, d)
-        dr, dt = deviation(T_edges, T)
-        if dr < 0.9 * config.refine_max_rot_deg and dt < 0.9 * config.refine_max_trans_m and run.score(T) < best_score:
-            best, best_score = T, run.score(T)
+    inside = [T for T in (perturb(T_s, d) for T_s, d in zip([run.T_init, *run.starts], found))
+              if not _at_bound(*deviation(T_edges, T), config)]
+    best = min(inside, key=run.score, default=None)
     if best is None:
         notes.append("the joint optimum of image edges and NID ran to the refinement's bounds from every start: "
                      "kept the edge answer")
@@ -117,12 +121,40 @@ def disagrees(check: IntensityCheck | None) -> bool:
     return check is not None and (check.rot_deg > SIGMA_ROT_WARN_DEG or check.trans_m > SIGMA_TRANS_WARN_M)
 
 
-def widen(covariance: np.ndarray, check: IntensityCheck | None) -> np.ndarray:
-    """The (6, 6) covariance plus the disagreement as a possible bias: + delta delta^T."""
+def widen(covariance: np.ndarray, delta: np.ndarray | None) -> np.ndarray:
+    """The (6, 6) covariance plus a possible bias ``delta`` (a perturb() tangent): + delta delta^T."""
     cov = np.asarray(covariance, dtype=np.float64)
-    if check is None or not np.all(np.isfinite(cov)):
+    if delta is None or not np.all(np.isfinite(cov)):
         return cov
-    return cov + np.outer(check.delta, check.delta)
+    return cov + np.outer(delta, delta)
+
+
+def bias_stage(scene, refine, T_final: np.ndarray, covariance: np.ndarray, verdict: Verdict, config: RunConfig,
+               notes: list[str]) -> tuple[np.ndarray, np.ndarray, IntensityCheck | None, bool]:
+    """Stage 5's bias check on the judged answer: (T_final, covariance, check, joint).
+
+    NID is refined from the answer; where it disagrees and the answer is an accepted edge refinement (not a
+    start kept as it was), the answer becomes the joint optimum and the move to it is counted in the
+    covariance (the edge answer may be the right one), then the check runs again from there. The
+    remaining disagreement widens the covariance and sets the verdict's 1-sigma (apply_check)."""
+    from calib.geometry.se3 import delta_between
+    from calib.refine_starts import deviation
+
+    check = intensity_check(scene, T_final, config, notes) if config.refine and scene else None
+    edge_answer = refine is not None and refine.accepted
+    T_joint = joint_answer(scene, T_final, config, notes) if config.joint_refine and edge_answer and disagrees(check) \
+        else None
+    if T_joint is not None:
+        dr, dt = deviation(T_final, T_joint)
+        verdict.reasons.append(f"{check.describe()}: the answer is the joint optimum of both (edges + "
+                               f"{JOINT_NID_WEIGHT:g} x NID), {dr:.2f} deg, {dt:.3f} m from the edge answer; "
+                               "the 1-sigma includes that move")
+        verdict.verdict = "WARN" if verdict.verdict == "PASS" else verdict.verdict
+        covariance, T_final = widen(covariance, delta_between(T_final, T_joint)), T_joint
+        check = intensity_check(scene, T_final, config, notes)  # what disagreement remains
+    covariance = widen(covariance, None if check is None else check.delta)
+    apply_check(verdict, covariance, check, notes)
+    return T_final, covariance, check, T_joint is not None
 
 
 def apply_check(verdict: Verdict, covariance: np.ndarray, check: IntensityCheck | None, notes: list[str]) -> None:
@@ -142,4 +174,4 @@ def apply_check(verdict: Verdict, covariance: np.ndarray, check: IntensityCheck 
         notes.append(f"bias check: {check.describe()}")
 
 
-__all__ = ["IntensityCheck", "intensity_check", "disagrees", "joint_answer", "widen", "apply_check"]
+__all__ = ["IntensityCheck", "intensity_check", "disagrees", "joint_answer", "widen", "apply_check", "bias_stage"]

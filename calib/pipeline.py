@@ -18,15 +18,8 @@ from calib.errors import InputError, PipelineError
 from calib.frame_workers import frame_rng
 from calib.fuse import FrameEstimate, FusionResult, fuse_estimates
 from calib.geometry.pnp import solve_pnp_ransac
-from calib.geometry.se3 import T_CAM_LIDAR_FORWARD, delta_between, invert, transform_points
-from calib.intensity_check import (
-    JOINT_NID_WEIGHT,
-    apply_check,
-    disagrees,
-    intensity_check,
-    joint_answer,
-    widen,
-)
+from calib.geometry.se3 import T_CAM_LIDAR_FORWARD, invert, transform_points
+from calib.intensity_check import bias_stage
 from calib.quality import (
     Verdict,
     bootstrap_covariance,
@@ -393,21 +386,7 @@ def run_camera(
         verdict = judge(fusion, refine, covariance, prior_T=prior_T, heldout_rmse=heldout,
                         frames_total=len(got.frames))
         _edge_check(verdict, refine)
-    check = intensity_check(scene, T_final, config, got.notes) if config.refine and scene else None
-    edge_answer = refine is not None and refine.accepted  # T_final is an edge optimum, not a start kept as it is
-    joint = config.joint_refine and edge_answer and disagrees(check)
-    T_joint = joint_answer(scene, T_final, config, got.notes) if joint else None
-    if T_joint is not None:  # neither objective alone is trusted: their joint optimum, and the move to it
-        moved = delta_between(T_final, T_joint)  # counted as a possible error (the edge answer may be right)
-        dr, dt = deviation(T_final, T_joint)
-        verdict.reasons.append(f"{check.describe()}: the answer is the joint optimum of both (edges + "
-                               f"{JOINT_NID_WEIGHT:g} x NID), {dr:.2f} deg, {dt:.3f} m from the edge answer; "
-                               "the 1-sigma includes that move")
-        verdict.verdict = "WARN" if verdict.verdict == "PASS" else verdict.verdict
-        covariance, T_final = covariance + np.outer(moved, moved), T_joint
-        check = intensity_check(scene, T_final, config, got.notes)  # what disagreement remains
-    covariance = widen(covariance, check)
-    apply_check(verdict, covariance, check, got.notes)
+    T_final, covariance, check, joint = bias_stage(scene, refine, T_final, covariance, verdict, config, got.notes)
     t_judge = time.perf_counter()
     return CameraRun(
         camera_topic=plan.camera_topic,
@@ -428,7 +407,7 @@ def run_camera(
         notes=got.notes,
         refine_start=start,
         intensity_check=check,
-        joint=T_joint is not None,
+        joint=joint,
         timings={"network_s": t_net - t0, "fuse_s": t_fuse - t_net, "refine_s": t_refine - t_fuse,
                  "judge_s": t_judge - t_refine, "total_s": t_judge - t0, "frames": len(got.frames)},
     )

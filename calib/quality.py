@@ -48,6 +48,11 @@ def lever_arm_m(T_cam_lidar: np.ndarray) -> float:
     return float(np.linalg.norm(np.asarray(T_cam_lidar, dtype=np.float64)[:3, 3]))
 
 
+def plausible_mount(T_cam_lidar: np.ndarray) -> bool:
+    """The lever arm is one a vehicle can have (at most MAX_LEVER_ARM_M)."""
+    return lever_arm_m(T_cam_lidar) <= MAX_LEVER_ARM_M
+
+
 @dataclass
 class Verdict:
     """PASS / WARN / FAIL with one reason per threshold crossed (empty reasons means PASS)."""
@@ -208,7 +213,7 @@ def judge(
         elif heldout_rmse > heldout_warn_px:
             warns.append(f"held-out frames reproject at {heldout_rmse:.1f} px RMSE (advised < {heldout_warn_px:g})")
 
-    if lever_arm_m(T_final) > MAX_LEVER_ARM_M:
+    if not plausible_mount(T_final):
         fails.append(f"the answer puts the camera {lever_arm_m(T_final):.1f} m from the LiDAR (no rig is wider than "
                      f"{MAX_LEVER_ARM_M:g} m): the network's answer is degenerate; give an --init prior")
 

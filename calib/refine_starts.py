@@ -15,7 +15,7 @@ import numpy as np
 from calib.errors import GeometryError, PipelineError
 from calib.fuse import FusionResult
 from calib.geometry.se3 import delta_between, make_T
-from calib.quality import MAX_LEVER_ARM_M, lever_arm_m
+from calib.quality import MAX_LEVER_ARM_M, lever_arm_m, plausible_mount
 
 if TYPE_CHECKING:
     from calib.pipeline import RunConfig
@@ -52,7 +52,7 @@ def refine_stage(frames: list, fusion: FusionResult | None, prior_T: np.ndarray 
         return None, fusion.T_cam_lidar, "fused", ""
     frames = prepare_frames(frames)  # depth edges and edge maps once, for every start and score below
     fused = None
-    if fusion is not None and lever_arm_m(fusion.T_cam_lidar) > MAX_LEVER_ARM_M:  # no 0.2 m box makes it plausible
+    if fusion is not None and not plausible_mount(fusion.T_cam_lidar):  # no 0.2 m box makes it plausible
         notes.append(f"the fused answer was not refined: it puts the camera {lever_arm_m(fusion.T_cam_lidar):.1f} m "
                      f"from the LiDAR (no rig is wider than {MAX_LEVER_ARM_M:g} m)")
     elif fusion is not None:
@@ -84,12 +84,11 @@ def refine_stage(frames: list, fusion: FusionResult | None, prior_T: np.ndarray 
     def score(T: np.ndarray) -> float:
         key = np.asarray(T, np.float64).tobytes()
         if key not in scores:
-            scores[key] = edge_score(frames, T) if lever_arm_m(T) <= MAX_LEVER_ARM_M else np.inf
+            scores[key] = edge_score(frames, T) if plausible_mount(T) else np.inf
         return scores[key]
 
     for r in pending:  # a start's own points are edge_score's at that pose (same culling, same subset)
-        plausible = lever_arm_m(r.T_init) <= MAX_LEVER_ARM_M
-        scores[np.asarray(r.T_init, np.float64).tobytes()] = r.score(r.T_init) if plausible else np.inf
+        scores[np.asarray(r.T_init, np.float64).tobytes()] = r.score(r.T_init) if plausible_mount(r.T_init) else np.inf
 
     def validate(*rs) -> None:
         todo = [r for r in rs if r is not None and id(r) not in validated]

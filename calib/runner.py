@@ -100,7 +100,8 @@ def write_outputs(out_dir: Path, run: CameraRun, calibration, config: RunConfig,
 
         log_run(out_dir / "run.rrd", run, camera_name)
 
-    with TaskPool({"rerun": rerun_file}, min(2, process_count(config.workers)), torch_threads_one=False) as pool:
+    workers = min(2, process_count(config.workers)) if write_rerun else 1  # no fork for nothing to write
+    with TaskPool({"rerun": rerun_file}, workers, torch_threads_one=False) as pool:
         if write_rerun:
             pool.submit("rerun")
         atomic_write_text(out_dir / "frames.csv", frames_csv(run))

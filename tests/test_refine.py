@@ -209,7 +209,7 @@ def test_intensity_check_is_quiet_at_the_truth_and_flags_a_biased_answer(drive):
     at_truth = intensity_check(frames, T_gt, config, notes)
     assert at_truth is not None and at_truth.rot_deg < 0.2 and at_truth.trans_m < 0.02, at_truth
     passed = Verdict("PASS", [], 6, 6, 0.8, 1.0, 1.0, np.zeros(3), np.zeros(3))
-    apply_check(passed, widen(np.zeros((6, 6)), at_truth), at_truth, notes)
+    apply_check(passed, widen(np.zeros((6, 6)), at_truth.delta), at_truth, notes)
     assert passed.verdict == "PASS" and not passed.reasons and notes[-1].startswith("bias check")
 
     T_off = perturb(T_gt, _offset(np.random.default_rng(0), 1.0, 0.05))
@@ -217,7 +217,7 @@ def test_intensity_check_is_quiet_at_the_truth_and_flags_a_biased_answer(drive):
     assert off.rot_deg > 0.5, off  # NID pulls back towards the truth
     assert pose_errors(T_gt, perturb(T_off, off.delta))["rot_deg"] < 0.6
     verdict = Verdict("PASS", [], 6, 6, 0.8, 1.0, 1.0, np.zeros(3), np.zeros(3))
-    covariance = widen(np.diag(np.full(6, 1e-8)), off)
+    covariance = widen(np.diag(np.full(6, 1e-8)), off.delta)
     apply_check(verdict, covariance, off, notes)
     assert verdict.verdict == "WARN" and "NID" in verdict.reasons[0]
     assert np.all(np.deg2rad(verdict.sigma_rot_deg) >= np.abs(off.delta[:3]) - 1e-9)
