@@ -17,6 +17,7 @@ import numpy as np
 from calib.errors import InputError, PipelineError
 from calib.frame_workers import frame_rng
 from calib.fuse import FrameEstimate, FusionResult, fuse_estimates
+from calib.geometry.motion_heading import heading_frame_indices, heading_pair, usable_pairs
 from calib.geometry.pnp import solve_pnp_ransac
 from calib.geometry.se3 import T_CAM_LIDAR_FORWARD, invert, transform_points
 from calib.intensity_check import bias_stage
@@ -26,6 +27,7 @@ from calib.quality import (
     heldout_rmse_px,
     jackknife_covariance,
     judge,
+    judge_heading,
     judge_prior_refinement,
 )
 from calib.refine_scene import Scene
@@ -48,6 +50,10 @@ class RunConfig:
     # network corrects a start ~10 deg off but not ~20: with 8 (45 deg) a camera turned 20 deg FAILed (14.7 deg
     # fused), with 16 it reached 0.07 deg / 1.5 cm (tools/bench_run.py, oblique_40), for +0.17 s per frame
     sweep_frames: int = 3  # frames used to pick the yaw hypothesis
+    motion_heading: bool = True  # the direction of travel seen by both sensors (calib/geometry/motion_heading.py):
+    # with no prior only yaw hypotheses it allows are swept (a camera facing back scores as many PnP inliers
+    # on a street as one facing ahead: 3 of 6 synthetic drives started 178 deg off), and it checks the answer
+    heading_pairs: int = 4  # consecutive frame pairs it is measured on, spread over the drive
     sweep_with_prior: bool = True  # with --init, the prior competes with the two yaw hypotheses beside it as the
     # network's start (a prior 10 deg off is beyond what the network corrects: every frame stayed ~5 deg off)
     sweep_prior_margin_deg: float = 1.5  # ... and keeps it unless the network's answers move this much less from
@@ -221,12 +227,14 @@ class _Collected:
     T_init: np.ndarray
     notes: list[str]
     scene: list = field(default_factory=list)  # refine_scene.SceneFrame per frame (stage 4 on)
+    heading: list = field(default_factory=list)  # motion_heading.HeadingPair of the pairs that gave one
 
 
-def collect_estimates(frames, prior_T, estimator, config: RunConfig, progress, skipped: list[int] | None = None
-                      ) -> _Collected:
+def collect_estimates(frames, prior_T, estimator, config: RunConfig, progress, skipped: list[int] | None = None,
+                      heading_frames: list[tuple[Frame, Frame]] = ()) -> _Collected:
     """Stages 1-2 over a stream of frames: gate on content, then network + PnP per accepted frame.
     ``skipped``: where given, the index of each frame the gates skip is appended as it is skipped.
+    ``heading_frames``: consecutive frame pairs, first measured for the direction of travel (``heading``).
 
     The first ``sweep_frames`` accepted frames pick the start (choose_start): among yaw hypotheses with no
     prior; with one (and ``sweep_with_prior``), between the prior and the hypotheses beside it. Accepted
@@ -239,7 +247,8 @@ def collect_estimates(frames, prior_T, estimator, config: RunConfig, progress, s
     accepted_scores, pending, submitted = {}, [], 0  # frame index -> its gate score, for near duplicates
     workers = worker_count(config.workers, estimator)
     functions = {"frame": lambda f, T: process_frame(f, T, estimator, config),
-                 "sweep": lambda f, T: sweep_task(f, T, estimator, config)}
+                 "sweep": lambda f, T: sweep_task(f, T, estimator, config),
+                 "heading": heading_pair}
 
     def record(outcomes: list[FrameOutcome]) -> None:
         for o in outcomes:
@@ -255,12 +264,15 @@ def collect_estimates(frames, prior_T, estimator, config: RunConfig, progress, s
             progress(len(out.frames), config.max_frames, f"frame {r.index}: " + (r.reason or f"{r.num_inliers} inliers"))
 
     def start_from(batch: list[Frame]) -> None:
-        out.T_init, notes = choose_start(batch, pool, config, prior_T)
+        out.T_init, notes = choose_start(batch, pool, config, prior_T, out.heading)
         out.notes += notes
         for fr in batch:
             pool.submit("frame", fr, out.T_init)
 
     with TaskPool(functions, workers) as pool:
+        if heading_frames:
+            out.heading, why = usable_pairs(pool.map("heading", heading_frames))
+            out.notes += why
         for frame in frames:
             if submitted + len(pending) >= config.max_frames:
                 break
@@ -314,6 +326,17 @@ def _spread_frames(log, plan, config: RunConfig, skipped: list[int]):
         yield from iter_frames(log, plan=plan, frame_indices=more, neighbour_scans=config.deskew)
 
 
+def _heading_frames(log, plan, config: RunConfig) -> list[tuple[Frame, Frame]]:
+    """Stage 1c: ``heading_pairs`` consecutive frame pairs spread over the drive, decoded (raw scans)."""
+    from calib.io import iter_frames
+
+    if not config.motion_heading:
+        return []
+    pairs = heading_frame_indices(len(plan.pairs), config.heading_pairs)
+    got = {f.index: f for f in iter_frames(log, plan=plan, frame_indices=sorted({i for p in pairs for i in p}))}
+    return [(got[a], got[b]) for a, b in pairs if a in got and b in got]
+
+
 def _deskew(frame: Frame, config: RunConfig):
     """Stage 1b: (the frame's scan at its image's time (calib.geometry.ego_motion), motion, why not or "")."""
     from calib.geometry.ego_motion import deskew_frame
@@ -347,9 +370,9 @@ def run_camera(
         plan = plan_sync(log, camera_topic=camera_topic, lidar_topic=lidar_topic, intrinsics=intrinsics,
                          use_receive_time=use_receive_time, tolerance_ns=tolerance_ns)
         skipped: list[int] = []  # filled by the content gates as the frames stream past
-        # 2. Per frame: network -> correspondences -> RANSAC PnP.
+        # 2. Per frame: network -> correspondences -> RANSAC PnP (first, the direction of travel).
         got = collect_estimates(_spread_frames(log, plan, config, skipped), prior_T, estimator, config, progress,
-                                skipped)
+                                skipped, _heading_frames(log, plan, config))
     if not got.frames:
         reasons = sorted({r.reason for r in got.records if r.reason})
         raise PipelineError(f"no frames left after selection ({len(got.records)} looked at): "
@@ -387,6 +410,7 @@ def run_camera(
                         frames_total=len(got.frames))
         _edge_check(verdict, refine)
     T_final, covariance, check, joint = bias_stage(scene, refine, T_final, covariance, verdict, config, got.notes)
+    judge_heading(verdict, T_final, got.heading, got.notes)
     t_judge = time.perf_counter()
     return CameraRun(
         camera_topic=plan.camera_topic,

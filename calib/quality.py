@@ -38,6 +38,8 @@ HELDOUT_RMSE_WARN_PX = 4.0  # a held-out frame's matches should land within a fe
 HELDOUT_RMSE_FAIL_PX = 10.0  # held-out frames do not agree: the pose overfits the frames it saw
 PRIOR_ROT_WARN_DEG = 10.0  # a CAD/URDF prior is good to a few degrees; more means the prior or the result is off
 PRIOR_TRANS_WARN_M = 0.3  # same for translation: mounts are measured to ~ten centimetres
+HEADING_FAIL_DEG = 10.0  # the answer's rotation sends the camera this far from where its images say it went
+# (calib/geometry/motion_heading.py: ~1-2 deg at the truth of synthetic drives; a camera taken to face back, 180)
 MAX_LEVER_ARM_M = 5.0  # no vehicle mounts a camera this far from its LiDAR (a bus or truck: ~3 m). Beyond it
 # the answer is degenerate: seen from 50 m away the scan shrinks into a patch of image texture, and on the
 # real KITTI frames such a network answer scored better on image edges than a prior 10 deg off
@@ -278,3 +280,22 @@ def judge_prior_refinement(refine, covariance: np.ndarray, frames_total: int, wh
     return Verdict(verdict="FAIL" if fails else "WARN", reasons=fails + warns, frames_total=int(frames_total),
                    frames_used=int(frames_total), inlier_ratio=float("nan"), reprojection_rmse_px=float("nan"),
                    heldout_rmse_px=float("nan"), sigma_rot_deg=sig_r, sigma_trans_m=sig_t)
+
+
+def judge_heading(verdict: Verdict, T_cam_lidar: np.ndarray, pairs: list, notes: list[str],
+                  fail_deg: float = HEADING_FAIL_DEG) -> float:
+    """Check the answer's rotation against the direction of travel (motion_heading.HeadingPair list): a note,
+    and a FAIL reason beyond ``fail_deg``. Returns the error in degrees (nan without pairs)."""
+    from calib.geometry.motion_heading import heading_error_deg
+
+    err = heading_error_deg(T_cam_lidar, pairs)
+    if not np.isfinite(err):
+        return err
+    notes.append(f"direction of travel: the answer sends the camera {err:.1f} deg from where its images say it "
+                 f"went (median of {len(pairs)} frame pairs; independent of the network and of image edges)")
+    if err > fail_deg:
+        verdict.reasons.insert(0, f"the answer's rotation contradicts the drive: it sends the camera {err:.0f} deg "
+                                  f"from the direction of travel its images show (limit {fail_deg:g}); the "
+                                  "rotation is wrong, whatever the other checks say")
+        verdict.verdict = "FAIL"
+    return err

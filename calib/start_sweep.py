@@ -13,8 +13,12 @@ from dataclasses import replace
 import numpy as np
 
 from calib.frame_workers import frame_rng
+from calib.geometry.motion_heading import heading_error_deg, heading_yaw_start
 from calib.geometry.se3 import T_CAM_LIDAR_FORWARD, make_T, so3_exp
 from calib.types import Frame
+
+HEADING_KEEP_DEG = 30.0  # no prior: hypotheses whose camera would travel further than this from where the
+# images say it went are not swept (the hypotheses are 22.5 deg apart: the two beside the truth stay)
 
 
 def yaw_hypotheses(count: int) -> list[np.ndarray]:
@@ -22,12 +26,18 @@ def yaw_hypotheses(count: int) -> list[np.ndarray]:
     return [T_CAM_LIDAR_FORWARD @ make_T(so3_exp([0.0, 0.0, 2 * np.pi * k / count]), np.zeros(3)) for k in range(count)]
 
 
-def start_candidates(prior_T: np.ndarray | None, count: int) -> list[tuple[str, np.ndarray]]:
-    """(label, T) starts for the network: with no prior the yaw hypotheses; with one, the prior first
-    (it wins ties) and the two yaw hypotheses whose optical axes bracket the prior's."""
+def start_candidates(prior_T: np.ndarray | None, count: int, heading: list = ()) -> list[tuple[str, np.ndarray]]:
+    """(label, T) starts for the network: with no prior the yaw hypotheses (where the direction of travel
+    was measured, ``heading``: the yaw that fits it and the hypotheses within HEADING_KEEP_DEG of it); with
+    one, the prior first (it wins ties) and the two yaw hypotheses whose optical axes bracket the prior's."""
     hyps = yaw_hypotheses(count)
     labelled = [(f"yaw hypothesis {360.0 * k / count:.1f} deg", T) for k, T in enumerate(hyps)]
     if prior_T is None:
+        if heading:
+            T_fit, err = heading_yaw_start(heading)
+            if err <= HEADING_KEEP_DEG:  # else the camera is no forward camera turned about up: sweep all
+                return [("yaw fitted to the direction of travel", T_fit)] + [
+                    (label, T) for label, T in labelled if heading_error_deg(T, heading) <= HEADING_KEEP_DEG]
         return labelled
 
     def axis_yaw(T: np.ndarray) -> float:  # the optical axis' heading in the LiDAR frame
@@ -39,11 +49,12 @@ def start_candidates(prior_T: np.ndarray | None, count: int) -> list[tuple[str, 
     return [("the --init prior", prior_T)] + [labelled[k] for k in np.argsort(off, kind="stable")[:2]]
 
 
-def choose_start(frames: list[Frame], pool, config, prior_T: np.ndarray | None = None
+def choose_start(frames: list[Frame], pool, config, prior_T: np.ndarray | None = None, heading: list = ()
                  ) -> tuple[np.ndarray, list[str]]:
     """The network's start, chosen on a few frames among start_candidates (every pair on ``pool``).
 
-    No prior: the yaw hypothesis whose PnP gathers most inliers. With a prior, the prior competes with the
+    No prior: the start whose PnP gathers most inliers, among the yaw hypotheses the direction of travel
+    allows (``heading``, motion_heading.HeadingPair list) and the yaw fitted to it; all 16 without one. With a prior, the prior competes with the
     two yaw hypotheses beside it (the network corrects a start ~5 deg off but not ~10, and a rough prior
     would otherwise hold every frame beyond its reach), by how far the network's answers move from each
     start (median rotation over the frames): near the truth they move by the network's noise alone, from a
@@ -53,7 +64,7 @@ def choose_start(frames: list[Frame], pool, config, prior_T: np.ndarray | None =
     little too, but gather fewer inliers).
     """
     light = [sweep_frame(f, config) for f in frames]
-    candidates = start_candidates(prior_T, config.yaw_hypotheses)
+    candidates = start_candidates(prior_T, config.yaw_hypotheses, heading)
     # one task per frame and slice of the starts: enough tasks for every worker twice over
     slices = max(1, min(len(candidates), -(-2 * pool.workers // len(light))))
     cut = np.array_split(np.arange(len(candidates)), slices)
@@ -67,8 +78,10 @@ def choose_start(frames: list[Frame], pool, config, prior_T: np.ndarray | None =
         scored.append((inliers, moves, label, T0))
     if prior_T is None:
         best = max(scored, key=lambda x: x[0])
-        return best[3], [f"no prior: picked the start with {best[0]} PnP inliers over {len(frames)} frames "
-                         f"among {config.yaw_hypotheses} yaw hypotheses"]
+        among = (f"among {len(candidates)} starts the direction of travel allows (of {config.yaw_hypotheses} yaw "
+                 "hypotheses and the yaw fitted to it)" if len(candidates) != config.yaw_hypotheses else
+                 f"among {config.yaw_hypotheses} yaw hypotheses")
+        return best[3], [f"no prior: picked the {best[2]}, with {best[0]} PnP inliers over {len(frames)} frames, {among}"]
     prior_moves = scored[0][1]
     # moves decide whether to leave the prior; among the hypotheses that beat it, PnP inliers pick (as with
     # no prior): answers that echo a start beyond the network's reach move little too (77-frame drive: a

@@ -1,0 +1,102 @@
+"""The direction of travel seen by both sensors: exact on planted moves, ~1 deg on a simulated drive, and it
+tells a camera facing ahead from one facing back (which PnP inliers on a street do not)."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from calib.geometry.motion_heading import (
+    HeadingPair,
+    heading_error_deg,
+    heading_frame_indices,
+    heading_pair,
+    heading_yaw_start,
+    usable_pairs,
+)
+from calib.geometry.se3 import T_CAM_LIDAR_FORWARD, invert, make_T, so3_exp
+from calib.quality import Verdict, judge_heading
+from calib.start_sweep import start_candidates
+
+
+def _turned(T: np.ndarray, yaw_deg: float) -> np.ndarray:
+    """T with the camera turned about the LiDAR's up axis (z)."""
+    return T @ make_T(so3_exp([0.0, 0.0, np.radians(yaw_deg)]), np.zeros(3))
+
+
+def _planted_pair(T_cam_lidar: np.ndarray, move_lidar: np.ndarray, turn_deg: float = 2.0) -> HeadingPair:
+    """The pair a rig with this extrinsic records when its LiDAR moves by move_lidar (its own frame)."""
+    T_lidar = make_T(so3_exp([0.0, 0.0, np.radians(turn_deg)]), move_lidar)
+    T_cam = T_cam_lidar @ T_lidar @ invert(T_cam_lidar)  # the second camera's pose in the first's frame
+    return HeadingPair(0, T_lidar, T_cam[:3, 3] / np.linalg.norm(T_cam[:3, 3]), 500)
+
+
+def test_planted_moves_give_zero_at_the_truth_and_180_for_a_camera_facing_back():
+    T = make_T(T_CAM_LIDAR_FORWARD[:3, :3] @ so3_exp([0.01, -0.02, 0.3])[:3, :3], [0.06, -0.08, -0.27])
+    pairs = [_planted_pair(T, np.array([0.8, 0.05 * k, 0.01])) for k in range(3)]
+    assert heading_error_deg(T, pairs) < 1e-6
+    assert heading_error_deg(_turned(T, 180.0), pairs) > 170.0
+    assert 19.0 < heading_error_deg(_turned(T, 20.0), pairs) < 21.0
+    assert np.isnan(heading_error_deg(T, []))
+    # the yaw search lands beside the truth's yaw; the hypotheses it allows include the nearest one only
+    T_fit, err = heading_yaw_start(pairs)
+    assert err < 2.0 and heading_error_deg(T_fit, pairs) == err  # the truth is tilted ~1 deg off the family
+    labels = [label for label, _ in start_candidates(None, 16, pairs)]
+    assert labels[0] == "yaw fitted to the direction of travel" and len(labels) <= 4
+    assert all("180.0" not in label for label in labels)
+    back = [_planted_pair(_turned(T, 180.0), np.array([0.8, 0.0, 0.0]))]
+    assert any("180.0" in label for label, _ in start_candidates(None, 16, back))
+    assert len(start_candidates(None, 16, [])) == 16  # nothing measured: every hypothesis is swept
+
+
+def test_the_verdict_fails_an_answer_that_contradicts_the_drive():
+    T = T_CAM_LIDAR_FORWARD.copy()
+    pairs = [_planted_pair(T, np.array([0.8, 0.0, 0.0]))]
+    ok, bad = Verdict("PASS", []), Verdict("PASS", [])
+    notes: list[str] = []
+    assert judge_heading(ok, T, pairs, notes) < 1e-6 and ok.verdict == "PASS" and "direction of travel" in notes[0]
+    assert judge_heading(bad, _turned(T, 30.0), pairs, notes) > 29.0
+    assert bad.verdict == "FAIL" and "contradicts the drive" in bad.reasons[0]
+    assert np.isnan(judge_heading(Verdict("WARN", []), T, [], notes)) and len(notes) == 2
+
+
+def test_pairs_are_consecutive_and_spread_over_the_drive():
+    assert heading_frame_indices(77, 4) == [(15, 16), (30, 31), (45, 46), (60, 61)]
+    assert heading_frame_indices(3, 4) == [(0, 1), (1, 2)]
+    assert heading_frame_indices(1, 4) == [] and heading_frame_indices(10, 0) == []
+
+
+@pytest.fixture(scope="module")
+def drive():
+    from calib.sim.rig import get_rig
+    from calib.sim.sequence import simulate_drive
+
+    rig = get_rig("kitti_like")
+    return rig, list(simulate_drive(3, 3, rig, speed_mps=8.0, motion_distortion=True, nthreads=2))
+
+
+def test_a_simulated_drive_measures_the_travel_direction_to_a_degree_or_two(drive):
+    rig, frames = drive
+    T_gt = invert(rig.T_vehicle_cam) @ rig.T_vehicle_lidar
+    results = [heading_pair(a, b) for a, b in zip(frames[:-1], frames[1:])]
+    pairs, notes = usable_pairs(results)
+    assert len(pairs) == 2 and "measured on 2 of 2" in notes[0]
+    assert 0.6 < pairs[0].baseline_m < 1.0  # 8 m/s over 100 ms
+    assert heading_error_deg(T_gt, pairs) < 3.0
+    assert heading_error_deg(_turned(T_gt, 180.0), pairs) > 170.0
+    assert heading_error_deg(heading_yaw_start(pairs)[0], pairs) < 3.0
+
+
+def test_pairs_that_cannot_give_a_direction_say_why(drive):
+    _, frames = drive
+    a, b = frames[0], frames[1]
+    standing = replace(b, cloud=replace(a.cloud, stamp_ns=b.cloud.stamp_ns))  # the same scan again: parked
+    got, why = heading_pair(a, standing)
+    assert got is None and "moved 0.00 m" in why
+    far = replace(b, cloud=replace(b.cloud, stamp_ns=a.cloud.stamp_ns + 2_000_000_000))
+    got, why = heading_pair(a, far)
+    assert got is None and "consecutive frames" in why
+    pairs, notes = usable_pairs([(None, why)])
+    assert pairs == [] and "not measured on any of 1" in notes[0]
