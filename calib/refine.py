@@ -33,7 +33,8 @@ from calib.geometry.camera import project_points
 from calib.geometry.se3 import check_rigid, delta_between, perturb
 from calib.geometry.visibility import zbuffer_visible
 from calib.refine_kernel import camera_code, edge_cost_sums, project_transformed
-from calib.refine_scene import REF_WIDTH, SCALES, Scene, SceneFrame, prepare_frames
+from calib.geometry.lidar_edges import ALONG_RING
+from calib.refine_scene import REF_WIDTH, SCALES, SIDEWAYS, UP_DOWN, Scene, SceneFrame, prepare_frames
 from calib.types import CameraModel
 
 # Defaults, each with why (tuned on synthetic drives only; never on the real validation frames).
@@ -52,6 +53,10 @@ MARGIN_PX = 10.0  # edge points must project this far inside the image at the st
 FOLDS_SMALL, FOLDS_LARGE = 2, 3  # cross-validation folds below / from 6 frames
 MIN_IMPROVEMENT = 1e-4  # held-out score must drop by at least this (relative) to accept the refinement
 AT_BOUND = 0.9  # a move this close to a bound means the objective's minimum lies at or beyond it
+ORIENTED_WEIGHT = 1.0  # each depth-edge point's cost: this share from image edges of its own orientation,
+# the rest from any edge (refine_scene.py says why). Synthetic drives, drift from the truth (deg / cm) at
+# 0 / 0.5 / 1: the sample log's street 1.05 / 13, 0.89 / 12, 0.27 / 2.3; seed 3 0.10 / 0.0, 0.31 / 4.2,
+# 0.24 / 3.6; 77-frame and oblique drives within 0.01 deg / 0.5 cm (docs/results.md, session 7)
 
 
 @dataclass
@@ -84,6 +89,7 @@ class _Prepared:
 
     camera: CameraModel
     edge_xyz: np.ndarray  # (E, 3) LiDAR frame
+    edge_ch: np.ndarray  # (E,) the image-edge channel each is matched against (refine_scene.UP_DOWN, ...)
     nid_xyz: np.ndarray  # (P, 3)
     nid_int: np.ndarray  # (P,) in [0, 1]
 
@@ -118,7 +124,29 @@ def _prepare(frame: SceneFrame, T_init: np.ndarray, rng: np.random.Generator, wa
             lo, hi = np.percentile(inten, [1, 99])
             nid_xyz = xyz[p_idx]
             nid_int = np.clip((inten - lo) / max(hi - lo, 1e-9), 0, 1)
-    return _Prepared(frame.camera, edge_xyz[keep], nid_xyz, nid_int)
+    return _Prepared(frame.camera, edge_xyz[keep], _edge_channels(T_init, edge_xyz[keep], frame.edge_kind[keep],
+                                                                 frame.camera), nid_xyz, nid_int)
+
+
+def _edge_channels(T: np.ndarray, edge_xyz: np.ndarray, kind: np.ndarray, camera: CameraModel) -> np.ndarray:
+    """Per depth-edge point, the image-edge channel it is matched against: where its contour runs in the
+    image at T (up and down, or sideways). The contour of a jump along a ring runs across the rings, in
+    elevation; that of a jump between rings runs along them, in azimuth; a step of 0.01 x the range along
+    it, projected, gives its image direction. Unknown kinds (-1) are matched against any edge."""
+    if not len(edge_xyz):
+        return np.zeros(0, np.int64)
+    x, y, z = edge_xyz.T
+    rho = np.maximum(np.hypot(x, y), 1e-9)
+    r = np.maximum(np.linalg.norm(edge_xyz, axis=1), 1e-9)
+    along = np.stack([-z * x / (r * rho), -z * y / (r * rho), rho / r], axis=1)  # elevation direction
+    sideways = np.stack([-y / rho, x / rho, np.zeros_like(x)], axis=1)  # azimuth direction
+    tangent = np.where((kind == ALONG_RING)[:, None], along, sideways)
+    K, code = camera.K, camera_code(camera)
+    uv0, _ = project_transformed(T, edge_xyz, K, *code)
+    uv1, _ = project_transformed(T, edge_xyz + 0.01 * r[:, None] * tangent, K, *code)
+    du, dv = np.abs(uv1 - uv0).T
+    ch = np.where(dv >= du, UP_DOWN, SIDEWAYS)
+    return np.where((kind >= 0) & np.isfinite(du) & np.isfinite(dv), ch, -1).astype(np.int64)
 
 
 def _soft_hist(a: np.ndarray, b: np.ndarray, bins: int) -> np.ndarray:
@@ -158,10 +186,11 @@ class _Group:
 
     camera: CameraModel
     n_frames: int
-    maps: list[np.ndarray]  # per scale, (F * H * W,) float32: the frames' cost maps flattened
+    maps: list[np.ndarray]  # per scale, (F * CHANNELS * H * W,) uint16: the frames' cost maps flattened
     grey: np.ndarray  # (F * H * W,) float32
     edge_xyz: np.ndarray  # (P, 3)
     edge_fid: np.ndarray  # (P,) frame index within the group
+    edge_ch: np.ndarray  # (P,) image-edge channel (refine_scene.UP_DOWN, SIDEWAYS; -1: any edge)
     nid_xyz: np.ndarray
     nid_fid: np.ndarray
     nid_int: np.ndarray
@@ -177,7 +206,7 @@ class _Group:
         local = np.array([i in keep for i in self.frame_ids], dtype=bool)
         e, q = local[self.edge_fid], local[self.nid_fid]
         return _Group(self.camera, self.n_frames, self.maps, self.grey, self.edge_xyz[e], self.edge_fid[e],
-                      self.nid_xyz[q], self.nid_fid[q], self.nid_int[q], self.frame_ids)
+                      self.edge_ch[e], self.nid_xyz[q], self.nid_fid[q], self.nid_int[q], self.frame_ids)
 
 
 def _groups(frames: list[_Prepared], scene: Scene) -> list[_Group]:
@@ -196,6 +225,7 @@ def _groups(frames: list[_Prepared], scene: Scene) -> list[_Group]:
             camera=fs[0].camera, n_frames=len(fs), maps=maps, grey=grey,
             edge_xyz=cat([f.edge_xyz for f in fs], (0, 3)),
             edge_fid=cat([np.full(len(f.edge_xyz), i) for i, f in enumerate(fs)], (0,)).astype(np.int64),
+            edge_ch=cat([f.edge_ch for f in fs], (0,)).astype(np.int64),
             nid_xyz=cat([f.nid_xyz for f in fs], (0, 3)),
             nid_fid=cat([np.full(len(f.nid_xyz), i) for i, f in enumerate(fs)], (0,)).astype(np.int64),
             nid_int=cat([f.nid_int for f in fs], (0,)),
@@ -233,8 +263,8 @@ def _objective(T: np.ndarray, groups: list[_Group], scale: int, nid_weight: floa
     for g in groups:
         c = g.camera
         if len(g.edge_xyz):
-            s, n = edge_cost_sums(T, g.edge_xyz, g.edge_fid, g.maps[scale], c.K, c.width, c.height, *g.camera_code,
-                                  g.n_frames)
+            s, n = edge_cost_sums(T, g.edge_xyz, g.edge_fid, g.edge_ch, g.maps[scale], c.K, c.width, c.height,
+                                  *g.camera_code, g.n_frames, ORIENTED_WEIGHT)
             sums.append(s)
             counts.append(n)
         if nid_weight > 0 and len(g.nid_xyz):
@@ -344,7 +374,7 @@ class Refinement:
         scene = prepare_frames(frames)
         prep = [_prepare(f, T_init, rng, want_nid, per_edge, per_nid) for f in scene]
         if objective == "nid":  # no edge term: zero the edge points so only NID is scored
-            prep = [_Prepared(p.camera, np.zeros((0, 3)), p.nid_xyz, p.nid_int) for p in prep]
+            prep = [_Prepared(p.camera, np.zeros((0, 3)), np.zeros(0, np.int64), p.nid_xyz, p.nid_int) for p in prep]
             self.nid_weight = 1.0
         self.n_pts = [len(p.edge_xyz) for p in prep]
         n_edge = sum(self.n_pts)

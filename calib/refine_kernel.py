@@ -12,10 +12,12 @@ from __future__ import annotations
 import numpy as np
 
 from calib._jit import compiled
+from calib.refine_scene import CHANNELS, MAP_LEVELS
 from calib.types import CameraModel
 
 # distortion model codes for the kernel
 _NONE, _RADTAN, _EQUIDISTANT = 0, 1, 2
+_SCALE = 1.0 / MAP_LEVELS  # uint16 map value -> cost in [0, 1]
 
 
 def camera_code(camera: CameraModel) -> tuple[int, np.ndarray]:
@@ -72,9 +74,17 @@ def project_transformed(T, xyz, K, model, D):  # pragma: no cover (compiled)
 
 
 @compiled
-def edge_cost_sums(T, xyz, fid, flat, K, width, height, model, D, n_frames):  # pragma: no cover (compiled)
-    """Per-frame sums and counts of the bilinear cost at each projected point; 1 (the truncation value)
-    for points behind the camera or outside [0, w-1] x [0, h-1], as refine._objective scores them."""
+def _bilinear(flat, j, w, fu, fv):  # pragma: no cover (compiled)
+    return (flat[j] * (1 - fu) * (1 - fv) + flat[j + 1] * fu * (1 - fv)
+            + flat[j + w] * (1 - fu) * fv + flat[j + w + 1] * fu * fv)
+
+
+@compiled
+def edge_cost_sums(T, xyz, fid, ch, flat, K, width, height, model, D, n_frames, oriented):  # pragma: no cover
+    """Per-frame sums and counts of the bilinear cost at each projected point: of the uint16 maps ``flat``
+    (refine_scene.Scene.stacked: frame-major, then CHANNELS), oriented x its own channel ``ch`` +
+    (1 - oriented) x the lower of both (any edge; ch -1: that alone); 1 (the truncation value) for points
+    behind the camera or outside [0, w-1] x [0, h-1], as refine._objective scores them."""
     sums = np.zeros(n_frames)
     counts = np.zeros(n_frames, dtype=np.int64)
     w, h = width, height
@@ -104,9 +114,16 @@ def edge_cost_sums(T, xyz, fid, flat, K, width, height, model, D, n_frames):  # 
         v0 = min(max(int(np.floor(v)), 0), h - 2)
         fu = min(max(u - u0, 0.0), 1.0)
         fv = min(max(v - v0, 0.0), 1.0)
-        j = f * (h * w) + v0 * w + u0
-        acc += (flat[j] * (1 - fu) * (1 - fv) + flat[j + 1] * fu * (1 - fv)
-                    + flat[j + w] * (1 - fu) * fv + flat[j + w + 1] * fu * fv)
+        j = CHANNELS * f * (h * w) + v0 * w + u0
+        c = ch[i]
+        if c >= 0 and oriented >= 1.0:  # its own channel alone: one read
+            acc += _bilinear(flat, j + c * (h * w), w, fu, fv) * _SCALE
+            continue
+        a, b = _bilinear(flat, j, w, fu, fv), _bilinear(flat, j + h * w, w, fu, fv)
+        cost = min(a, b)
+        if c >= 0:
+            cost = (1.0 - oriented) * cost + oriented * (a if c == 0 else b)
+        acc += cost * _SCALE
     if cur >= 0:
         sums[cur] += acc
         counts[cur] += cnt

@@ -1,9 +1,19 @@
 """The pose-independent side of refinement (calib/refine.py): each frame's image edge cost maps and
 LiDAR depth edges, computed once per run and shared by every start and score.
 
-Image side: Canny edges with thresholds from the image's own gradient distribution, their distance
-transform truncated and blurred at two scales (capture, then accuracy). LiDAR side: the occluding
-contours of calib/geometry/lidar_edges.py (or the deskewed ones a frame brings with it).
+Image side: Canny edges with thresholds from the image's own gradient distribution, split by orientation
+into two channels (edges that run up and down, edges that run sideways, overlapping between), each one's
+distance transform truncated and blurred at two scales (capture, then accuracy). LiDAR side: the occluding
+contours of calib/geometry/lidar_edges.py (or the deskewed ones a frame brings with it) with their kinds,
+from which refine knows which channel each contour point is matched against.
+
+Why two channels: with one, a LiDAR contour is pulled by any image edge nearby, and texture (windows,
+markings, a facade's courses) is dense in some parts of an image and not others, so the objective had
+optima beside the truth: on the sample log's street its optimum lay 1.0 deg / 25 cm off (a lower score
+than the truth's), and from the network's rotation it ran to its bounds on a 50-frame drive of that street.
+Matched by orientation (a pole's side against up-and-down edges, a roof line against sideways ones), from
+the truth it moved 0.14 deg there instead of 0.41, and from the network's rotation it reached 0.09 deg /
+1.4 cm where it had stopped 1.1 deg off (docs/results.md, session 7).
 """
 
 from __future__ import annotations
@@ -22,10 +32,18 @@ REF_WIDTH = 1242.0  # pixel constants below are for a KITTI-width image and scal
 EDGE_BLUR_PX = 1.0  # Gaussian blur before the image gradient (at KITTI width)
 CANNY_PERCENTILE = 80.0  # Canny's high threshold: this percentile of the image's gradient magnitude
 SCALES = ((30.0, 3.0), (10.0, 1.0))  # (truncation px, blur sigma px): capture ~3 deg, then sharpen
+ORIENTATION_SLACK_DEG = 60.0  # an edge pixel is "up and down" when its gradient lies within this of the
+# image's x axis, "sideways" when within this of y: edges at 30-60 deg count as both (45 deg splits and
+# 60 deg gave the same answers on the sample log's street, 60 a little better on another)
+UP_DOWN, SIDEWAYS = 0, 1  # the channels of edge_cost_maps (and refine's per-point channel; -1: any edge)
+CHANNELS = 2
+MAP_LEVELS = 65535  # maps are stored as uint16 (value x MAP_LEVELS): two channels in the memory one float32 took
 
 
 def edge_cost_maps(image_rgb: np.ndarray, scales: tuple = SCALES) -> list[np.ndarray]:
-    """One (H, W) float32 map in [0, 1] per scale: truncated, blurred distance to the nearest Canny edge.
+    """One (CHANNELS, H, W) uint16 map per scale, value / MAP_LEVELS in [0, 1]: the truncated, blurred
+    distance to the nearest Canny edge of each orientation (UP_DOWN, SIDEWAYS; the lower of the two is
+    about the distance to any edge).
 
     Canny's hysteresis thresholds come from the image's own gradient distribution (80th percentile and
     0.4 of it), so dim and bright frames give comparable edge densities.
@@ -42,13 +60,18 @@ def edge_cost_maps(image_rgb: np.ndarray, scales: tuple = SCALES) -> list[np.nda
     hi = float(np.percentile(mag, CANNY_PERCENTILE)) + 1e-3
     edges = cv2.Canny(np.ascontiguousarray(gx).astype(np.int16), np.ascontiguousarray(gy).astype(np.int16),
                       0.4 * hi, hi, L2gradient=True)
-    dist = cv2.distanceTransform((edges == 0).astype(np.uint8), cv2.DIST_L2, 5)
+    tan = np.tan(np.radians(90.0 - ORIENTATION_SLACK_DEG))
+    channels = [(edges > 0) & (np.abs(gx) >= tan * np.abs(gy)), (edges > 0) & (np.abs(gy) >= tan * np.abs(gx))]
+    dists = [cv2.distanceTransform((~c).astype(np.uint8), cv2.DIST_L2, 5) for c in channels]
     maps = []
     for trunc, sigma in scales:
         t = trunc * s
-        m = np.minimum(dist, t) / t
-        m = cv2.GaussianBlur(m, (0, 0), max(sigma * s, 0.3)) if sigma > 0 else m
-        maps.append(m.astype(np.float32))
+        per = []
+        for dist in dists:
+            m = np.minimum(dist, t) / t
+            m = cv2.GaussianBlur(m, (0, 0), max(sigma * s, 0.3)) if sigma > 0 else m
+            per.append(np.round(np.clip(m, 0.0, 1.0) * MAP_LEVELS).astype(np.uint16))
+        maps.append(np.stack(per))
     return maps
 
 
@@ -58,11 +81,12 @@ class SceneFrame:
     prepare_frames and shared by every start refine_extrinsic and edge_score are given."""
 
     camera: CameraModel
-    cost_maps: list[np.ndarray]
+    cost_maps: list[np.ndarray]  # per scale, (CHANNELS, H, W) uint16 (edge_cost_maps)
     grey: np.ndarray  # (H, W) float32 [0, 1]
     xyz: np.ndarray  # (P, 3) finite points beyond 1 m, LiDAR frame
     intensity: np.ndarray | None  # (P,) of those points
     edge_xyz: np.ndarray  # (E, 3) every depth-edge point, before occlusion culling
+    edge_kind: np.ndarray  # (E,) lidar_edges.ALONG_RING / ACROSS_RINGS, or -1 (unknown: any edge)
 
 
 class Scene(list):
@@ -74,7 +98,8 @@ class Scene(list):
         self._stacks: dict[tuple[int, ...], tuple[list[np.ndarray], np.ndarray]] = {}
 
     def stacked(self, ids: list[int]) -> tuple[list[np.ndarray], np.ndarray]:
-        """(cost maps per scale, grey), each (F * H * W,) float32, of frames ``ids`` (one camera model)."""
+        """(cost maps per scale, each (F * CHANNELS * H * W,) uint16, frame-major then channel; grey
+        (F * H * W,) float32) of frames ``ids`` (one camera model)."""
         key = tuple(ids)
         if key not in self._stacks:
             fs = [self[i] for i in ids]
@@ -84,17 +109,18 @@ class Scene(list):
             # of a 1920x1200 camera are 1.4 GB per copy)
             for i, f in enumerate(fs):
                 h, w = f.grey.shape
-                cut = slice(i * h * w, (i + 1) * h * w)
-                f.cost_maps, f.grey = [m[cut].reshape(h, w) for m in maps], grey[cut].reshape(h, w)
+                cut, cut_c = slice(i * h * w, (i + 1) * h * w), slice(CHANNELS * i * h * w, CHANNELS * (i + 1) * h * w)
+                f.cost_maps, f.grey = [m[cut_c].reshape(CHANNELS, h, w) for m in maps], grey[cut].reshape(h, w)
             self._stacks[key] = (maps, grey)
         return self._stacks[key]
 
 
 def prepare_frames(frames: list) -> Scene:
     """frames: (image_rgb (H, W, 3) uint8, camera, xyz_lidar (N, 3), intensity (N,) or None[, ring (N,) or
-    None[, depth edges (E, 3) or None]]) tuples, or SceneFrames, or a Scene (returned as it is). Without
-    rings, scan lines come from the geometry; without edges, they are found here (deskewed scans bring
-    their own: calib.geometry.ego_motion.deskew_frame)."""
+    None[, depth edges (E, 3) or None[, their kinds (E,) or None]]]) tuples, or SceneFrames, or a Scene
+    (returned as it is). Without rings, scan lines come from the geometry; without edges, they are found
+    here (deskewed scans bring their own: calib.geometry.ego_motion.deskew_frame); edges given without
+    kinds are matched against image edges of any orientation."""
     if isinstance(frames, Scene):
         return frames
     out = Scene()
@@ -102,7 +128,7 @@ def prepare_frames(frames: list) -> Scene:
         if isinstance(frame, SceneFrame):
             out.append(frame)
             continue
-        image, camera, xyz, intensity, ring, edges = (*frame, None, None)[:6]
+        image, camera, xyz, intensity, ring, edges, kinds = (*frame, None, None, None)[:7]
         if np.asarray(image).shape[:2] != (camera.height, camera.width):
             raise InputError(f"image is {np.asarray(image).shape[:2]} (H, W) but its camera is "
                              f"{camera.height}x{camera.width}: pass the camera model of this image")
@@ -112,10 +138,13 @@ def prepare_frames(frames: list) -> Scene:
         grey = cv2.cvtColor(np.asarray(image).astype(np.uint8), cv2.COLOR_RGB2GRAY).astype(np.float32) / 255.0
         if edges is None:
             lines = scan_lines(xyz[ok]) if ring is None else np.asarray(ring).reshape(-1)[ok]
-            edges = depth_edges(xyz[ok], lines)
-        out.append(SceneFrame(camera, edge_cost_maps(image), grey, xyz[ok], inten,
-                              np.asarray(edges, np.float64).reshape(-1, 3)))
+            edges, kinds = depth_edges(xyz[ok], lines, return_kind=True)
+        edges = np.asarray(edges, np.float64).reshape(-1, 3)
+        kinds = np.full(len(edges), -1, np.int64) if kinds is None else np.asarray(kinds, np.int64).reshape(-1)
+        if len(kinds) != len(edges):
+            raise InputError(f"{len(edges)} depth edges but {len(kinds)} edge kinds: pass one kind per edge")
+        out.append(SceneFrame(camera, edge_cost_maps(image), grey, xyz[ok], inten, edges, kinds))
     return out
 
 
-__all__ = ["edge_cost_maps", "prepare_frames", "Scene", "SceneFrame"]
+__all__ = ["CHANNELS", "MAP_LEVELS", "SIDEWAYS", "UP_DOWN", "edge_cost_maps", "prepare_frames", "Scene", "SceneFrame"]

@@ -403,5 +403,7 @@ def test_a_network_answer_metres_away_never_beats_the_prior_on_edges(small_log):
     run = run_camera(str(log), None, None, None, prior, matcher,
                      RunConfig(max_frames=8, bootstrap=5, sweep_with_prior=False), lambda *a: None)
     assert run.refine_start in ("prior", "prior_translation"), run.notes
-    assert np.linalg.norm(run.T_final[:3, 3] - prior[:3, 3]) < 0.25
+    # within the second start's translation bound of the prior (the truth is 0.25 m from it; since session 7
+    # the refined start, 0.3 deg / 12 cm from the truth, wins here, where the prior had stayed unrefined)
+    assert np.linalg.norm(run.T_final[:3, 3] - prior[:3, 3]) <= RunConfig().colocated_max_trans_m
     assert any("m from the LiDAR (no rig is wider" in r for r in run.verdict.reasons), run.verdict.reasons

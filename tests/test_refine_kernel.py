@@ -8,6 +8,7 @@ import pytest
 from calib.geometry.se3 import make_T, so3_exp
 from calib.refine import _project, _sample_stack
 from calib.refine_kernel import camera_code, edge_cost_sums
+from calib.refine_scene import CHANNELS, MAP_LEVELS, SIDEWAYS, UP_DOWN
 from calib.types import CameraModel
 
 K = np.array([[700.0, 0.3, 320.0], [0.0, 690.0, 240.0], [0.0, 0.0, 1.0]])
@@ -20,8 +21,13 @@ CAMERAS = {
 }
 
 
-def _numpy_sums(T, xyz, fid, flat, camera, n_frames):
-    cost = _sample_stack(flat, fid, _project(T, xyz, camera), camera.width, camera.height, 1.0)
+def _numpy_sums(T, xyz, fid, ch, flat, camera, n_frames, w):
+    """The same from _sample_stack over the (frame, channel) maps as one stack."""
+    values = flat.astype(np.float64) / MAP_LEVELS
+    uv = _project(T, xyz, camera)
+    per = [_sample_stack(values, CHANNELS * fid + c, uv, camera.width, camera.height, 1.0) for c in range(CHANNELS)]
+    any_edge = np.minimum(*per)
+    cost = np.where(ch < 0, any_edge, (1 - w) * any_edge + w * np.where(ch == UP_DOWN, per[UP_DOWN], per[SIDEWAYS]))
     return np.bincount(fid, cost, minlength=n_frames), np.bincount(fid, minlength=n_frames)
 
 
@@ -30,15 +36,18 @@ def test_kernel_matches_the_numpy_projection_and_bilinear_sampling(name):
     camera = CAMERAS[name]
     rng = np.random.default_rng(3)
     n_frames = 3
-    flat = rng.random(n_frames * camera.height * camera.width).astype(np.float32)
+    flat = rng.integers(0, MAP_LEVELS + 1, n_frames * CHANNELS * camera.height * camera.width).astype(np.uint16)
     # in view, outside the image, behind the camera, and exactly on the last pixel row/column
     xyz = np.c_[rng.uniform(-12, 12, 3000), rng.uniform(-6, 6, 3000), rng.uniform(-5, 30, 3000)]
     fid = np.sort(rng.integers(0, n_frames, len(xyz)))
+    ch = rng.integers(-1, CHANNELS, len(xyz))  # any edge, up and down, sideways
     T = make_T(so3_exp([0.02, -0.03, 0.01]), [0.1, -0.05, 0.2])
-    s, n = edge_cost_sums(T, xyz, fid, flat, camera.K, camera.width, camera.height, *camera_code(camera), n_frames)
-    s_ref, n_ref = _numpy_sums(T, xyz, fid, flat, camera, n_frames)
-    np.testing.assert_array_equal(n, n_ref)
-    np.testing.assert_allclose(s, s_ref, rtol=1e-12, atol=1e-9)
+    for oriented in (1.0, 0.3):  # its own channel alone (one read), and a blend with any edge
+        s, n = edge_cost_sums(T, xyz, fid, ch, flat, camera.K, camera.width, camera.height, *camera_code(camera),
+                              n_frames, oriented)
+        s_ref, n_ref = _numpy_sums(T, xyz, fid, ch, flat, camera, n_frames, oriented)
+        np.testing.assert_array_equal(n, n_ref)
+        np.testing.assert_allclose(s, s_ref, rtol=1e-12, atol=1e-9)
     inside = (s_ref < n_ref)  # some points landed in the image, or the test proves nothing
     assert inside.all()
 

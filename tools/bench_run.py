@@ -76,6 +76,25 @@ def default_logs() -> list[tuple[Path, Path]]:
     return logs
 
 
+SEED_SWEEP = [(11, "vlp32c", 50), (11, "hdl64", 16), (3, "vlp32c", 16), (5, "vlp32c", 16), (7, "vlp32c", 16),
+              (3, "hdl64", 16)]  # (seed, LiDAR, frames): KITTI-like camera, roof LiDAR, as the sample log (seed 11)
+
+
+def seed_sweep_logs() -> list[tuple[Path, Path]]:
+    """More synthetic drives beside the default ones (other streets, other LiDARs), made on first use."""
+    from calib.sim.writers import make_log
+
+    CACHE.mkdir(parents=True, exist_ok=True)
+    logs = []
+    for seed, lidar, frames in SEED_SWEEP:
+        log = CACHE / f"seed{seed}_{lidar}_{frames}.mcap"
+        if not log.exists():
+            make_log(log, seed=seed, frames=frames, lidar_model=lidar, camera="kitti_like", image_encoding="jpeg",
+                     write_tf=True)
+        logs.append((log, log.with_suffix("").with_suffix(".gt.yaml")))
+    return logs
+
+
 def bench_one(log: Path, topic: str | None, T_gt: np.ndarray, prior, label: str, estimator, config: RunConfig) -> dict:
     t0 = time.perf_counter()
     run = run_camera(str(log), topic, None, None, prior, estimator, config, lambda *a: None)
@@ -138,11 +157,15 @@ def main() -> None:
     ap.add_argument("--end-to-end", nargs="*", default=None,
                     help="logs to time as `calib run` in a fresh process (default: the first log)")
     ap.add_argument("--no-end-to-end", action="store_true")
+    ap.add_argument("--seed-sweep", action="store_true",
+                    help="also the drives of SEED_SWEEP (other streets and LiDARs; `calib sim` logs, made on first use)")
     args = ap.parse_args()
     from calib.model.api import load_estimator
 
     estimator = load_estimator(args.weights)
     logs = [tuple(Path(x) for x in s.split(":")) for s in args.logs] if args.logs else default_logs()
+    if args.seed_sweep:
+        logs += seed_sweep_logs()
     config = RunConfig(max_frames=args.max_frames)
     rows = []
     memory = TreeMemory()

@@ -157,7 +157,8 @@ def deskew_frame(frame: Frame) -> tuple[Frame, EgoMotion | None, str]:
     The scan's depth edges (calib.geometry.lidar_edges) are found on the RAW scan, where neighbouring
     cells of the range image are neighbouring firings (deskewed, near points move across the azimuth
     cells of far ones by parallax and fake or hide range jumps), then deskewed with the time of their
-    foreground point: ``meta["depth_edges"]`` (E, 3), which calib.refine_scene.prepare_frames takes.
+    foreground point: ``meta["depth_edges"]`` (E, 3) and their kinds ``meta["depth_edge_kinds"]`` (E,),
+    which calib.refine_scene.prepare_frames takes.
     """
     neighbour = frame.meta.pop("neighbour_cloud", None)
     cloud = frame.cloud
@@ -174,10 +175,11 @@ def deskew_frame(frame: Frame) -> tuple[Frame, EgoMotion | None, str]:
     ring = cloud.ring if cloud.ring is not None else scan_lines(cloud.xyz).astype(np.int16)
     raw = np.asarray(cloud.xyz, np.float64)
     near = np.linalg.norm(raw, axis=1) > MIN_EDGE_RANGE_M  # as calib.refine_scene.prepare_frames
-    edges, idx = depth_edges(raw[near], ring[near], return_near_index=True)
+    edges, idx, kinds = depth_edges(raw[near], ring[near], return_near_index=True, return_kind=True)
     edges = deskew(edges, cloud.time_s[near][idx], motion.twist, t_ref)
     out = replace(cloud, xyz=xyz, time_s=np.full(len(xyz), t_ref, np.float32), ring=ring)
-    return replace(frame, cloud=out, meta={**frame.meta, "deskewed_to_s": t_ref, "depth_edges": edges}), motion, ""
+    meta = {**frame.meta, "deskewed_to_s": t_ref, "depth_edges": edges, "depth_edge_kinds": kinds}
+    return replace(frame, cloud=out, meta=meta), motion, ""
 
 
 __all__ = ["deskew_frame", "EgoMotion", "deskew", "estimate_ego_motion", "register"]

@@ -84,9 +84,16 @@ def range_image(xyz: np.ndarray, ring: np.ndarray) -> tuple[np.ndarray, float]:
     return grid, 2 * np.pi / w
 
 
-def depth_edges(xyz: np.ndarray, ring: np.ndarray | None = None, return_near_index: bool = False):
+ALONG_RING, ACROSS_RINGS = 0, 1  # depth_edges' kinds: where the jump was found (see there)
+
+
+def depth_edges(xyz: np.ndarray, ring: np.ndarray | None = None, return_near_index: bool = False,
+                return_kind: bool = False):
     """(E, 3) LiDAR-frame points on occluding contours, from range jumps in the range image (and, with
-    ``return_near_index``, the (E,) index of each edge's foreground point, e.g. to look up its time).
+    ``return_near_index``, the (E,) index of each edge's foreground point, e.g. to look up its time; with
+    ``return_kind``, the (E,) kind of each: ALONG_RING for a jump between neighbours on one ring, whose
+    contour runs across the rings (up the side of a pole), ACROSS_RINGS for a jump between rings, whose
+    contour runs along them (a roof line); refine matches each to image edges of its own orientation).
 
     A jump between neighbouring cells (along a ring, and between adjacent rings) is an occlusion when
     r_far - r_near > max(JUMP_MIN_M, JUMP_REL * r_near) AND the far return lies behind the continuation of
@@ -102,7 +109,8 @@ def depth_edges(xyz: np.ndarray, ring: np.ndarray | None = None, return_near_ind
     xyz = np.asarray(xyz, dtype=np.float64)
     if ring is None:
         ring = scan_lines(xyz)
-    empty = (np.zeros((0, 3)), np.zeros(0, np.int64)) if return_near_index else np.zeros((0, 3))
+    parts = (np.zeros((0, 3)),) + (np.zeros(0, np.int64),) * (return_near_index + return_kind)
+    empty = parts if len(parts) > 1 else parts[0]
     if len(xyz) < 3:
         return empty
     grid, _ = range_image(xyz, ring)
@@ -115,7 +123,7 @@ def depth_edges(xyz: np.ndarray, ring: np.ndarray | None = None, return_near_ind
     # dropped return, or two returns sharing a cell) is read from its ring's neighbours (FILL_CELLS either
     # side). Taken as "unknown, so occluding", it flagged the ground wherever a ring had a gap.
     grid_pred = _fill_along_rings(grid)
-    out, near_idx = [], []
+    out, near_idx, kinds = [], [], []
     for axis in (1, 0):  # along rings, then across rings
         Rp = np.moveaxis(R, axis, 0)
         G = np.moveaxis(grid, axis, 0)
@@ -146,10 +154,12 @@ def depth_edges(xyz: np.ndarray, ring: np.ndarray | None = None, return_near_ind
             mid /= np.linalg.norm(mid, axis=1, keepdims=True)
             out.append(mid * rng[a][:, None])
             near_idx.append(a)
+            kinds.append(np.full(len(a), ALONG_RING if axis == 1 else ACROSS_RINGS, np.int64))
     if not out:
         return empty
-    pts = np.concatenate(out)
-    return (pts, np.concatenate(near_idx).astype(np.int64)) if return_near_index else pts
+    got = (np.concatenate(out),) + ((np.concatenate(near_idx).astype(np.int64),) if return_near_index else ()) \
+        + ((np.concatenate(kinds),) if return_kind else ())
+    return got if len(got) > 1 else got[0]
 
 
 def _fill_along_rings(grid: np.ndarray) -> np.ndarray:
@@ -194,4 +204,4 @@ def _occluding(xyz: np.ndarray, rng: np.ndarray, near: np.ndarray, far: np.ndarr
     return ~known | behind_it
 
 
-__all__ = ["scan_lines", "range_image", "depth_edges"]
+__all__ = ["ACROSS_RINGS", "ALONG_RING", "scan_lines", "range_image", "depth_edges"]
