@@ -371,7 +371,7 @@ class Refinement:
         self.nid_weight = nid_weight if want_nid else 0.0
         self.n = n = len(frames)
         per_edge, per_nid = min(MAX_EDGE_POINTS, MAX_EDGE_TOTAL // n), min(MAX_NID_POINTS, nid_points // n)
-        scene = prepare_frames(frames)
+        self.scene = scene = prepare_frames(frames)
         prep = [_prepare(f, T_init, rng, want_nid, per_edge, per_nid) for f in scene]
         if objective == "nid":  # no edge term: zero the edge points so only NID is scored
             prep = [_Prepared(p.camera, np.zeros((0, 3)), np.zeros(0, np.int64), p.nid_xyz, p.nid_int) for p in prep]
@@ -406,14 +406,17 @@ class Refinement:
     def set_optimum(self, found: list[np.ndarray]) -> None:
         """From optimum_jobs' answers: the best optimum within the bounds (d_all, T_all)."""
         d_all = found[0]
-        if self.starts:  # keep the best optimum over all frames
-            best = self.score(perturb(self.T_init, d_all))
-            for T_s, d_s in zip(self.starts, found[1:]):
-                d = delta_between(self.T_init, perturb(T_s, d_s))
-                if np.linalg.norm(d[:3]) <= self.max_rot * 1.001 and np.linalg.norm(d[3:]) <= self.max_trans_m * 1.001:
-                    s_d = self.score(perturb(self.T_init, d))
-                    if s_d < best:
-                        best, d_all = s_d, d
+        if self.starts:  # keep the best optimum over all frames, each scored with occlusion culled at itself
+            # (culled at the start, 0.3 m from the camera for a co-located start, the sample log's two basins
+            # 0.28 deg / 2.4 cm and 0.56 deg / 20 cm from the truth scored the wrong way round)
+            inside = [d_all] + [d for d in (delta_between(self.T_init, perturb(T_s, d_s))
+                                            for T_s, d_s in zip(self.starts, found[1:]))
+                                if np.linalg.norm(d[:3]) <= self.max_rot * 1.001
+                                and np.linalg.norm(d[3:]) <= self.max_trans_m * 1.001]
+            if self.nid_weight == 0:
+                d_all = min(inside, key=lambda d: edge_score(self.scene, perturb(self.T_init, d)))
+            else:  # NID has no self-culled score of its own: the objective as prepared
+                d_all = min(inside, key=lambda d: self.score(perturb(self.T_init, d)))
         self.d_all, self.T_all = d_all, perturb(self.T_init, d_all)
         # the jittered folds' starts (drawn now, as one refine_extrinsic call draws them)
         self._fold_starts = ([perturb(self.T_all, _jitter(self.rng, *self.fold_jitter)) for _ in self.trains]
