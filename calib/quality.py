@@ -38,8 +38,9 @@ HELDOUT_RMSE_WARN_PX = 4.0  # a held-out frame's matches should land within a fe
 HELDOUT_RMSE_FAIL_PX = 10.0  # held-out frames do not agree: the pose overfits the frames it saw
 PRIOR_ROT_WARN_DEG = 10.0  # a CAD/URDF prior is good to a few degrees; more means the prior or the result is off
 PRIOR_TRANS_WARN_M = 0.3  # same for translation: mounts are measured to ~ten centimetres
-HEADING_FAIL_DEG = 10.0  # the answer's rotation sends the camera this far from where its images say it went
-# (calib/geometry/motion_heading.py: ~1-2 deg at the truth of synthetic drives; a camera taken to face back, 180)
+HEADING_FAIL_DEG = 15.0  # the answer's rotation sends the camera this far from where its images say it went
+# (calib/geometry/motion_heading.py): at the truth of synthetic drives 0.8-1.9 deg with a 1242 px camera, but
+# 0.5-6 deg per pair (median 5) with the test rig's 320 x 240 one (1 px = 0.36 deg); facing back: 180
 MAX_LEVER_ARM_M = 5.0  # no vehicle mounts a camera this far from its LiDAR (a bus or truck: ~3 m). Beyond it
 # the answer is degenerate: seen from 50 m away the scan shrinks into a patch of image texture, and on the
 # real KITTI frames such a network answer scored better on image edges than a prior 10 deg off

@@ -72,6 +72,9 @@ def test_run_recovers_the_extrinsic_and_writes_every_output(small_log, tmp_path)
     e = pose_errors(T_gt, run.T_final)
     assert e["rot_deg"] < 0.15 and e["trans_m"] < 0.03, e
     assert len(run.fusion.used) >= 5 and run.verdict.verdict in ("PASS", "WARN")
+    # the direction of travel was measured on consecutive pairs and the answer checked against it
+    assert any(n.startswith("direction of travel measured on 4 of 4") for n in run.notes), run.notes
+    assert any(n.startswith("direction of travel: the answer sends") for n in run.notes), run.notes
     cal = build_calibration(run, log.name, {"weights": "ground-truth-matcher", "sha256": "", "stages": []})
     write_outputs(tmp_path, run, cal, config, True, "camera", log.name)
     back = read_calibration(tmp_path / "calibration.yaml")
@@ -407,3 +410,11 @@ def test_a_network_answer_metres_away_never_beats_the_prior_on_edges(small_log):
     # the refined start, 0.3 deg / 12 cm from the truth, wins here, where the prior had stayed unrefined)
     assert np.linalg.norm(run.T_final[:3, 3] - prior[:3, 3]) <= RunConfig().colocated_max_trans_m
     assert any("m from the LiDAR (no rig is wider" in r for r in run.verdict.reasons), run.verdict.reasons
+
+
+def test_the_direction_of_travel_can_be_switched_off(small_log):
+    log, T_gt = small_log
+    prior = _prior(T_gt)
+    config = RunConfig(max_frames=3, refine=False, bootstrap=5, sweep_with_prior=False, motion_heading=False)
+    run = run_camera(str(log), None, None, None, prior, GroundTruthMatcher(T_gt, prior), config, lambda *a: None)
+    assert not any("direction of travel" in n for n in run.notes), run.notes
