@@ -30,10 +30,10 @@ from scipy.optimize import minimize
 
 from calib.errors import GeometryError, InputError
 from calib.geometry.camera import project_points
+from calib.geometry.lidar_edges import ALONG_RING
 from calib.geometry.se3 import check_rigid, delta_between, perturb
 from calib.geometry.visibility import zbuffer_visible
 from calib.refine_kernel import camera_code, edge_cost_sums, project_transformed
-from calib.geometry.lidar_edges import ALONG_RING
 from calib.refine_scene import REF_WIDTH, SCALES, SIDEWAYS, UP_DOWN, Scene, SceneFrame, prepare_frames
 from calib.types import CameraModel
 
