@@ -61,7 +61,9 @@ class FusionResult:
     used: frame indices (FrameEstimate.index) in the joint solve; rejected: index -> one-line reason.
     joint_rmse_px: RMSE of the joint inliers; joint_inliers / pooled_count: how many pooled matches agree.
     information: (6, 6) Gauss-Newton information J^T W J / sigma^2 of the joint solve in the perturb()
-    tangent space (rotation rad, translation m); its inverse is the Hessian covariance.
+    tangent space (rotation rad, translation m); its inverse is the Hessian covariance. rotation_median:
+    the rotation most frames support whatever their translations (the network's are metres apart, so the
+    consensus often holds one frame: refine_starts starts from this one too).
     """
 
     T_cam_lidar: np.ndarray
@@ -72,6 +74,7 @@ class FusionResult:
     joint_inliers: int
     pooled_count: int = 0
     information: np.ndarray = field(default_factory=lambda: np.zeros((6, 6)))
+    rotation_median: np.ndarray | None = None  # (3, 3) geodesic L1 median of every usable frame's rotation
 
 
 def pose_distance(T_a: np.ndarray, T_b: np.ndarray) -> tuple[float, float]:
@@ -282,4 +285,5 @@ def fuse_estimates(
         joint_inliers=int(inl.sum()),
         pooled_count=int(len(rn)),
         information=info,
+        rotation_median=robust_mean_pose(Ts)[:3, :3],
     )

@@ -26,10 +26,17 @@ START_LABELS = {
     "fused": "the fused answer",
     "prior": "the --init prior",
     "colocated": "the network's rotation with the camera at the LiDAR's origin",
+    "colocated_median": "the median of the frames' rotations with the camera at the LiDAR's origin",
     "prior_translation": "the network's rotation with the --init prior's translation",
 }
 START_NAMES = {"fused": "fused answer", "prior": "prior", "colocated": "co-located start",
+               "colocated_median": "co-located median start",
                "prior_translation": "prior-translation start"}  # short, for notes and plot legends
+
+
+MEDIAN_START_MIN_DEG = 0.25  # the median rotation is a start of its own when this far from the fused one: the
+# consensus often holds one frame (its rotation 1-2.5 deg off on synthetic drives), the median of all
+# frames' rotations is often nearer (seed 3: 0.54 against 1.72 deg, from which alone the run FAILed)
 
 
 def refine_stage(frames: list, fusion: FusionResult | None, prior_T: np.ndarray | None, config: RunConfig,
@@ -40,8 +47,9 @@ def refine_stage(frames: list, fusion: FusionResult | None, prior_T: np.ndarray 
     refinement's bounds (or there is no fused answer): with a --init prior, the prior, and (when the fused
     rotation is beyond the refinement's reach of the prior's) the fused rotation with the prior's
     translation; with no prior, the fused rotation with the camera at the LiDAR's origin, since the
-    network's translation is its weakest output while most rigs mount the two within a few decimetres.
-    Both rotation starts are bounded by colocated_max_trans_m and restarted. A second start is eligible
+    network's translation is its weakest output while most rigs mount the two within a few decimetres
+    (and the median of all frames' rotations the same way, where it differs). The rotation starts are
+    bounded by colocated_max_trans_m and restarted. A second start is eligible
     when its refinement was kept inside its bounds (the prior also when not: its unrefined self, a FAIL);
     the best eligible one by edge score over all frames wins if it beats the network's answer, and
     judge_prior_refinement then gives WARN at best.
@@ -66,6 +74,9 @@ def refine_stage(frames: list, fusion: FusionResult | None, prior_T: np.ndarray 
             alts.append(("prior_translation", make_T(fusion.T_cam_lidar[:3, :3], prior_T[:3, 3]), *rotation_start))
     elif prior_T is None and fusion is not None and config.refine_colocated:
         alts.append(("colocated", make_T(fusion.T_cam_lidar[:3, :3], np.zeros(3)), *rotation_start))
+        R_med = fusion.rotation_median
+        if R_med is not None and deviation(make_T(R_med, np.zeros(3)), alts[-1][1])[0] > MEDIAN_START_MIN_DEG:
+            alts.append(("colocated_median", make_T(R_med, np.zeros(3)), *rotation_start))
     if fusion is not None:  # a start inside the fused answer's box adds nothing
         alts = [a for a in alts if not _inside(a[1], fusion.T_cam_lidar, config)]
     runs = [(kind, T_alt, _refinement(frames, T_alt, config, notes, START_LABELS[kind], max_trans,
@@ -145,7 +156,7 @@ def _why_lost(kind: str, T_alt: np.ndarray, alt, fusion: FusionResult, prior_T, 
               what: str) -> str:
     """Why the network's answer lost to a second start, for the verdict."""
     dr, dt = deviation(T_alt, fusion.T_cam_lidar)
-    where = (f"camera {dt:.2f} m from the LiDAR" if kind == "colocated" else
+    where = (f"camera {dt:.2f} m from the LiDAR" if kind.startswith("colocated") else
              f"{dr:.1f} deg, {dt:.2f} m from the prior" if kind == "prior" else
              f"translation {dt:.2f} m from the prior's")
     why = (f"its answer ({where}) fits image edges worse than the {what} "

@@ -106,3 +106,20 @@ def test_robust_mean_ignores_outlier_magnitude():
     assert pose_errors(T_GT, m1)["trans_m"] < 0.02
     T, agree = consensus_pose(Ts + [far], np.deg2rad(2.0), 0.15)
     assert agree[:9].all() and not agree[9]
+
+
+def test_the_median_rotation_holds_where_translations_are_metres_apart():
+    """The network's pattern: rotations within ~2 deg of the truth, translations metres apart, so the
+    consensus holds one frame; rotation_median is the median of every usable frame's rotation."""
+    rng = np.random.default_rng(5)
+    ests = []
+    for i in range(9):
+        d = np.r_[rng.normal(size=3), rng.normal(size=3)]
+        d[:3] *= np.deg2rad(rng.uniform(0.5, 2.5)) / np.linalg.norm(d[:3])
+        d[3:] *= rng.uniform(1.0, 5.0) / np.linalg.norm(d[3:])
+        ests.append(make_frame(rng, i, perturb(T_GT, d), noise_px=0.5)[0])
+    res = fuse_estimates(ests)
+    assert len(res.used) <= 2  # no translation consensus
+    median_err = pose_errors(T_GT, make_T(res.rotation_median, T_GT[:3, 3]))["rot_deg"]
+    typical = np.median([pose_errors(T_GT, e.T_cam_lidar)["rot_deg"] for e in ests])
+    assert median_err < 1.0 and median_err < 0.7 * typical, (median_err, typical)

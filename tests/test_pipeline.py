@@ -218,6 +218,30 @@ def small_frames(small_log):
     return [(f.image.pixels, f.camera, f.cloud.xyz, f.cloud.intensity, f.cloud.ring) for f in frames], T_gt
 
 
+def _fusion(T_fused, R_median=None):
+    """What refine_stage reads of a FusionResult."""
+    from types import SimpleNamespace
+
+    return SimpleNamespace(T_cam_lidar=T_fused, rotation_median=R_median)
+
+
+def test_no_prior_the_median_rotation_is_a_start_where_the_fused_one_is_out_of_reach(small_frames):
+    """The consensus held one frame whose rotation is 5 deg off (beyond the refinement's 3 deg), while the
+    median of all frames' rotations is 0.5 deg off: refined with the camera at the LiDAR's origin, it wins."""
+    from calib.refine_starts import refine_stage
+
+    frames, T_gt = small_frames
+    fused = make_T(so3_exp(np.radians(5.0) * np.array([0.0, 0.6, 0.8])) @ T_gt[:3, :3], T_gt[:3, 3] + [2.0, -1.0, 0.5])
+    R_median = so3_exp(np.radians(0.5) * np.array([0.6, 0.0, 0.8])) @ T_gt[:3, :3]
+    notes: list[str] = []
+    refine, T_final, start, why = refine_stage(frames, _fusion(fused, R_median), None, RunConfig(), notes)
+    assert start == "colocated_median" and refine.accepted and not refine.at_bound, (start, why, notes)
+    assert pose_errors(T_gt, T_final)["rot_deg"] < 1.0
+    # the same, without the median: the fused rotation alone cannot be refined to an answer
+    _, T_alone, start_alone, _ = refine_stage(frames, _fusion(fused), None, RunConfig(), [])
+    assert start_alone != "colocated_median" and pose_errors(T_gt, T_alone)["rot_deg"] > 2.0
+
+
 def test_no_prior_a_network_translation_metres_off_loses_to_the_colocated_start(small_frames):
     """The network's rotation 1 deg off but its translation 2.3 m off (its weakest output): the fused
     rotation with the camera at the LiDAR's origin (the small rig's camera sits 0.36 m from it), refined,
@@ -226,7 +250,6 @@ def test_no_prior_a_network_translation_metres_off_loses_to_the_colocated_start(
     forward axis poorly, and the refinement's minimum sits ~0.27 m along it, consistently enough that the
     jittered folds agree (resampling shows spread, not bias). The KITTI-like 77-frame drive reaches
     0.1 deg / 1 cm this way (tools/bench_run.py, docs/results.md)."""
-    from types import SimpleNamespace
 
     from calib.quality import jackknife_covariance, sigmas
     from calib.refine_starts import refine_stage
@@ -234,7 +257,7 @@ def test_no_prior_a_network_translation_metres_off_loses_to_the_colocated_start(
     frames, T_gt = small_frames
     fused = make_T(so3_exp(np.radians(1.0) * np.array([0.0, 0.6, 0.8])) @ T_gt[:3, :3], T_gt[:3, 3] + [2.0, -1.0, 0.5])
     notes: list[str] = []
-    refine, T_final, start, why = refine_stage(frames, SimpleNamespace(T_cam_lidar=fused), None, RunConfig(), notes)
+    refine, T_final, start, why = refine_stage(frames, _fusion(fused), None, RunConfig(), notes)
     assert start == "colocated" and "camera 2.33 m" in why and refine.accepted and not refine.at_bound, (why, notes)
     e = pose_errors(T_gt, T_final)
     assert e["trans_m"] < 0.36 and e["rot_deg"] < 1.0, e  # better than the start in translation
@@ -244,7 +267,6 @@ def test_no_prior_a_network_translation_metres_off_loses_to_the_colocated_start(
 
 
 def test_no_prior_a_colocated_start_that_cannot_reach_keeps_the_network_answer(small_frames):
-    from types import SimpleNamespace
 
     from calib.refine_starts import refine_stage
 
@@ -252,7 +274,7 @@ def test_no_prior_a_colocated_start_that_cannot_reach_keeps_the_network_answer(s
     fused = make_T(T_gt[:3, :3], T_gt[:3, 3] + [2.0, -1.0, 0.5])
     notes: list[str] = []
     config = RunConfig(colocated_max_trans_m=0.1)  # the camera is 0.36 m from the LiDAR: out of reach
-    _, T_final, start, why = refine_stage(frames, SimpleNamespace(T_cam_lidar=fused), None, config, notes)
+    _, T_final, start, why = refine_stage(frames, _fusion(fused), None, config, notes)
     assert start == "fused" and why == "" and any("co-located start" in n for n in notes), notes
 
 
@@ -331,7 +353,6 @@ def test_a_rough_prior_lends_its_translation_to_the_network_rotation(small_frame
     """Prior 10 deg off (beyond the refinement's 3 deg reach) with a fair translation, network rotation
     1 deg off with its translation metres off: the fused rotation with the prior's translation, refined,
     is the answer, and the reasons say how far it is from the prior."""
-    from types import SimpleNamespace
 
     from calib.refine_starts import refine_stage
 
@@ -339,7 +360,7 @@ def test_a_rough_prior_lends_its_translation_to_the_network_rotation(small_frame
     prior = make_T(so3_exp(np.radians(10.0) * np.array([0.6, 0.0, 0.8])) @ T_gt[:3, :3], T_gt[:3, 3] + [0.08, 0, 0])
     fused = make_T(so3_exp(np.radians(1.0) * np.array([0.0, 0.6, 0.8])) @ T_gt[:3, :3], T_gt[:3, 3] + [2.0, -1.0, 0.5])
     notes: list[str] = []
-    refine, T_final, start, why = refine_stage(frames, SimpleNamespace(T_cam_lidar=fused), prior, RunConfig(), notes)
+    refine, T_final, start, why = refine_stage(frames, _fusion(fused), prior, RunConfig(), notes)
     assert start == "prior_translation" and "from the --init prior: check the prior" in why, (start, why, notes)
     assert refine.accepted and not refine.at_bound
     e = pose_errors(T_gt, T_final)
