@@ -95,7 +95,11 @@ def heading_pair(frame_a, frame_b) -> tuple[HeadingPair | None, str]:
 def usable_pairs(results: list[tuple[HeadingPair | None, str]]) -> tuple[list[HeadingPair], list[str]]:
     """heading_pair's answers -> (the pairs that gave a direction, a note on how many and why not)."""
     pairs = [p for p, _ in results if p is not None]
-    why = sorted({w for p, w in results if p is None})
+    groups: dict[str, list[str]] = {}  # one entry per kind of reason ("... (overlap 14%)" and "(6%)" alike)
+    for p, w in results:
+        if p is None:
+            groups.setdefault(w.split(" (")[0], []).append(w)
+    why = [ws[0] + (f" and {len(ws) - 1} more like it" if len(ws) > 1 else "") for ws in groups.values()]
     if not results:
         return [], []
     if not pairs:

@@ -100,3 +100,6 @@ def test_pairs_that_cannot_give_a_direction_say_why(drive):
     assert got is None and "consecutive frames" in why
     pairs, notes = usable_pairs([(None, why)])
     assert pairs == [] and "not measured on any of 1" in notes[0]
+    _, notes = usable_pairs([(None, "scans did not register (overlap 14%)"), (None, "scans did not register (overlap 6%)"),
+                             (None, "too little texture to track")])
+    assert "(overlap 14%) and 1 more like it; too little texture to track" in notes[0], notes
