@@ -47,22 +47,26 @@ def _offset(rng: np.random.Generator, rot_deg: float, trans_m: float) -> np.ndar
     return np.r_[w / np.linalg.norm(w) * np.deg2rad(rot_deg), v / np.linalg.norm(v) * trans_m]
 
 
-def test_depth_edges_keep_the_foreground_contour_not_ground_or_background():
-    # 32-beam spinning LiDAR at 1.7 m: ground plane, a wall 20 m ahead, a 0.4 m-wide pole 8 m ahead (top at z=0.5)
+def _pole_scan() -> np.ndarray:
+    """32-beam spinning LiDAR at 1.7 m, ring-major storage: ground plane, a wall 20 m ahead, a 0.4 m-wide
+    pole 8 m ahead (top at z = 0.5)."""
     el = np.deg2rad(np.linspace(-20, 5, 32))
     az = np.deg2rad(np.arange(-60, 60, 0.2))
-    E, A = np.meshgrid(el, az, indexing="ij")  # ring-major storage order
+    E, A = np.meshgrid(el, az, indexing="ij")
     d = np.stack([np.cos(E) * np.cos(A), np.cos(E) * np.sin(A), np.sin(E)], -1).reshape(-1, 3)
-    t = np.full(len(d), np.inf)
     with np.errstate(divide="ignore", invalid="ignore"):
         t_ground = np.where(d[:, 2] < 0, -1.7 / d[:, 2], np.inf)
         t_wall = np.where(d[:, 0] > 0, 20.0 / d[:, 0], np.inf)
         t_pole = np.where(d[:, 0] > 0, 8.0 / d[:, 0], np.inf)
     hit_pole = (np.abs(t_pole * d[:, 1]) < 0.2) & (t_pole * d[:, 2] + 1.7 < 2.2) & (t_pole * d[:, 2] > -1.7)
-    t = np.minimum(t, np.minimum(t_ground, t_wall))
+    t = np.minimum(t_ground, t_wall)
     t = np.where(hit_pole & (t_pole < t), t_pole, t)
     ok = np.isfinite(t) & (t < 100)
-    xyz = d[ok] * t[ok, None]
+    return d[ok] * t[ok, None]
+
+
+def test_depth_edges_keep_the_foreground_contour_not_ground_or_background():
+    xyz = _pole_scan()
     ring = scan_lines(xyz)
     assert len(np.unique(ring)) == 32
     edges = depth_edges(xyz, ring)
@@ -94,6 +98,40 @@ def test_ground_is_no_depth_edge_with_uneven_beams_and_dropped_returns():
     on_ground = edges[:, 2] < -1.6
     assert on_ground.sum() <= 0.01 * len(edges), edges[on_ground][:5]
     assert np.sum(np.abs(edges[:, 0] - 10.0) < 0.1) >= 10  # the pole's sides
+
+
+def test_contour_points_read_the_image_edges_of_their_own_orientation():
+    """A pole's sides (jumps along a ring) read up-and-down image edges, its top (a jump between rings)
+    sideways ones; with the camera rolled 90 deg the two swap. The image side: a vertical bar's edges land
+    in the up-and-down channel only, a horizontal bar's in the sideways one."""
+    import cv2
+
+    from calib.geometry.lidar_edges import ACROSS_RINGS, ALONG_RING
+    from calib.geometry.se3 import T_CAM_LIDAR_FORWARD, make_T, so3_exp
+    from calib.refine import _edge_channels
+    from calib.refine_scene import MAP_LEVELS, SIDEWAYS, UP_DOWN, edge_cost_maps
+    from calib.types import CameraModel
+
+    xyz = _pole_scan()
+    edges, kind = depth_edges(xyz, scan_lines(xyz), return_kind=True)
+    top = edges[:, 2] > 0.4
+    assert (kind[~top] == ALONG_RING).all() and (kind[top] == ACROSS_RINGS).any()
+    camera = CameraModel(np.array([[600.0, 0, 320], [0, 600.0, 240], [0, 0, 1]]), np.zeros(5), 640, 480, "plumb_bob")
+    ch = _edge_channels(T_CAM_LIDAR_FORWARD, edges, kind, camera)
+    assert (ch[kind == ALONG_RING] == UP_DOWN).all() and (ch[kind == ACROSS_RINGS] == SIDEWAYS).all()
+    rolled = make_T(so3_exp([0.0, 0.0, np.pi / 2]), np.zeros(3)) @ T_CAM_LIDAR_FORWARD  # about the optical axis
+    ch = _edge_channels(rolled, edges, kind, camera)
+    assert (ch[kind == ALONG_RING] == SIDEWAYS).all() and (ch[kind == ACROSS_RINGS] == UP_DOWN).all()
+    assert (_edge_channels(T_CAM_LIDAR_FORWARD, edges, np.full(len(edges), -1), camera) == -1).all()
+
+    image = np.full((480, 640, 3), 40, np.uint8)
+    cv2.rectangle(image, (100, 50), (140, 430), (220, 220, 220), -1)  # a vertical bar
+    cv2.rectangle(image, (300, 200), (600, 240), (220, 220, 220), -1)  # a horizontal bar
+    fine = edge_cost_maps(image)[-1].astype(np.float64) / MAP_LEVELS
+    assert fine.shape == (2, 480, 640)
+    side_of_vertical, top_of_horizontal = (240, 100), (200, 450)  # (row, column) on each bar's long edge
+    assert fine[UP_DOWN][side_of_vertical] < 0.2 and fine[SIDEWAYS][side_of_vertical] > 0.8
+    assert fine[SIDEWAYS][top_of_horizontal] < 0.2 and fine[UP_DOWN][top_of_horizontal] > 0.8
 
 
 def test_scan_lines_recover_rings_in_any_order(drive):
