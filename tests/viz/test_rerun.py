@@ -253,3 +253,24 @@ def test_log_run_shows_the_bias_check_optimum_where_it_warned(tmp_path):
     uv, _ = visible_projection(se3.perturb(T_CAM_LIDAR, delta), xyz, CAMERA)  # where NID's pose puts the points
     nearest = np.linalg.norm(shown[1][:5, None, :] - uv[None, :, :], axis=2).min(axis=1)
     assert nearest.max() < 1e-3, nearest  # each logged point is one of that projection's (float32)
+
+
+@pytest.mark.parametrize("model", ["none", "equidistant", "plumb_bob"])
+def test_overlay_projection_is_project_lidar_with_its_occlusion(model):
+    """The overlays' compiled projection (undistorted and fisheye cameras) keeps the points project_lidar
+    keeps, at the same pixels; plumb_bob goes through project_lidar itself (its fold-back guard)."""
+    from calib.geometry.camera import project_lidar
+    from calib.geometry.visibility import zbuffer_visible
+    from calib.viz.rerun import visible_projection
+
+    D = {"none": np.zeros(5), "equidistant": np.array([0.05, -0.01, 0.003, -0.001]),
+         "plumb_bob": np.array([-0.2, 0.05, 1e-3, -1e-3, 0.0])}[model]
+    camera = CameraModel(CAMERA.K, D, CAMERA.width, CAMERA.height, model if model != "none" else "plumb_bob")
+    rng = np.random.default_rng(2)
+    xyz = np.c_[rng.uniform(-20, 40, 20000), rng.uniform(-20, 20, 20000), rng.uniform(-2, 3, 20000)]
+    uv, depth = visible_projection(T_CAM_LIDAR, xyz, camera)
+    ref_uv, ref_depth, inside = project_lidar(T_CAM_LIDAR, xyz, camera)
+    keep = zbuffer_visible(ref_uv[inside], ref_depth[inside], camera.width, camera.height)
+    assert len(uv) > 500 and len(uv) == int(keep.sum())
+    np.testing.assert_allclose(uv, ref_uv[inside][keep], atol=1e-7)
+    np.testing.assert_allclose(depth, ref_depth[inside][keep], atol=1e-9)
