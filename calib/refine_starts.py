@@ -14,7 +14,7 @@ import numpy as np
 
 from calib.errors import GeometryError, PipelineError
 from calib.fuse import FusionResult
-from calib.geometry.se3 import delta_between, make_T
+from calib.geometry.se3 import delta_between, make_T, so3_log
 from calib.quality import MAX_LEVER_ARM_M, lever_arm_m, plausible_mount
 
 if TYPE_CHECKING:
@@ -28,10 +28,11 @@ START_LABELS = {
     "colocated": "the network's rotation with the camera at the LiDAR's origin",
     "colocated_median": "the median of the frames' rotations with the camera at the LiDAR's origin",
     "prior_translation": "the network's rotation with the --init prior's translation",
+    "prior_translation_median": "the median of the frames' rotations with the --init prior's translation",
 }
 START_NAMES = {"fused": "fused answer", "prior": "prior", "colocated": "co-located start",
                "colocated_median": "co-located median start",
-               "prior_translation": "prior-translation start"}  # short, for notes and plot legends
+               "prior_translation": "prior-translation start", "prior_translation_median": "prior-translation median start"}  # short, for notes and plot legends
 
 
 MEDIAN_START_MIN_DEG = 0.25  # the median rotation is a start of its own when this far from the fused one: the
@@ -67,16 +68,19 @@ def refine_stage(frames: list, fusion: FusionResult | None, prior_T: np.ndarray 
         fused = _refinement(frames, fusion.T_cam_lidar, config, notes, START_LABELS["fused"])
     alts = []  # (kind, start, translation bound, restarts)
     rotation_start = (config.colocated_max_trans_m, config.colocated_restarts)
+    rotations = []  # the network's rotations to start from: the fused one, and the median where it differs
+    if fusion is not None:
+        rotations.append(("", fusion.T_cam_lidar[:3, :3]))
+        R_med = fusion.rotation_median
+        if R_med is not None and np.degrees(np.linalg.norm(so3_log(R_med @ rotations[0][1].T))) > MEDIAN_START_MIN_DEG:
+            rotations.append(("_median", R_med))
     if prior_T is not None and config.refine_from_prior:
         alts.append(("prior", prior_T, config.refine_max_trans_m, 0))
-        if fusion is not None and deviation(prior_T, make_T(fusion.T_cam_lidar[:3, :3], prior_T[:3, 3]))[0] > \
-                config.refine_max_rot_deg:
-            alts.append(("prior_translation", make_T(fusion.T_cam_lidar[:3, :3], prior_T[:3, 3]), *rotation_start))
-    elif prior_T is None and fusion is not None and config.refine_colocated:
-        alts.append(("colocated", make_T(fusion.T_cam_lidar[:3, :3], np.zeros(3)), *rotation_start))
-        R_med = fusion.rotation_median
-        if R_med is not None and deviation(make_T(R_med, np.zeros(3)), alts[-1][1])[0] > MEDIAN_START_MIN_DEG:
-            alts.append(("colocated_median", make_T(R_med, np.zeros(3)), *rotation_start))
+        for suffix, R in rotations:  # beyond the refinement's reach of the prior's rotation: with its translation
+            if deviation(prior_T, make_T(R, prior_T[:3, 3]))[0] > config.refine_max_rot_deg:
+                alts.append(("prior_translation" + suffix, make_T(R, prior_T[:3, 3]), *rotation_start))
+    elif prior_T is None and config.refine_colocated:
+        alts += [("colocated" + suffix, make_T(R, np.zeros(3)), *rotation_start) for suffix, R in rotations]
     if fusion is not None:  # a start inside the fused answer's box adds nothing
         alts = [a for a in alts if not _inside(a[1], fusion.T_cam_lidar, config)]
     runs = [(kind, T_alt, _refinement(frames, T_alt, config, notes, START_LABELS[kind], max_trans,
@@ -163,7 +167,7 @@ def _why_lost(kind: str, T_alt: np.ndarray, alt, fusion: FusionResult, prior_T, 
            f"(edge score {s_net:.4f} vs {s_alt:.4f}, lower is better)" if np.isfinite(s_net) else
            f"its answer puts the camera {lever_arm_m(fusion.T_cam_lidar):.1f} m from the LiDAR (no rig is wider than "
            f"{MAX_LEVER_ARM_M:g} m): degenerate")
-    if kind == "prior_translation":
+    if kind.startswith("prior_translation"):
         pr, pt = deviation(prior_T, alt.T_cam_lidar)
         why += f"; the answer is {pr:.1f} deg, {pt:.2f} m from the --init prior: check the prior"
     return why

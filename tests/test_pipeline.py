@@ -367,6 +367,22 @@ def test_a_rough_prior_lends_its_translation_to_the_network_rotation(small_frame
     assert e["rot_deg"] < 1.0 and e["trans_m"] < 0.36, e
 
 
+def test_a_rough_prior_lends_its_translation_to_the_median_rotation_too(small_frames):
+    """As above, but the fused rotation is one frame's, 5 deg off, and the median of the frames' rotations
+    0.5 deg off: the median with the prior's translation is the answer."""
+    from calib.refine_starts import refine_stage
+
+    frames, T_gt = small_frames
+    prior = make_T(so3_exp(np.radians(10.0) * np.array([0.6, 0.0, 0.8])) @ T_gt[:3, :3], T_gt[:3, 3] + [0.08, 0, 0])
+    fused = make_T(so3_exp(np.radians(5.0) * np.array([0.0, 0.6, 0.8])) @ T_gt[:3, :3], T_gt[:3, 3] + [2.0, -1.0, 0.5])
+    R_median = so3_exp(np.radians(0.5) * np.array([0.6, 0.0, 0.8])) @ T_gt[:3, :3]
+    notes: list[str] = []
+    refine, T_final, start, why = refine_stage(frames, _fusion(fused, R_median), prior, RunConfig(), notes)
+    assert start == "prior_translation_median" and "check the prior" in why, (start, why, notes)
+    assert refine.accepted and not refine.at_bound
+    assert pose_errors(T_gt, T_final)["rot_deg"] < 1.0
+
+
 def test_stage_two_on_worker_processes_answers_as_in_one_process(small_log):
     """The network (a tiny untrained one: its answers are poor, but they are answers) run frame by frame
     on two forked workers gives what one process gives, bit for bit, the sweep included."""
