@@ -22,6 +22,7 @@ from calib.fuse import (
     pool_correspondences,
     reprojection_residuals,
 )
+from calib.geometry.motion_heading import heading_error_deg
 from calib.geometry.se3 import delta_between
 
 # Verdict thresholds, each with why. "sigma" is the 1-sigma from the covariance.
@@ -287,8 +288,6 @@ def judge_heading(verdict: Verdict, T_cam_lidar: np.ndarray, pairs: list, notes:
                   fail_deg: float = HEADING_FAIL_DEG) -> float:
     """Check the answer's rotation against the direction of travel (motion_heading.HeadingPair list): a note,
     and a FAIL reason beyond ``fail_deg``. Returns the error in degrees (nan without pairs)."""
-    from calib.geometry.motion_heading import heading_error_deg
-
     err = heading_error_deg(T_cam_lidar, pairs)
     if not np.isfinite(err):
         return err

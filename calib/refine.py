@@ -409,14 +409,12 @@ class Refinement:
         if self.starts:  # keep the best optimum over all frames, each scored with occlusion culled at itself
             # (culled at the start, 0.3 m from the camera for a co-located start, the sample log's two basins
             # 0.28 deg / 2.4 cm and 0.56 deg / 20 cm from the truth scored the wrong way round)
-            inside = [d_all] + [d for d in (delta_between(self.T_init, perturb(T_s, d_s))
-                                            for T_s, d_s in zip(self.starts, found[1:]))
-                                if np.linalg.norm(d[:3]) <= self.max_rot * 1.001
+            moves = [delta_between(self.T_init, perturb(T_s, d_s)) for T_s, d_s in zip(self.starts, found[1:])]
+            inside = [d_all] + [d for d in moves if np.linalg.norm(d[:3]) <= self.max_rot * 1.001
                                 and np.linalg.norm(d[3:]) <= self.max_trans_m * 1.001]
-            if self.nid_weight == 0:
-                d_all = min(inside, key=lambda d: edge_score(self.scene, perturb(self.T_init, d)))
-            else:  # NID has no self-culled score of its own: the objective as prepared
-                d_all = min(inside, key=lambda d: self.score(perturb(self.T_init, d)))
+            # NID has no self-culled score of its own: with it, the objective as prepared
+            score = (lambda T: edge_score(self.scene, T)) if self.nid_weight == 0 else self.score
+            d_all = min(inside, key=lambda d: score(perturb(self.T_init, d)))
         self.d_all, self.T_all = d_all, perturb(self.T_init, d_all)
         # the jittered folds' starts (drawn now, as one refine_extrinsic call draws them)
         self._fold_starts = ([perturb(self.T_all, _jitter(self.rng, *self.fold_jitter)) for _ in self.trains]

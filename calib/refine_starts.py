@@ -14,7 +14,8 @@ import numpy as np
 
 from calib.errors import GeometryError, PipelineError
 from calib.fuse import FusionResult
-from calib.geometry.se3 import delta_between, make_T, so3_log
+from calib.geometry.metrics import rotation_error_deg
+from calib.geometry.se3 import delta_between, make_T
 from calib.quality import MAX_LEVER_ARM_M, lever_arm_m, plausible_mount
 
 if TYPE_CHECKING:
@@ -72,7 +73,7 @@ def refine_stage(frames: list, fusion: FusionResult | None, prior_T: np.ndarray 
     if fusion is not None:
         rotations.append(("", fusion.T_cam_lidar[:3, :3]))
         R_med = fusion.rotation_median
-        if R_med is not None and np.degrees(np.linalg.norm(so3_log(R_med @ rotations[0][1].T))) > MEDIAN_START_MIN_DEG:
+        if R_med is not None and rotation_error_deg(rotations[0][1], R_med) > MEDIAN_START_MIN_DEG:
             rotations.append(("_median", R_med))
     if prior_T is not None and config.refine_from_prior:
         alts.append(("prior", prior_T, config.refine_max_trans_m, 0))

@@ -17,6 +17,7 @@ from calib.geometry.motion_heading import heading_error_deg, heading_yaw_start
 from calib.geometry.se3 import T_CAM_LIDAR_FORWARD, make_T, so3_exp
 from calib.types import Frame
 
+FITTED_START = "yaw fitted to the direction of travel"  # start_candidates' label of that start
 HEADING_KEEP_DEG = 30.0  # no prior: hypotheses whose camera would travel further than this from where the
 # images say it went are not swept (the hypotheses are 22.5 deg apart: the two beside the truth stay)
 
@@ -36,7 +37,7 @@ def start_candidates(prior_T: np.ndarray | None, count: int, heading: list = ())
         if heading:
             T_fit, err = heading_yaw_start(heading)
             if err <= HEADING_KEEP_DEG:  # else the camera is no forward camera turned about up: sweep all
-                return [("yaw fitted to the direction of travel", T_fit)] + [
+                return [(FITTED_START, T_fit)] + [
                     (label, T) for label, T in labelled if heading_error_deg(T, heading) <= HEADING_KEEP_DEG]
         return labelled
 
@@ -79,7 +80,7 @@ def choose_start(frames: list[Frame], pool, config, prior_T: np.ndarray | None =
     if prior_T is None:
         best = max(scored, key=lambda x: x[0])
         among = (f"among {len(candidates)} starts the direction of travel allows (of {config.yaw_hypotheses} yaw "
-                 "hypotheses and the yaw fitted to it)" if len(candidates) != config.yaw_hypotheses else
+                 "hypotheses and the yaw fitted to it)" if candidates[0][0] == FITTED_START else
                  f"among {config.yaw_hypotheses} yaw hypotheses")
         return best[3], [f"no prior: picked the {best[2]}, with {best[0]} PnP inliers over {len(frames)} frames, {among}"]
     prior_moves = scored[0][1]

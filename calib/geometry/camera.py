@@ -78,6 +78,12 @@ def in_image(uv: np.ndarray, camera: CameraModel, margin: float = 0.0) -> np.nda
         )
 
 
+def folds_back(camera: CameraModel) -> bool:
+    """Whether the lens can fold points from outside the field of view back into the image (a radial
+    polynomial model): project_lidar then guards against it."""
+    return camera.is_distorted and camera.distortion_model != "equidistant"
+
+
 def project_lidar(
     T_cam_lidar: np.ndarray, xyz_lidar: np.ndarray, camera: CameraModel, min_depth: float = 0.5
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -89,7 +95,7 @@ def project_lidar(
     xyz_cam = transform_points(T_cam_lidar, xyz_lidar)
     uv, depth = project_points(xyz_cam, camera)
     mask = in_image(uv, camera) & (depth > min_depth)
-    if camera.is_distorted and camera.distortion_model != "equidistant":
+    if folds_back(camera):
         # Reject points beyond the field of view of the undistorted image corners (fold-back guard).
         corners = np.array([[0, 0], [camera.width, 0], [0, camera.height], [camera.width, camera.height]], float)
         r_max = np.linalg.norm(undistort_pixels(corners, camera), axis=1).max() * 1.2

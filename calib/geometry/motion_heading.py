@@ -21,6 +21,7 @@ import cv2
 import numpy as np
 
 from calib.geometry.camera import undistort_pixels
+from calib.geometry.ego_motion import register
 from calib.geometry.se3 import T_CAM_LIDAR_FORWARD, make_T, so3_exp, so3_log
 from calib.types import CameraModel
 
@@ -74,8 +75,6 @@ def camera_direction(image_a: np.ndarray, image_b: np.ndarray, camera: CameraMod
 
 def heading_pair(frame_a, frame_b) -> tuple[HeadingPair | None, str]:
     """The pair's HeadingPair from two consecutive calib.types.Frame (raw scans), or (None, why not)."""
-    from calib.geometry.ego_motion import register
-
     gap = (frame_b.cloud.stamp_ns - frame_a.cloud.stamp_ns) * 1e-9
     if not 1e-3 < gap <= MAX_PAIR_GAP_S:
         return None, f"frames {gap * 1e3:.0f} ms apart (needs consecutive frames, at most {MAX_PAIR_GAP_S * 1e3:.0f} ms)"
@@ -94,20 +93,32 @@ def heading_pair(frame_a, frame_b) -> tuple[HeadingPair | None, str]:
 
 def usable_pairs(results: list[tuple[HeadingPair | None, str]]) -> tuple[list[HeadingPair], list[str]]:
     """heading_pair's answers -> (the pairs that gave a direction, a note on how many and why not)."""
+    if not results:
+        return [], []
     pairs = [p for p, _ in results if p is not None]
     groups: dict[str, list[str]] = {}  # one entry per kind of reason ("... (overlap 14%)" and "(6%)" alike)
     for p, w in results:
         if p is None:
             groups.setdefault(w.split(" (")[0], []).append(w)
     why = [ws[0] + (f" and {len(ws) - 1} more like it" if len(ws) > 1 else "") for ws in groups.values()]
-    if not results:
-        return [], []
     if not pairs:
         return [], [f"direction of travel not measured on any of {len(results)} consecutive frame pairs "
                     f"({'; '.join(why)}): the start and the answer go unchecked by it"]
     return pairs, [f"direction of travel measured on {len(pairs)} of {len(results)} consecutive frame pairs "
                    f"(median baseline {np.median([p.baseline_m for p in pairs]):.2f} m)"
                    + (f"; not on the others: {'; '.join(why)}" if why else "")]
+
+
+def _heading_errors_deg(Ts: np.ndarray, pairs: list[HeadingPair]) -> np.ndarray:
+    """heading_error_deg of each of (N, 4, 4) extrinsics ``Ts`` at once: (N,) median angles in degrees."""
+    R, t = Ts[:, :3, :3], Ts[:, :3, 3]
+    c = -np.einsum("nji,nj->ni", R, t)  # each camera centre in the LiDAR frame
+    angles = []
+    for p in pairs:
+        move = np.einsum("nij,nj->ni", R, c @ p.T_lidar[:3, :3].T + p.T_lidar[:3, 3] - c)
+        cos = move @ p.camera_dir / np.maximum(np.linalg.norm(move, axis=1), 1e-12)
+        angles.append(np.degrees(np.arccos(np.clip(cos, -1.0, 1.0))))
+    return np.median(np.stack(angles, axis=1), axis=1)
 
 
 def heading_error_deg(T_cam_lidar: np.ndarray, pairs: list[HeadingPair]) -> float:
@@ -118,22 +129,15 @@ def heading_error_deg(T_cam_lidar: np.ndarray, pairs: list[HeadingPair]) -> floa
     """
     if not pairs:
         return float("nan")
-    R = T_cam_lidar[:3, :3]
-    c = -R.T @ T_cam_lidar[:3, 3]
-    angles = []
-    for p in pairs:
-        move = R @ (p.T_lidar[:3, :3] @ c + p.T_lidar[:3, 3] - c)
-        cos = float(move @ p.camera_dir) / max(float(np.linalg.norm(move)), 1e-12)
-        angles.append(np.degrees(np.arccos(np.clip(cos, -1.0, 1.0))))
-    return float(np.median(angles))
+    return float(_heading_errors_deg(np.asarray(T_cam_lidar, np.float64)[None], pairs)[0])
 
 
 def heading_yaw_start(pairs: list[HeadingPair], step_deg: float = 0.25) -> tuple[np.ndarray, float]:
     """(T, its heading error in deg): the forward camera turned about the LiDAR's up axis to the yaw that
     best fits the pairs' directions of travel (camera at the LiDAR's origin), by a search over yaw."""
     yaws = np.deg2rad(np.arange(0.0, 360.0, step_deg))
-    starts = [T_CAM_LIDAR_FORWARD @ make_T(so3_exp([0.0, 0.0, y]), np.zeros(3)) for y in yaws]
-    errors = [heading_error_deg(T, pairs) for T in starts]
+    starts = np.stack([T_CAM_LIDAR_FORWARD @ make_T(so3_exp([0.0, 0.0, y]), np.zeros(3)) for y in yaws])
+    errors = _heading_errors_deg(starts, pairs)
     k = int(np.argmin(errors))
     return starts[k], float(errors[k])
 
@@ -142,8 +146,9 @@ def heading_frame_indices(num_pairs: int, count: int) -> list[tuple[int, int]]:
     """``count`` consecutive (i, i + 1) frame-index pairs spread over a log of ``num_pairs`` synced pairs."""
     if num_pairs < 2 or count < 1:
         return []
-    firsts = np.unique(np.linspace(0, num_pairs - 2, count + 2)[1:-1].round().astype(int)) if count < num_pairs - 1 \
-        else np.arange(num_pairs - 1)
+    if count >= num_pairs - 1:  # every consecutive pair there is
+        return [(i, i + 1) for i in range(num_pairs - 1)]
+    firsts = np.unique(np.linspace(0, num_pairs - 2, count + 2)[1:-1].round().astype(int))  # interior points
     return [(int(i), int(i) + 1) for i in firsts]
 
 

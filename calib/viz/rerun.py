@@ -32,7 +32,7 @@ import rerun.blueprint as rrb
 from calib.errors import InputError, OutputError
 from calib.export.atomic import commit_temp, temp_path_beside
 from calib.geometry import se3
-from calib.geometry.camera import in_image, project_lidar
+from calib.geometry.camera import folds_back, in_image, project_lidar
 from calib.geometry.visibility import zbuffer_visible
 from calib.refine_kernel import camera_code, project_transformed
 from calib.types import CameraModel
@@ -82,7 +82,7 @@ def visible_projection(T_cam_lidar: np.ndarray, xyz_lidar: np.ndarray, camera: C
                        min_depth: float = 0.5) -> tuple[np.ndarray, np.ndarray]:
     """Pixels (M, 2) and depths (M,) of the LiDAR points that land in the image and are not hidden behind
     nearer points (z-buffer), under T_cam_lidar."""
-    if camera.is_distorted and camera.distortion_model != "equidistant":  # with project_lidar's fold-back guard
+    if folds_back(camera):  # with project_lidar's fold-back guard
         uv, depth, inside = project_lidar(T_cam_lidar, xyz_lidar, camera, min_depth=min_depth)
     else:  # the same projection in one compiled pass (4 overlays x 50 frames x 200k points: 1.5 s in numpy)
         uv, depth = project_transformed(np.asarray(T_cam_lidar, np.float64), np.asarray(xyz_lidar, np.float64),
