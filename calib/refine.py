@@ -56,7 +56,7 @@ AT_BOUND = 0.9  # a move this close to a bound means the objective's minimum lie
 ORIENTED_WEIGHT = 1.0  # each depth-edge point's cost: this share from image edges of its own orientation,
 # the rest from any edge (refine_scene.py says why). Synthetic drives, drift from the truth (deg / cm) at
 # 0 / 0.5 / 1: the sample log's street 1.05 / 13, 0.89 / 12, 0.27 / 2.3; seed 3 0.10 / 0.0, 0.31 / 4.2,
-# 0.24 / 3.6; 77-frame and oblique drives within 0.01 deg / 0.5 cm (docs/results.md, session 7)
+# 0.24 / 3.6; 77-frame and oblique drives within 0.01 deg / 0.5 cm (docs/results.md, session 7; raw maps)
 
 
 @dataclass

@@ -38,6 +38,9 @@ ORIENTATION_SLACK_DEG = 60.0  # an edge pixel is "up and down" when its gradient
 UP_DOWN, SIDEWAYS = 0, 1  # the channels of edge_cost_maps (and refine's per-point channel; -1: any edge)
 CHANNELS = 2
 MAP_LEVELS = 65535  # maps are stored as uint16 (value x MAP_LEVELS): two channels in the memory one float32 took
+TEXTURE_WINDOW = 1.0  # each map is taken relative to its own local mean over a box this many truncation lengths
+# either side (0: off), so texture is neutral ground and only an edge that stands out from its surroundings pulls
+# (see edge_cost_maps)
 
 
 def edge_cost_maps(image_rgb: np.ndarray, scales: tuple = SCALES) -> list[np.ndarray]:
@@ -47,6 +50,15 @@ def edge_cost_maps(image_rgb: np.ndarray, scales: tuple = SCALES) -> list[np.nda
 
     Canny's hysteresis thresholds come from the image's own gradient distribution (80th percentile and
     0.4 of it), so dim and bright frames give comparable edge densities.
+
+    Relative to the local mean (TEXTURE_WINDOW): a map value is 0.5 + (distance cost - its mean over the
+    surrounding box), clipped to [0, 1]. Plain ground and dense texture alike read 0.5 (neutral), an edge
+    that stands out reads ~0 and the ring around it a little above 0.5; the out-of-image value 1 stays the
+    worst. The raw distance is low everywhere in texture (foliage, asphalt, brick: every pixel lies within a
+    few px of some Canny edge), so a band of LiDAR contours gained by sliding into it whatever it held: on
+    a street where the LiDAR saw only a band about the horizon (an HDL-64E's +2 deg top beam), the
+    objective ran from the truth 3 deg down into the textured road. Relative to the local mean, it stayed
+    within 0.04 deg there and on every other synthetic drive (docs/results.md, session 8).
     """
     img = np.asarray(image_rgb)
     if img.ndim != 3 or img.shape[2] != 3:
@@ -70,6 +82,9 @@ def edge_cost_maps(image_rgb: np.ndarray, scales: tuple = SCALES) -> list[np.nda
         for dist in dists:
             m = np.minimum(dist, t) / t
             m = cv2.GaussianBlur(m, (0, 0), max(sigma * s, 0.3)) if sigma > 0 else m
+            if TEXTURE_WINDOW > 0:
+                k = 2 * int(round(TEXTURE_WINDOW * t)) + 1
+                m = 0.5 + m - cv2.boxFilter(m, -1, (k, k), borderType=cv2.BORDER_REFLECT)
             per.append(np.round(np.clip(m, 0.0, 1.0) * MAP_LEVELS).astype(np.uint16))
         maps.append(np.stack(per))
     return maps

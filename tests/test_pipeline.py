@@ -189,7 +189,9 @@ def test_a_prior_the_refinement_cannot_reach_fails_rather_than_passing_the_netwo
                      lambda *a: None)
     assert run.verdict.verdict == "FAIL", run.verdict
     if run.refine_start == "prior":  # the prior side fit edges better: it is written, and the reasons say why
-        assert any("bounds" in r or "not kept" in r for r in run.verdict.reasons), run.verdict.reasons
+        # (its refinement ran to the bounds, was not kept, or its folds disagree or NID runs to the bound)
+        why = ("bounds", "not kept", "folds disagree", "at the bound")
+        assert any(w in r for r in run.verdict.reasons for w in why), "\n".join(run.verdict.reasons)
 
 
 def test_edges_pulling_to_the_bound_fail_a_self_consistent_answer():

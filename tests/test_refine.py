@@ -130,8 +130,28 @@ def test_contour_points_read_the_image_edges_of_their_own_orientation():
     fine = edge_cost_maps(image)[-1].astype(np.float64) / MAP_LEVELS
     assert fine.shape == (2, 480, 640)
     side_of_vertical, top_of_horizontal = (240, 100), (200, 450)  # (row, column) on each bar's long edge
-    assert fine[UP_DOWN][side_of_vertical] < 0.2 and fine[SIDEWAYS][side_of_vertical] > 0.8
-    assert fine[SIDEWAYS][top_of_horizontal] < 0.2 and fine[UP_DOWN][top_of_horizontal] > 0.8
+    # its own channel reads an edge; the other, with no edge of its orientation near, reads neutral ground
+    assert fine[UP_DOWN][side_of_vertical] < 0.2 and fine[SIDEWAYS][side_of_vertical] > 0.45
+    assert fine[SIDEWAYS][top_of_horizontal] < 0.2 and fine[UP_DOWN][top_of_horizontal] > 0.45
+
+
+def test_texture_reads_as_neutral_ground_and_only_an_edge_that_stands_out_pulls(monkeypatch):
+    """The cost maps are relative to their local mean: dense texture (every pixel near some Canny edge) reads
+    as plain ground does, ~0.5, so LiDAR contours gain nothing by sliding into it; an isolated edge reads
+    ~0. With the raw distance, texture read nearly as low as the edge itself."""
+    from calib.refine_scene import MAP_LEVELS, UP_DOWN, edge_cost_maps
+
+    rng = np.random.default_rng(0)
+    image = np.full((480, 640, 3), 60, np.uint8)
+    image[:, 320:] = np.repeat(rng.integers(0, 255, (480, 320, 1), dtype=np.uint8), 3, axis=2)  # noise texture
+    image[100:380, 150:200] = 200  # a bright bar on plain ground: its sides are edges that stand out
+    fine = edge_cost_maps(image)[-1].astype(np.float64) / MAP_LEVELS
+    texture, plain, side = fine[:, 100:380, 400:600], fine[:, 100:380, 20:100], fine[UP_DOWN, 240, 145:155].min()
+    assert abs(texture.mean() - 0.5) < 0.05 and abs(plain.mean() - 0.5) < 0.02
+    assert side < 0.05 and side < texture.min() - 0.15  # the bar's side pulls harder than any texture does
+    monkeypatch.setattr("calib.refine_scene.TEXTURE_WINDOW", 0.0)  # the raw distance: texture as low as an edge
+    raw = edge_cost_maps(image)[-1].astype(np.float64) / MAP_LEVELS
+    assert raw[:, 100:380, 400:600].mean() < 0.25 and raw[:, 100:380, 20:100].mean() > 0.95
 
 
 def test_scan_lines_recover_rings_in_any_order(drive):
