@@ -263,7 +263,8 @@ def judge_prior_refinement(refine, covariance: np.ndarray, frames_total: int, wh
     """
     fails: list[str] = []
     warns = [f"the network's answer was not used: {why_not_network}",
-             (f"the answer is {start} refined on image edges alone" if refine.accepted else
+             (f"the answer is {start} refined on " + ("image edges alone" if refine.objective == "edges" else
+                                                     "image edges and NID together") if refine.accepted else
               f"the written extrinsic is {start} unchanged") + f" ({refine.reason}); check the overlays"]
     if not refine.accepted:
         fails.append(f"edge refinement from {start} was not kept by the held-out frames")

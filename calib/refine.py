@@ -79,6 +79,7 @@ class RefineResult:
     per_frame: list[dict] = field(default_factory=list)
     fold_deltas: np.ndarray = field(default_factory=lambda: np.zeros((0, 6)))  # (k, 6) each fold's optimum
     at_bound: bool = False  # the optimum sits at the bounds: the objective's minimum lies beyond them
+    objective: str = "edges"  # what was optimised: "edges", "nid" or "edges+nid"
 
 
 # ---------------------------------------------------------------- objective
@@ -369,6 +370,7 @@ class Refinement:
         self.rng = rng = np.random.default_rng(seed)
         want_nid = "nid" in objective
         self.nid_weight = nid_weight if want_nid else 0.0
+        self.objective = objective
         self.n = n = len(frames)
         per_edge, per_nid = min(MAX_EDGE_POINTS, MAX_EDGE_TOTAL // n), min(MAX_NID_POINTS, nid_points // n)
         self.scene = scene = prepare_frames(frames)
@@ -453,7 +455,7 @@ class Refinement:
         improved = ho_after < ho_before * (1 - MIN_IMPROVEMENT) and wins > k // 2
         dr, dt = np.rad2deg(np.linalg.norm(d_all[:3])), np.linalg.norm(d_all[3:])
         at_bound = bool(dr >= AT_BOUND * self.max_rot_deg or dt >= AT_BOUND * self.max_trans_m)
-        extra = dict(fold_deltas=np.asarray(fold_deltas), at_bound=at_bound)
+        extra = dict(fold_deltas=np.asarray(fold_deltas), at_bound=at_bound, objective=self.objective)
         if improved and at_bound:
             reason = (f"ran to its bounds ({dr:.2f} deg, {dt:.3f} m; held-out score {ho_before:.4f} -> {ho_after:.4f}): "
                       "the optimum lies beyond them, so the point on the bound means nothing; kept the start")

@@ -127,6 +127,8 @@ def refine_stage(frames: list, fusion: FusionResult | None, prior_T: np.ndarray 
     T_net = None if fusion is None else (refine.T_cam_lidar if refine is not None and refine.accepted
                                          else fusion.T_cam_lidar)
     refined = [(kind, T_alt, None if r is None else validated[id(r)]) for kind, T_alt, r in runs]
+    refined = [(kind, T_alt, _joint_retry(frames, T_alt, alt, config, notes) if kind == "prior" else alt)
+               for kind, T_alt, alt in refined]
     usable = {kind: alt is not None and alt.accepted and not alt.at_bound for kind, _, alt in refined}
     if fusion is None:  # PnP failed everywhere: only the prior is there
         kind, _, alt = refined[0]
@@ -184,15 +186,45 @@ def _inside(T: np.ndarray, T_fused: np.ndarray, config: RunConfig) -> bool:
     return dr <= config.refine_max_rot_deg and dt <= config.refine_max_trans_m
 
 
+def _joint_retry(frames: list, T_prior: np.ndarray, alt, config: RunConfig, notes: list[str]):
+    """The prior's refinement, solved again on edges + JOINT_NID_WEIGHT x NID where on image edges alone it
+    ran to its bounds: the retry's RefineResult where that one is kept inside them, else ``alt``.
+
+    Image edges can hold a degree of freedom weakly: on the sample log's street the camera's height, whose
+    edge optimum lies ~16-20 cm above the truth, so from a prior 1 deg / 5 cm off edges alone ran to the
+    0.2 m bound and the prior lost; edges and NID together ended 0.02 deg / 1.1 cm from the truth
+    (docs/results.md, session 8). With no prior stage 5's joint answer plays this part."""
+    if alt is None or not alt.at_bound or not config.joint_refine:
+        return alt
+    from calib.intensity_check import JOINT_NID_WEIGHT
+    from calib.refine import solve_grouped
+
+    run = _refinement(frames, T_prior, config, notes, START_LABELS["prior"], second_start=True,
+                      objective="edges+nid", nid_weight=JOINT_NID_WEIGHT)
+    if run is None:
+        return alt
+    (found,) = solve_grouped([run.optimum_jobs()], config.workers)
+    run.set_optimum(found)
+    (folds,) = solve_grouped([run.fold_jobs()], config.workers)
+    retry = run.result(folds)
+    kept = retry.accepted and not retry.at_bound
+    notes.append(f"refinement from {START_LABELS['prior']} on image edges alone {alt.reason}; on image edges and "
+                 f"NID together (edges + {JOINT_NID_WEIGHT:g} x NID): " + (retry.reason if kept else
+                                                                          f"not kept either ({retry.reason})"))
+    return retry if kept else alt
+
+
 def _refinement(frames: list, T_start: np.ndarray, config: RunConfig, notes: list[str], what: str,
-                max_trans_m: float | None = None, second_start: bool = False, restarts: int = 0):
+                max_trans_m: float | None = None, second_start: bool = False, restarts: int = 0,
+                objective: str = "edges", nid_weight: float | None = None):
     """A refine.Refinement from one start, or None (noted) where it cannot run. A second start's covariance
     comes from jittered folds; its restarts start fold_jitter_deg and half the translation bound off it."""
-    from calib.refine import Refinement
+    from calib.refine import NID_WEIGHT, Refinement
 
     max_trans_m = config.refine_max_trans_m if max_trans_m is None else max_trans_m
     try:
         return Refinement(frames, T_start, max_rot_deg=config.refine_max_rot_deg, max_trans_m=max_trans_m,
+                          objective=objective, nid_weight=NID_WEIGHT if nid_weight is None else nid_weight,
                           fold_jitter=(config.fold_jitter_deg, config.fold_jitter_m) if second_start else (0.0, 0.0),
                           restarts=restarts, restart_jitter=(config.fold_jitter_deg, max_trans_m / 2))
     except GeometryError as err:  # e.g. no depth edges in view: the start stands
