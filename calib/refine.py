@@ -344,10 +344,8 @@ def refine_extrinsic(
     intensity (N,) or None), or their prepare_frames (to share that work between several starts). T_init: (4, 4) start (the fused estimate). The answer stays within
     max_rot_deg (geodesic) and max_trans_m of T_init. objective: "edges", "nid" or "edges+nid".
     """
-    run = Refinement(frames, T_init, max_rot_deg, max_trans_m, objective, seed, fold_jitter, restarts, restart_jitter)
-    optimum, plain = solve_grouped([run.optimum_jobs(), run.plain_fold_jobs()], workers)  # independent: one batch
-    run.set_optimum(optimum)
-    return run.result(plain + solve_all(run.jittered_fold_jobs(), workers))
+    return Refinement(frames, T_init, max_rot_deg, max_trans_m, objective, seed, fold_jitter, restarts,
+                      restart_jitter).solve(workers)
 
 
 class Refinement:
@@ -394,6 +392,13 @@ class Refinement:
                        for _ in range(restarts if any(restart_jitter) else 0)]
         self.bounds = (self.max_rot, max_trans_m, self.nid_weight)
         self.d_all = self.T_all = None
+
+    def solve(self, workers: int = 0) -> RefineResult:
+        """Every phase in turn (refine_extrinsic's answer): the optimum and the plain folds in one batch
+        (independent), then the jittered folds (they start from the optimum)."""
+        optimum, plain = solve_grouped([self.optimum_jobs(), self.plain_fold_jobs()], workers)
+        self.set_optimum(optimum)
+        return self.result(plain + solve_all(self.jittered_fold_jobs(), workers))
 
     def _sub(self, keep: list[int]) -> list[_Group]:
         return [g.subset(set(keep)) for g in self.groups]

@@ -197,16 +197,12 @@ def _joint_retry(frames: list, T_prior: np.ndarray, alt, config: RunConfig, note
     if alt is None or not alt.at_bound or not config.joint_refine:
         return alt
     from calib.intensity_check import JOINT_NID_WEIGHT
-    from calib.refine import solve_grouped
 
     run = _refinement(frames, T_prior, config, notes, START_LABELS["prior"], second_start=True,
                       objective="edges+nid", nid_weight=JOINT_NID_WEIGHT)
     if run is None:
         return alt
-    (found,) = solve_grouped([run.optimum_jobs()], config.workers)
-    run.set_optimum(found)
-    (folds,) = solve_grouped([run.fold_jobs()], config.workers)
-    retry = run.result(folds)
+    retry = run.solve(config.workers)
     kept = retry.accepted and not retry.at_bound
     notes.append(f"refinement from {START_LABELS['prior']} on image edges alone {alt.reason}; on image edges and "
                  f"NID together (edges + {JOINT_NID_WEIGHT:g} x NID): " + (retry.reason if kept else
