@@ -38,9 +38,11 @@ JOINT_NID_WEIGHT = 4.0  # the joint objective edges + w * NID where the two disa
 # answer (1.02 deg / 24.8 cm; 4 restarts, best joint score), seeds 0 and 1: w 2 -> 0.60 / 0.40 deg, 9.4 / 8.1 cm;
 # w 3 -> 0.27 deg / 8.2 cm, and once at the bound (edges kept); w 4 -> 0.42 / 0.45 deg, 7.6 / 9.8 cm. Cached
 # frames of the real KITTI four from their edge answer (0.066 deg / 5.4 cm): w 4 -> 0.059 deg / 5.0 cm
-JOINT_RESTARTS = 4  # the joint objective is ragged: from single starts 0.13-0.85 deg on the sample log. With 3, 4
+JOINT_RESTARTS = 2  # the joint objective is ragged: from single starts 0.13-0.85 deg on the sample log. With 3, 4
 # and 5 restarts its no-prior answer was the same (0.42 deg, seed 0); from the 1 deg prior 3 gave 0.36 deg / 7.6 cm,
-# 4 gave 0.16 deg / 1.7 cm (5 found a better-scoring optimum at the bound: hence only those inside it count)
+# 4 gave 0.16 deg / 1.7 cm (5 found a better-scoring optimum at the bound: hence only those inside it count). With
+# the edge maps relative to their local mean (session 8), 2 gave 4's answers on the 13 runs of 5 drives where it
+# runs (one 0.01 deg nearer), 3.5 s sooner on the sample log; 1 left seed 11 (HDL-64E) 0.20 deg / 5.3 cm off, not 0.16 / 3.9
 JOINT_JITTER = (0.3, 0.05)  # deg, m: the restarts' distance from the edge answer
 MIN_POINTS = 500  # intensity samples over all frames below this make no histogram worth trusting
 MIN_INTENSITY_LEVELS = 8  # a LiDAR that writes one constant (or a few codes) has no intensity to compare
