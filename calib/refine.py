@@ -33,7 +33,7 @@ from calib.geometry.camera import project_points
 from calib.geometry.lidar_edges import ALONG_RING
 from calib.geometry.se3 import check_rigid, delta_between, perturb
 from calib.geometry.visibility import zbuffer_visible
-from calib.refine_kernel import camera_code, edge_cost_sums, project_transformed
+from calib.refine_kernel import camera_code, edge_cost_sums, nid_histogram, project_transformed
 from calib.refine_scene import REF_WIDTH, SCALES, SIDEWAYS, UP_DOWN, Scene, SceneFrame, prepare_frames
 from calib.types import CameraModel
 
@@ -166,10 +166,15 @@ def _soft_hist(a: np.ndarray, b: np.ndarray, bins: int) -> np.ndarray:
 
 def nid(a: np.ndarray, b: np.ndarray, bins: int = NID_BINS) -> float:
     """Normalised information distance (H(A,B) - I(A;B)) / H(A,B) in [0, 1] of two samples in [0, 1]."""
-    if len(a) < 10:
+    return nid_of_histogram(_soft_hist(a, b, bins)) if len(a) >= 10 else 1.0
+
+
+def nid_of_histogram(hist: np.ndarray) -> float:
+    """nid from a (bins, bins) joint histogram (each sample adding weight 1); 1 for fewer than 10 samples."""
+    total = float(hist.sum())
+    if total < 10 - 1e-6:
         return 1.0
-    p = _soft_hist(a, b, bins)
-    p /= p.sum()
+    p = hist / total
     px, py = p.sum(1), p.sum(0)
 
     def ent(q: np.ndarray) -> float:
@@ -260,7 +265,7 @@ def _objective(T: np.ndarray, groups: list[_Group], scale: int, nid_weight: floa
     Points that leave the image score the truncation value 1, so moving points out is never a gain.
     """
     sums, counts = [], []
-    a, b = [], []
+    hist = None  # the joint intensity/grey histogram pooled over every group
     for g in groups:
         c = g.camera
         if len(g.edge_xyz):
@@ -269,16 +274,15 @@ def _objective(T: np.ndarray, groups: list[_Group], scale: int, nid_weight: floa
             sums.append(s)
             counts.append(n)
         if nid_weight > 0 and len(g.nid_xyz):
-            a.append(g.nid_int)
-            b.append(_sample_stack(g.grey, g.nid_fid, _project(T, g.nid_xyz, c), c.width, c.height, np.nan))
+            h = nid_histogram(T, g.nid_xyz, g.nid_fid, g.nid_int, g.grey, c.K, c.width, c.height, *g.camera_code,
+                              NID_BINS)
+            hist = h if hist is None else hist + h
     score = 1.0
     if sums:
         s, n = np.concatenate(sums), np.concatenate(counts)
         score = float(np.mean(s[n > 0] / n[n > 0])) if np.any(n > 0) else 1.0
-    if a:
-        av, bv = np.concatenate(a), np.concatenate(b)
-        k = np.isfinite(bv)
-        score += nid_weight * nid(av[k], bv[k])
+    if hist is not None:
+        score += nid_weight * nid_of_histogram(hist.reshape(NID_BINS, NID_BINS))
     return score
 
 

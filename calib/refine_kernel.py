@@ -128,3 +128,41 @@ def edge_cost_sums(T, xyz, fid, ch, flat, K, width, height, model, D, n_frames, 
         sums[cur] += acc
         counts[cur] += cnt
     return sums, counts
+
+
+@compiled
+def nid_histogram(T, xyz, fid, intensity, grey, K, width, height, model, D, bins):  # pragma: no cover (compiled)
+    """The (bins * bins,) joint histogram of LiDAR intensity (in [0, 1]) against the bilinear image grey
+    ``grey`` (refine_scene.Scene.stacked: frame-major) at each point projected into its frame, with linear
+    (Parzen triangle) binning; points behind the camera or outside [0, w-1] x [0, h-1] are left out. As
+    refine._soft_hist over refine._sample_stack; each point adds weight 1, so the sum is the point count."""
+    hist = np.zeros(bins * bins)
+    w, h = width, height
+    top = bins - 1
+    for i in range(xyz.shape[0]):
+        X, Y, Z = xyz[i, 0], xyz[i, 1], xyz[i, 2]
+        zc = T[2, 0] * X + T[2, 1] * Y + T[2, 2] * Z + T[2, 3]
+        if not zc > 1e-9:
+            continue
+        x, y = _distort((T[0, 0] * X + T[0, 1] * Y + T[0, 2] * Z + T[0, 3]) / zc,
+                        (T[1, 0] * X + T[1, 1] * Y + T[1, 2] * Z + T[1, 3]) / zc, model, D)
+        u = K[0, 0] * x + K[0, 1] * y + K[0, 2]
+        v = K[1, 1] * y + K[1, 2]
+        if not (u >= 0 and v >= 0 and u <= w - 1 and v <= h - 1):
+            continue
+        u0 = min(max(int(np.floor(u)), 0), w - 2)
+        v0 = min(max(int(np.floor(v)), 0), h - 2)
+        fu = min(max(u - u0, 0.0), 1.0)
+        fv = min(max(v - v0, 0.0), 1.0)
+        g = _bilinear(grey, fid[i] * (h * w) + v0 * w + u0, w, fu, fv)
+        a = min(max(intensity[i], 0.0), 1.0) * top
+        b = min(max(g, 0.0), 1.0) * top
+        a0 = min(int(np.floor(a)), bins - 2)
+        b0 = min(int(np.floor(b)), bins - 2)
+        fa, fb = a - a0, b - b0
+        j = a0 * bins + b0
+        hist[j] += (1 - fa) * (1 - fb)
+        hist[j + 1] += (1 - fa) * fb
+        hist[j + bins] += fa * (1 - fb)
+        hist[j + bins + 1] += fa * fb
+    return hist

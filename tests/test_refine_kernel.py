@@ -76,3 +76,30 @@ def test_one_pass_projection_matches_project_points(name):
     ok = np.isfinite(uv_ref).all(1) & (np.abs(uv_ref).max(1) < 1e6)
     assert ok.sum() > 1000
     np.testing.assert_allclose(uv[ok], uv_ref[ok], rtol=1e-10, atol=1e-7)
+
+
+@pytest.mark.parametrize("name", sorted(CAMERAS))
+def test_nid_histogram_matches_the_numpy_sampling_and_soft_histogram(name):
+    """The compiled joint histogram of intensity against image grey is refine._soft_hist of the grey that
+    refine._sample_stack reads at the in-view points; and NID from it is refine.nid of the two samples."""
+    from calib.refine import _soft_hist, nid, nid_of_histogram
+    from calib.refine_kernel import nid_histogram
+
+    camera = CAMERAS[name]
+    rng = np.random.default_rng(5)
+    n_frames, bins = 3, 16
+    grey = rng.uniform(0, 1, n_frames * camera.height * camera.width).astype(np.float32)
+    xyz = np.c_[rng.uniform(-12, 12, 3000), rng.uniform(-6, 6, 3000), rng.uniform(-5, 30, 3000)]
+    fid = np.sort(rng.integers(0, n_frames, len(xyz)))
+    intensity = rng.uniform(0, 1, len(xyz))
+    intensity[:5] = [0.0, 1.0, 1.0, 0.5, 0.0]  # the top and bottom bins' edges
+    T = make_T(so3_exp([0.02, -0.03, 0.01]), [0.1, -0.05, 0.2])
+    hist = nid_histogram(T, xyz, fid, intensity, grey, camera.K, camera.width, camera.height, *camera_code(camera),
+                         bins)
+    b = _sample_stack(grey, fid, _project(T, xyz, camera), camera.width, camera.height, np.nan)
+    seen = np.isfinite(b)
+    assert 100 < seen.sum() < len(xyz)  # some in view, some not, or the test proves nothing
+    np.testing.assert_allclose(hist.reshape(bins, bins), _soft_hist(intensity[seen], b[seen], bins), rtol=1e-9,
+                               atol=1e-9)
+    assert abs(nid_of_histogram(hist.reshape(bins, bins)) - nid(intensity[seen], b[seen], bins)) < 1e-12
+    assert nid_of_histogram(np.zeros((bins, bins))) == 1.0
