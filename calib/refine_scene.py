@@ -57,8 +57,9 @@ def edge_cost_maps(image_rgb: np.ndarray, scales: tuple = SCALES) -> list[np.nda
     worst. The raw distance is low everywhere in texture (foliage, asphalt, brick: every pixel lies within a
     few px of some Canny edge), so a band of LiDAR contours gained by sliding into it whatever it held: on
     a street where the LiDAR saw only a band about the horizon (an HDL-64E's +2 deg top beam), the
-    objective ran from the truth 3 deg down into the textured road. Relative to the local mean, it stayed
-    within 0.04 deg there and on every other synthetic drive (docs/results.md, session 8).
+    objective ran from the truth 3 deg down into the textured road. Relative to the local mean it stayed
+    within 0.04 deg of the truth there, and within 0.1 deg on every other synthetic drive (docs/results.md,
+    session 8).
     """
     img = np.asarray(image_rgb)
     if img.ndim != 3 or img.shape[2] != 3:
