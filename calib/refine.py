@@ -245,8 +245,9 @@ def _sample_stack(flat: np.ndarray, fid: np.ndarray, uv: np.ndarray, w: int, h: 
     u = np.nan_to_num(uv[:, 0], nan=-10.0, posinf=-10.0, neginf=-10.0)  # outside, and no int overflow
     v = np.nan_to_num(uv[:, 1], nan=-10.0, posinf=-10.0, neginf=-10.0)
     inside = (u >= 0) & (v >= 0) & (u <= w - 1) & (v <= h - 1)
-    u0 = np.clip(np.floor(u).astype(np.int64), 0, w - 2)
-    v0 = np.clip(np.floor(v).astype(np.int64), 0, h - 2)
+    # clipped before the cast: a distortion model far outside its range gives finite pixels beyond int64
+    u0 = np.floor(np.clip(u, 0, w - 2)).astype(np.int64)
+    v0 = np.floor(np.clip(v, 0, h - 2)).astype(np.int64)
     fu = np.clip(u - u0, 0, 1)
     fv = np.clip(v - v0, 0, 1)
     i00 = fid * (h * w) + v0 * w + u0
