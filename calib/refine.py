@@ -29,7 +29,6 @@ import numpy as np
 from scipy.optimize import minimize
 
 from calib.errors import GeometryError, InputError
-from calib.geometry.camera import project_points
 from calib.geometry.lidar_edges import ALONG_RING
 from calib.geometry.se3 import check_rigid, delta_between, perturb
 from calib.geometry.visibility import zbuffer_visible
@@ -150,25 +149,6 @@ def _edge_channels(T: np.ndarray, edge_xyz: np.ndarray, kind: np.ndarray, camera
     return np.where((kind >= 0) & np.isfinite(du) & np.isfinite(dv), ch, -1).astype(np.int64)
 
 
-def _soft_hist(a: np.ndarray, b: np.ndarray, bins: int) -> np.ndarray:
-    """Joint histogram (bins, bins) of a, b in [0, 1] with linear (Parzen triangle) binning: smooth in a, b."""
-    x = np.clip(a, 0, 1) * (bins - 1)
-    y = np.clip(b, 0, 1) * (bins - 1)
-    x0 = np.minimum(np.floor(x).astype(np.int64), bins - 2)
-    y0 = np.minimum(np.floor(y).astype(np.int64), bins - 2)
-    fx, fy = x - x0, y - y0
-    h = np.zeros(bins * bins)
-    for dx, wx in ((0, 1 - fx), (1, fx)):
-        for dy, wy in ((0, 1 - fy), (1, fy)):
-            h += np.bincount((x0 + dx) * bins + (y0 + dy), wx * wy, minlength=bins * bins)
-    return h.reshape(bins, bins)
-
-
-def nid(a: np.ndarray, b: np.ndarray, bins: int = NID_BINS) -> float:
-    """Normalised information distance (H(A,B) - I(A;B)) / H(A,B) in [0, 1] of two samples in [0, 1]."""
-    return nid_of_histogram(_soft_hist(a, b, bins)) if len(a) >= 10 else 1.0
-
-
 def nid_of_histogram(hist: np.ndarray) -> float:
     """nid from a (bins, bins) joint histogram (each sample adding weight 1); 1 for fewer than 10 samples."""
     total = float(hist.sum())
@@ -238,26 +218,6 @@ def _groups(frames: list[_Prepared], scene: Scene) -> list[_Group]:
             frame_ids=ids,
         ))
     return out
-
-
-def _sample_stack(flat: np.ndarray, fid: np.ndarray, uv: np.ndarray, w: int, h: int, fill: float) -> np.ndarray:
-    """Bilinear samples of stacked (F, H, W) maps (flattened) at (N, 2) pixels of frames fid (N,)."""
-    u = np.nan_to_num(uv[:, 0], nan=-10.0, posinf=-10.0, neginf=-10.0)  # outside, and no int overflow
-    v = np.nan_to_num(uv[:, 1], nan=-10.0, posinf=-10.0, neginf=-10.0)
-    inside = (u >= 0) & (v >= 0) & (u <= w - 1) & (v <= h - 1)
-    # clipped before the cast: a distortion model far outside its range gives finite pixels beyond int64
-    u0 = np.floor(np.clip(u, 0, w - 2)).astype(np.int64)
-    v0 = np.floor(np.clip(v, 0, h - 2)).astype(np.int64)
-    fu = np.clip(u - u0, 0, 1)
-    fv = np.clip(v - v0, 0, 1)
-    i00 = fid * (h * w) + v0 * w + u0
-    val = (flat[i00] * (1 - fu) * (1 - fv) + flat[i00 + 1] * fu * (1 - fv)
-           + flat[i00 + w] * (1 - fu) * fv + flat[i00 + w + 1] * fu * fv)
-    return np.where(inside, val, fill)
-
-
-def _project(T: np.ndarray, xyz: np.ndarray, camera: CameraModel) -> np.ndarray:
-    return project_points(xyz @ T[:3, :3].T + T[:3, 3], camera)[0]
 
 
 def _objective(T: np.ndarray, groups: list[_Group], scale: int, nid_weight: float) -> float:

@@ -3,8 +3,8 @@
 refine._objective is called ~2000 times per Powell solve and a run makes ~15 solves; as numpy (a dozen
 temporaries per call over 20000 points) it was most of stage 4's time. This is the same arithmetic, one
 pass per point, compiled once by numba (cached on disk after the first run). calib.geometry.camera is
-the reference: the projection matches project_points (OpenCV's models) and the sampling matches
-refine._sample_stack; tests/test_refine_kernel.py holds them equal.
+the reference: the projection matches project_points (OpenCV's models); tests/test_refine_kernel.py holds
+them equal, and the sampling and NID's histogram equal to the numpy they replaced (kept there).
 """
 
 from __future__ import annotations
@@ -134,8 +134,8 @@ def edge_cost_sums(T, xyz, fid, ch, flat, K, width, height, model, D, n_frames, 
 def nid_histogram(T, xyz, fid, intensity, grey, K, width, height, model, D, bins):  # pragma: no cover (compiled)
     """The (bins * bins,) joint histogram of LiDAR intensity (in [0, 1]) against the bilinear image grey
     ``grey`` (refine_scene.Scene.stacked: frame-major) at each point projected into its frame, with linear
-    (Parzen triangle) binning; points behind the camera or outside [0, w-1] x [0, h-1] are left out. As
-    refine._soft_hist over refine._sample_stack; each point adds weight 1, so the sum is the point count."""
+    (Parzen triangle) binning; points behind the camera or outside [0, w-1] x [0, h-1] are left out. Each
+    point adds weight 1, so the sum is the point count (refine.nid_of_histogram reads it)."""
     hist = np.zeros(bins * bins)
     w, h = width, height
     top = bins - 1

@@ -5,8 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from calib.geometry.camera import project_points
 from calib.geometry.se3 import make_T, so3_exp
-from calib.refine import _project, _sample_stack
+from calib.refine import nid_of_histogram
 from calib.refine_kernel import camera_code, edge_cost_sums
 from calib.refine_scene import CHANNELS, MAP_LEVELS, SIDEWAYS, UP_DOWN
 from calib.types import CameraModel
@@ -19,6 +20,52 @@ CAMERAS = {
                             "rational_polynomial"),
     "equidistant": CameraModel(K, np.array([0.05, -0.01, 0.003, -0.001]), 640, 480, "equidistant"),
 }
+
+
+# ---------------------------------------------------------------- the numpy references the kernels replaced
+
+def _project(T, xyz, camera):
+    return project_points(xyz @ T[:3, :3].T + T[:3, 3], camera)[0]
+
+
+def _sample_stack(flat, fid, uv, w, h, fill):
+    """Bilinear samples of stacked (F, H, W) maps (flattened) at (N, 2) pixels of frames fid (N,)."""
+    u = np.nan_to_num(uv[:, 0], nan=-10.0, posinf=-10.0, neginf=-10.0)
+    v = np.nan_to_num(uv[:, 1], nan=-10.0, posinf=-10.0, neginf=-10.0)
+    inside = (u >= 0) & (v >= 0) & (u <= w - 1) & (v <= h - 1)
+    u0 = np.floor(np.clip(u, 0, w - 2)).astype(np.int64)  # clipped before the cast: no int overflow
+    v0 = np.floor(np.clip(v, 0, h - 2)).astype(np.int64)
+    fu, fv = np.clip(u - u0, 0, 1), np.clip(v - v0, 0, 1)
+    i00 = fid * (h * w) + v0 * w + u0
+    val = (flat[i00] * (1 - fu) * (1 - fv) + flat[i00 + 1] * fu * (1 - fv)
+           + flat[i00 + w] * (1 - fu) * fv + flat[i00 + w + 1] * fu * fv)
+    return np.where(inside, val, fill)
+
+
+def _soft_hist(a, b, bins):
+    """Joint histogram (bins, bins) of a, b in [0, 1] with linear (Parzen triangle) binning."""
+    x, y = np.clip(a, 0, 1) * (bins - 1), np.clip(b, 0, 1) * (bins - 1)
+    x0 = np.minimum(np.floor(x).astype(np.int64), bins - 2)
+    y0 = np.minimum(np.floor(y).astype(np.int64), bins - 2)
+    fx, fy = x - x0, y - y0
+    h = np.zeros(bins * bins)
+    for dx, wx in ((0, 1 - fx), (1, fx)):
+        for dy, wy in ((0, 1 - fy), (1, fy)):
+            h += np.bincount((x0 + dx) * bins + (y0 + dy), wx * wy, minlength=bins * bins)
+    return h.reshape(bins, bins)
+
+
+def _nid(a, b, bins):
+    """(H(A,B) - I(A;B)) / H(A,B) of two samples, written out from the entropies."""
+    p = _soft_hist(a, b, bins)
+    p = p / p.sum()
+
+    def ent(q):
+        q = q[q > 0]
+        return float(-(q * np.log(q)).sum())
+
+    hxy = ent(p)
+    return (hxy - (ent(p.sum(1)) + ent(p.sum(0)) - hxy)) / hxy
 
 
 def _numpy_sums(T, xyz, fid, ch, flat, camera, n_frames, w):
@@ -80,9 +127,8 @@ def test_one_pass_projection_matches_project_points(name):
 
 @pytest.mark.parametrize("name", sorted(CAMERAS))
 def test_nid_histogram_matches_the_numpy_sampling_and_soft_histogram(name):
-    """The compiled joint histogram of intensity against image grey is refine._soft_hist of the grey that
-    refine._sample_stack reads at the in-view points; and NID from it is refine.nid of the two samples."""
-    from calib.refine import _soft_hist, nid, nid_of_histogram
+    """The compiled joint histogram of intensity against image grey is the soft histogram of the grey that
+    bilinear sampling reads at the in-view points; and NID from it is the entropies' NID of the two samples."""
     from calib.refine_kernel import nid_histogram
 
     camera = CAMERAS[name]
@@ -101,5 +147,5 @@ def test_nid_histogram_matches_the_numpy_sampling_and_soft_histogram(name):
     assert 100 < seen.sum() < len(xyz)  # some in view, some not, or the test proves nothing
     np.testing.assert_allclose(hist.reshape(bins, bins), _soft_hist(intensity[seen], b[seen], bins), rtol=1e-9,
                                atol=1e-9)
-    assert abs(nid_of_histogram(hist.reshape(bins, bins)) - nid(intensity[seen], b[seen], bins)) < 1e-12
+    assert abs(nid_of_histogram(hist.reshape(bins, bins)) - _nid(intensity[seen], b[seen], bins)) < 1e-12
     assert nid_of_histogram(np.zeros((bins, bins))) == 1.0
