@@ -3,7 +3,8 @@ LiDAR depth edges, computed once per run and shared by every start and score.
 
 Image side: Canny edges with thresholds from the image's own gradient distribution, split by orientation
 into two channels (edges that run up and down, edges that run sideways, overlapping between), each one's
-distance transform truncated and blurred at two scales (capture, then accuracy). LiDAR side: the occluding
+distance transform truncated and blurred at two scales (capture, then accuracy), each taken relative to
+its local mean (TEXTURE_WINDOW: texture is neutral ground, see edge_cost_maps). LiDAR side: the occluding
 contours of calib/geometry/lidar_edges.py (or the deskewed ones a frame brings with it) with their kinds,
 from which refine knows which channel each contour point is matched against.
 
