@@ -2,6 +2,7 @@
 
     .venv/bin/python tools/bench_refine.py                 # the 4 KITTI frames of /work/shared/data/real
     .venv/bin/python tools/bench_refine.py --synthetic 8   # 8 synthetic frames per scene seed (SimSampler)
+    .venv/bin/python tools/bench_refine.py --log calib_out/bench_logs/pjlab_2frames.mcap   # any log with a .gt.yaml
 
 For each start (exactly the ground truth; planted 1 deg / 5 cm offsets in random directions) it prints
 how far the refinement's optimum lies from the truth, whether cross-validation accepted it, and the time.
@@ -72,6 +73,28 @@ def load_synthetic(seed: int, n: int) -> tuple[list, np.ndarray]:
     return frames, rig.T_cam_lidar
 
 
+def load_log(log: Path, max_frames: int = 50) -> tuple[list, np.ndarray]:
+    """A log's frames as `calib run` hands them to refinement (stage 1's spread, deskewed where the scans
+    carry point times, thinned), and the truth from its <log>.gt.yaml (first camera)."""
+    from calib.frame_workers import frame_rng
+    from calib.io import open_log, plan_sync
+    from calib.pipeline import RunConfig, _deskew, _spread_frames, _thin_frame
+    from tools.bench_run import ground_truth
+
+    config = RunConfig(max_frames=max_frames)
+    topic, T_gt = next(iter(ground_truth(log.with_suffix("").with_suffix(".gt.yaml")).items()))
+    frames = []
+    with open_log(str(log)) as opened:
+        plan = plan_sync(opened, camera_topic=topic, lidar_topic=None, intrinsics=None)
+        for f in _spread_frames(opened, plan, config, []):
+            thin = _thin_frame(_deskew(f, config)[0], config.refine_points, frame_rng(config.seed, f.index))
+            c = thin.cloud
+            frames.append((thin.image.pixels, thin.camera, c.xyz, c.intensity, c.ring,
+                           thin.meta.get("depth_edges"), thin.meta.get("depth_edge_kinds")))
+    # a published truth can be rigid to a few 1e-4 only (PJLab's: 0.07 deg): snap it, as refinement does
+    return frames, make_T(nearest_rotation(T_gt[:3, :3]), T_gt[:3, 3])
+
+
 def planted_offsets(rng: np.random.Generator, count: int, rot_deg: float = 1.0, trans_m: float = 0.05) -> list:
     out = []
     for _ in range(count):
@@ -108,12 +131,17 @@ def main() -> None:
     ap.add_argument("--seeds", type=int, default=3, help="synthetic scene seeds")
     ap.add_argument("--offsets", type=int, default=4, help="planted 1 deg / 5 cm starts per set")
     ap.add_argument("--objective", default="edges", choices=["edges", "nid", "edges+nid"])
+    ap.add_argument("--log", type=Path, default=None, help="a log with <log>.gt.yaml beside it, instead")
+    ap.add_argument("--max-frames", type=int, default=50, help="with --log: frames spread over it")
     args = ap.parse_args()
     print(f"objective={args.objective}")
     print("| set | start | optimum err deg | optimum err cm | accepted | answer err deg | answer err cm | "
           "optimum rot axes deg (cam x,y,z) | optimum trans axes cm | s |")
     print("|---|---|---|---|---|---|---|---|---|---|")
-    if args.synthetic:
+    if args.log:
+        frames, T = load_log(args.log, args.max_frames)
+        run(args.log.stem, frames, T, args.offsets, args.objective, 0)
+    elif args.synthetic:
         for seed in range(args.seeds):
             frames, T = load_synthetic(seed, args.synthetic)
             run(f"synthetic seed {seed}", frames, T, args.offsets, args.objective, seed)
