@@ -172,7 +172,8 @@ def test_refine_recovers_planted_offset(drive):
     assert res.accepted, res.reason
     # 2 cm before session 7; matching each contour point to image edges of its own orientation took this
     # half-resolution drive's optimum 1-3 cm off in translation (the truth itself stays: the test below)
-    # while it took the sample log's street from 1.05 deg to 0.27 deg off (docs/results.md, session 7)
+    # while it took the sample log's street from 1.05 deg to 0.27 deg off (docs/results.md, session 7); with
+    # the maps relative to their local mean (session 8) it ends 0.08 deg / 2.8 cm off
     assert e["rot_deg"] < 0.2 and e["trans_m"] < 0.04, e
     assert res.heldout_after < res.heldout_before and res.score_after < res.score_before
     assert len(res.per_frame) == N_FRAMES and all(p["after"] <= p["before"] + 0.01 for p in res.per_frame)
