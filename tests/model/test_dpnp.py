@@ -25,7 +25,7 @@ def test_recovers_pose_from_exact_correspondences_without_a_start():
     w = torch.rand(xyz.shape[0], dtype=torch.float64) + 0.5
     T_est = dpnp(xyz, uv, w, K)  # EPnP start, LM
     assert torch.allclose(T_est, T, atol=1e-8)
-    assert float(pose_loss(T_est, T, 1.0)) < 1e-12
+    assert float(pose_loss(T_est, T, 1.0).detach()) < 1e-12
 
 
 def test_plumb_bob_distortion():
