@@ -73,8 +73,7 @@ def intensity_check(frames: list, T_final: np.ndarray, config: RunConfig, notes:
     if not config.intensity_check:
         return None
     scene = prepare_frames(frames)
-    levels = [np.unique(f.intensity).size for f in scene if f.intensity is not None]
-    if not levels or max(levels) < MIN_INTENSITY_LEVELS:
+    if not has_intensity(scene):
         notes.append("no bias check against LiDAR intensity: the scans carry no intensity values")
         return None
     run = Refinement(scene, T_final, max_rot_deg=config.refine_max_rot_deg, max_trans_m=config.refine_max_trans_m,
@@ -87,6 +86,13 @@ def intensity_check(frames: list, T_final: np.ndarray, config: RunConfig, notes:
     rot_deg, trans_m = float(np.degrees(np.linalg.norm(d[:3]))), float(np.linalg.norm(d[3:]))
     return IntensityCheck(np.asarray(d, dtype=np.float64), rot_deg, trans_m, _at_bound(rot_deg, trans_m, config),
                           int(points))
+
+
+def has_intensity(scene: list) -> bool:
+    """Some frame of ``scene`` (prepare_frames' SceneFrames) carries LiDAR intensity with at least
+    MIN_INTENSITY_LEVELS distinct values: NID has something to compare."""
+    levels = [np.unique(f.intensity).size for f in scene if f.intensity is not None]
+    return bool(levels) and max(levels) >= MIN_INTENSITY_LEVELS
 
 
 def _at_bound(rot_deg: float, trans_m: float, config: RunConfig) -> bool:
@@ -176,4 +182,4 @@ def apply_check(verdict: Verdict, covariance: np.ndarray, check: IntensityCheck 
         notes.append(f"bias check: {check.describe()}")
 
 
-__all__ = ["IntensityCheck", "intensity_check", "disagrees", "joint_answer", "widen", "apply_check", "bias_stage"]
+__all__ = ["IntensityCheck", "intensity_check", "has_intensity", "disagrees", "joint_answer", "widen", "apply_check", "bias_stage"]

@@ -194,9 +194,14 @@ def _joint_retry(frames: list, T_prior: np.ndarray, alt, config: RunConfig, note
     edge optimum lies ~16-20 cm above the truth, so from a prior 1 deg / 5 cm off edges alone ran to the
     0.2 m bound and the prior lost; edges and NID together ended 0.02 deg / 1.1 cm from the truth
     (docs/results.md, session 8). With no prior stage 5's joint answer plays this part."""
+    from calib.intensity_check import JOINT_NID_WEIGHT, has_intensity
+    from calib.refine import prepare_frames
+
     if alt is None or not alt.at_bound or not config.joint_refine:
         return alt
-    from calib.intensity_check import JOINT_NID_WEIGHT
+    frames = prepare_frames(frames)  # refine_stage's Scene as it is
+    if not has_intensity(frames):
+        return alt
 
     run = _refinement(frames, T_prior, config, notes, START_LABELS["prior"], second_start=True,
                       objective="edges+nid", nid_weight=JOINT_NID_WEIGHT)

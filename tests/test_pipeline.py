@@ -405,6 +405,8 @@ def test_a_prior_whose_edge_refinement_ran_to_its_bounds_is_solved_again_on_edge
     inside = RefineResult(prior, True, "moved", 0.5, 0.4, 0.5, 0.4, np.zeros(6), at_bound=False)
     assert _joint_retry(frames, prior, inside, RunConfig(), []) is inside
     assert _joint_retry(frames, prior, ran_out, RunConfig(joint_refine=False), []) is ran_out
+    no_intensity = [(*f[:3], None, *f[4:]) for f in frames]  # a LiDAR that writes no intensity: nothing to add
+    assert _joint_retry(no_intensity, prior, ran_out, RunConfig(), []) is ran_out
 
 
 def test_stage_two_on_worker_processes_answers_as_in_one_process(small_log):
