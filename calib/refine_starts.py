@@ -209,9 +209,10 @@ def _joint_retry(frames: list, T_prior: np.ndarray, alt, config: RunConfig, note
         return alt
     retry = run.solve(config.workers)
     kept = retry.accepted and not retry.at_bound
-    notes.append(f"refinement from {START_LABELS['prior']} on image edges alone {alt.reason}; on image edges and "
-                 f"NID together (edges + {JOINT_NID_WEIGHT:g} x NID): " + (retry.reason if kept else
-                                                                          f"not kept either ({retry.reason})"))
+    edges_alone = alt.reason.removesuffix("; kept the start")
+    notes.append(f"refinement from {START_LABELS['prior']} on image edges alone {edges_alone}; solved again on image "
+                 f"edges and NID together (edges + {JOINT_NID_WEIGHT:g} x NID): " +
+                 (f"kept ({retry.reason})" if kept else f"not kept either ({retry.reason}); kept the start"))
     return retry if kept else alt
 
 
