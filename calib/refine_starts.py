@@ -202,7 +202,6 @@ def _joint_retry(frames: list, T_prior: np.ndarray, alt, config: RunConfig, note
     frames = prepare_frames(frames)  # refine_stage's Scene as it is
     if not has_intensity(frames):
         return alt
-
     run = _refinement(frames, T_prior, config, notes, START_LABELS["prior"], second_start=True,
                       objective="edges+nid", nid_weight=JOINT_NID_WEIGHT)
     if run is None:
@@ -217,17 +216,16 @@ def _joint_retry(frames: list, T_prior: np.ndarray, alt, config: RunConfig, note
 
 
 def _refinement(frames: list, T_start: np.ndarray, config: RunConfig, notes: list[str], what: str,
-                max_trans_m: float | None = None, second_start: bool = False, restarts: int = 0,
-                objective: str = "edges", nid_weight: float | None = None):
+                max_trans_m: float | None = None, second_start: bool = False, restarts: int = 0, **objective):
     """A refine.Refinement from one start, or None (noted) where it cannot run. A second start's covariance
-    comes from jittered folds; its restarts start fold_jitter_deg and half the translation bound off it."""
-    from calib.refine import NID_WEIGHT, Refinement
+    comes from jittered folds; its restarts start fold_jitter_deg and half the translation bound off it.
+    ``objective``: Refinement's objective and nid_weight, where not edges alone."""
+    from calib.refine import Refinement
 
     max_trans_m = config.refine_max_trans_m if max_trans_m is None else max_trans_m
     try:
         return Refinement(frames, T_start, max_rot_deg=config.refine_max_rot_deg, max_trans_m=max_trans_m,
-                          objective=objective, nid_weight=NID_WEIGHT if nid_weight is None else nid_weight,
-                          fold_jitter=(config.fold_jitter_deg, config.fold_jitter_m) if second_start else (0.0, 0.0),
+                          **objective, fold_jitter=(config.fold_jitter_deg, config.fold_jitter_m) if second_start else (0.0, 0.0),
                           restarts=restarts, restart_jitter=(config.fold_jitter_deg, max_trans_m / 2))
     except GeometryError as err:  # e.g. no depth edges in view: the start stands
         notes.append(f"refinement from {what} skipped: {err}")

@@ -35,9 +35,9 @@ def main() -> None:
     print(f"{args.frames} synthetic frames (seed {args.seed}, KITTI-like rig at half resolution)")
     print("| objective | edge points | intensity points | ms per evaluation |")
     print("|---|---|---|---|")
-    for objective, weight in (("edges", 0.0), ("edges+nid", JOINT_NID_WEIGHT)):
-        run = Refinement(scene, T, objective=objective, nid_weight=weight or 0.5)
-        groups, w = run.groups, run.nid_weight
+    for objective in ("edges", "edges+nid"):  # the second as the joint answer weighs it
+        run = Refinement(scene, T, objective=objective, nid_weight=JOINT_NID_WEIGHT)
+        groups, w = run.groups, run.nid_weight  # 0 for edges alone
         _objective(T, groups, len(SCALES) - 1, w)  # compile and warm up
         times = []
         for _ in range(args.repeat):
