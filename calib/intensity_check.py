@@ -20,6 +20,7 @@ four real KITTI frames NID alone drifts 1.6 deg from the truth where edges stay 
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -102,18 +103,32 @@ def _at_bound(rot_deg: float, trans_m: float, config: RunConfig) -> bool:
     return bool(rot_deg >= AT_BOUND * config.refine_max_rot_deg or trans_m >= AT_BOUND * config.refine_max_trans_m)
 
 
-def joint_answer(frames: list, T_edges: np.ndarray, config: RunConfig, notes: list[str]) -> np.ndarray | None:
+@dataclass
+class JointAnswer:
+    """joint_answer's optimum, and where asked, its own jittered folds' optima (k, 6) as perturb() tangents
+    at the edge answer (their jackknife is the joint answer's spread over frames)."""
+
+    T: np.ndarray
+    fold_deltas: np.ndarray | None = None
+
+
+def joint_answer(frames: list, T_edges: np.ndarray, config: RunConfig, notes: list[str], folds: bool = False
+                 ) -> JointAnswer | None:
     """Where edges and NID disagree: the optimum of edges + JOINT_NID_WEIGHT * NID from the edge answer and
     JOINT_RESTARTS starts around it, the best joint score over all frames among the optima inside 0.9 of
     the refinement's bounds (one at a bound only says the minimum lies beyond it), or None (noted) where
     every one is at a bound. Neither objective is trusted alone then; on synthetic drives (whose
-    intensity follows albedo) the joint optimum sits nearer the truth where edges alone are biased."""
+    intensity follows albedo) the joint optimum sits nearer the truth where edges alone are biased.
+    folds: also solve the joint objective's jittered folds around that optimum (as a second start's, from
+    fold_jitter_deg / fold_jitter_m off it), so the answer can be judged on its own spread."""
+    from calib.geometry.se3 import delta_between
     from calib.refine import Refinement, prepare_frames, solve_all
     from calib.refine_starts import deviation
 
     run = Refinement(prepare_frames(frames), T_edges, max_rot_deg=config.refine_max_rot_deg,
                      max_trans_m=config.refine_max_trans_m, objective="edges+nid", seed=config.seed,
-                     restarts=JOINT_RESTARTS, restart_jitter=JOINT_JITTER, nid_weight=JOINT_NID_WEIGHT)
+                     restarts=JOINT_RESTARTS, restart_jitter=JOINT_JITTER, nid_weight=JOINT_NID_WEIGHT,
+                     fold_jitter=(config.fold_jitter_deg, config.fold_jitter_m) if folds else (0.0, 0.0))
     found = solve_all(run.optimum_jobs(), config.workers)
     inside = [T for T in (perturb(T_s, d) for T_s, d in zip([run.T_init, *run.starts], found))
               if not _at_bound(*deviation(T_edges, T), config)]
@@ -121,7 +136,10 @@ def joint_answer(frames: list, T_edges: np.ndarray, config: RunConfig, notes: li
     if best is None:
         notes.append("the joint optimum of image edges and NID ran to the refinement's bounds from every start: "
                      "kept the edge answer")
-    return best
+        return None
+    run.fix_optimum(delta_between(T_edges, best))
+    jobs = run.jittered_fold_jobs()
+    return JointAnswer(best, run.jittered_fold_deltas(solve_all(jobs, config.workers)) if jobs else None)
 
 
 def disagrees(check: IntensityCheck | None) -> bool:
@@ -138,31 +156,43 @@ def widen(covariance: np.ndarray, delta: np.ndarray | None) -> np.ndarray:
 
 
 def bias_stage(scene, refine, T_final: np.ndarray, covariance: np.ndarray, verdict: Verdict, config: RunConfig,
-               notes: list[str]) -> tuple[np.ndarray, np.ndarray, IntensityCheck | None, bool]:
-    """Stage 5's bias check on the judged answer: (T_final, covariance, check, joint).
+               notes: list[str], rejudge: Callable[[np.ndarray, str], Verdict] | None = None
+               ) -> tuple[np.ndarray, np.ndarray, Verdict, IntensityCheck | None, bool]:
+    """Stage 5's bias check on the judged answer: (T_final, covariance, verdict, check, joint).
 
     NID is refined from the answer; where it disagrees and the answer is an accepted edge refinement (not a
     start kept as it was), the answer becomes the joint optimum and the move to it is counted in the
     covariance (the edge answer may be the right one), then the check runs again from there. The
-    remaining disagreement widens the covariance and sets the verdict's 1-sigma (apply_check)."""
+    remaining disagreement widens the covariance and sets the verdict's 1-sigma (apply_check).
+
+    rejudge(covariance, what): the verdict again from a covariance of refinement folds (a second start's
+    answer, judged on its folds' spread; None where the covariance is the network's bootstrap). With it, a
+    joint answer is judged on its own folds (plus the move), not on the edge folds of the answer it replaced."""
     from calib.geometry.se3 import delta_between
+    from calib.quality import jackknife_covariance
     from calib.refine_starts import deviation
 
     check = intensity_check(scene, T_final, config, notes) if config.refine and scene else None
     edge_answer = refine is not None and refine.accepted
-    T_joint = joint_answer(scene, T_final, config, notes) if config.joint_refine and edge_answer and disagrees(check) \
-        else None
-    if T_joint is not None:
-        dr, dt = deviation(T_final, T_joint)
+    joint = joint_answer(scene, T_final, config, notes, folds=rejudge is not None) \
+        if config.joint_refine and edge_answer and disagrees(check) else None
+    if joint is not None:
+        dr, dt = deviation(T_final, joint.T)
+        move = delta_between(T_final, joint.T)
+        if joint.fold_deltas is not None:
+            covariance = widen(jackknife_covariance(joint.fold_deltas), move)
+            verdict = rejudge(covariance, "joint refinement folds (and the move to them)")
+        else:
+            covariance = widen(covariance, move)
         verdict.reasons.append(f"{check.describe()}: the answer is the joint optimum of both (edges + "
                                f"{JOINT_NID_WEIGHT:g} x NID), {dr:.2f} deg, {dt:.3f} m from the edge answer; "
                                "the 1-sigma includes that move")
         verdict.verdict = "WARN" if verdict.verdict == "PASS" else verdict.verdict
-        covariance, T_final = widen(covariance, delta_between(T_final, T_joint)), T_joint
+        T_final = joint.T
         check = intensity_check(scene, T_final, config, notes)  # what disagreement remains
     covariance = widen(covariance, None if check is None else check.delta)
     apply_check(verdict, covariance, check, notes)
-    return T_final, covariance, check, T_joint is not None
+    return T_final, covariance, verdict, check, joint is not None
 
 
 def apply_check(verdict: Verdict, covariance: np.ndarray, check: IntensityCheck | None, notes: list[str]) -> None:
@@ -182,4 +212,4 @@ def apply_check(verdict: Verdict, covariance: np.ndarray, check: IntensityCheck 
         notes.append(f"bias check: {check.describe()}")
 
 
-__all__ = ["IntensityCheck", "intensity_check", "has_intensity", "disagrees", "joint_answer", "widen", "apply_check", "bias_stage"]
+__all__ = ["IntensityCheck", "JointAnswer", "intensity_check", "has_intensity", "disagrees", "joint_answer", "widen", "apply_check", "bias_stage"]

@@ -400,16 +400,21 @@ def run_camera(
     t_refine = time.perf_counter()
 
     # 5. Judge: spread over frames, held-out reprojection, verdict with reasons.
+    rejudge = None  # the verdict from a covariance of refinement folds, where the answer is judged on them
     if start != "fused":
+        def rejudge(cov: np.ndarray, folds: str = "refinement folds") -> Verdict:
+            return judge_prior_refinement(refine, cov, len(got.frames), why, START_LABELS[start], folds=folds)
+
         covariance = jackknife_covariance(refine.fold_deltas)
-        verdict = judge_prior_refinement(refine, covariance, len(got.frames), why, START_LABELS[start])
+        verdict = rejudge(covariance)
     else:
         covariance = bootstrap_covariance(got.estimates, fusion, n_boot=config.bootstrap, seed=config.seed)
         heldout = heldout_rmse_px(got.estimates, fusion)
         verdict = judge(fusion, refine, covariance, prior_T=prior_T, heldout_rmse=heldout,
                         frames_total=len(got.frames))
         _edge_check(verdict, refine)
-    T_final, covariance, check, joint = bias_stage(scene, refine, T_final, covariance, verdict, config, got.notes)
+    T_final, covariance, verdict, check, joint = bias_stage(scene, refine, T_final, covariance, verdict, config,
+                                                            got.notes, rejudge)
     judge_heading(verdict, T_final, got.heading, got.notes)
     t_judge = time.perf_counter()
     return CameraRun(

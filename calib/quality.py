@@ -252,12 +252,13 @@ def jackknife_covariance(fold_deltas: np.ndarray) -> np.ndarray:
 
 def judge_prior_refinement(refine, covariance: np.ndarray, frames_total: int, why_not_network: str,
                            start: str = "the --init prior", min_frames_fail: int = MIN_FRAMES_FAIL,
-                           min_frames_warn: int = MIN_FRAMES_WARN) -> Verdict:
+                           min_frames_warn: int = MIN_FRAMES_WARN, folds: str = "refinement folds") -> Verdict:
     """Verdict when the answer is a second start refined on image edges (the network's answer lost): the
     user's prior, or the network's rotation with the sensors co-located (``start`` names it).
 
     Never PASS: one source of evidence (edge alignment), from a start the network did not give. FAIL when
     the refinement was not kept, sits at its bounds, or its folds disagree beyond the spread limits of judge().
+    folds: what the covariance's spread is of, for the reasons.
     Its inlier ratio and reprojection RMSEs are NaN (not 0.0, which reads as "no match fitted"): the
     network's matches are not part of the answer.
     """
@@ -277,9 +278,9 @@ def judge_prior_refinement(refine, covariance: np.ndarray, frames_total: int, wh
     sig_r, sig_t = sigmas(covariance)
     r_max, t_max = float(np.max(sig_r)), float(np.max(sig_t))
     if r_max > SIGMA_ROT_FAIL_DEG or t_max > SIGMA_TRANS_FAIL_M:
-        fails.append(f"refinement folds disagree: 1-sigma {r_max:.2f} deg, {t_max:.3f} m")
+        fails.append(f"{folds} disagree: 1-sigma {r_max:.2f} deg, {t_max:.3f} m")
     elif r_max > SIGMA_ROT_WARN_DEG or t_max > SIGMA_TRANS_WARN_M:
-        warns.append(f"refinement folds spread: 1-sigma {r_max:.2f} deg, {t_max:.3f} m")
+        warns.append(f"{folds} spread: 1-sigma {r_max:.2f} deg, {t_max:.3f} m")
     return Verdict(verdict="FAIL" if fails else "WARN", reasons=fails + warns, frames_total=int(frames_total),
                    frames_used=int(frames_total), inlier_ratio=float("nan"), reprojection_rmse_px=float("nan"),
                    heldout_rmse_px=float("nan"), sigma_rot_deg=sig_r, sigma_trans_m=sig_t)

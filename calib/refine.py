@@ -48,6 +48,11 @@ NID_WEIGHT = 0.5  # the NID term is weaker evidence than edges (intensity and gr
 # Default objective "edges": on synthetic drives (8 frames, 3 scenes) edges alone reach 0.01-0.08 deg /
 # 0.5-1.2 cm from a 1 deg / 5 cm start, "edges+nid" the same within noise at 3-4x the time, "nid" alone
 # 0.3 deg / 4.5 cm (tools/bench_refine.py --synthetic).
+POWELL_XTOL = (0.1, 0.1)  # per scale, line-search tolerance in the solve's units (0.1 deg, 1 cm). Looser is faster
+# but not free: (1.0, 0.3) with POWELL_FTOL 1e-4 made 41 % fewer evaluations, the same answers within noise from
+# the truth and planted 1 deg / 5 cm starts on 5 cached drives, yet seed 3 (HDL-64E) with no prior went 0.06 deg /
+# 1.2 cm -> 0.40 deg / 10.7 cm and the sample log from the 10 deg prior 0.03 -> 0.11 deg (docs/results.md, session 9)
+POWELL_FTOL = 1e-5  # relative drop of the objective per Powell iteration below which it stops
 MARGIN_PX = 10.0  # edge points must project this far inside the image at the start
 FOLDS_SMALL, FOLDS_LARGE = 2, 3  # cross-validation folds below / from 6 frames
 MIN_IMPROVEMENT = 1e-4  # held-out score must drop by at least this (relative) to accept the refinement
@@ -94,12 +99,16 @@ class _Prepared:
     nid_int: np.ndarray  # (P,) in [0, 1]
 
 
-def _visible(uv: np.ndarray, depth: np.ndarray, camera: CameraModel) -> tuple[np.ndarray, np.ndarray]:
-    """(visible, inside-with-margin) bools for projected points; visibility from the z-buffer of all of them."""
+def _visible(uv: np.ndarray, depth: np.ndarray, camera: CameraModel, query: int | None = None
+             ) -> tuple[np.ndarray, np.ndarray]:
+    """(visible, inside-with-margin) bools for the first ``query`` projected points (None: all of them);
+    visibility from the z-buffer of all of them."""
+    vis = zbuffer_visible(uv, depth, camera.width, camera.height, query=query)
+    uv, depth = uv[:len(vis)], depth[:len(vis)]
     m = MARGIN_PX * camera.width / REF_WIDTH
     with np.errstate(invalid="ignore"):
         inside = (uv[:, 0] > m) & (uv[:, 0] < camera.width - 1 - m) & (uv[:, 1] > m) & (uv[:, 1] < camera.height - 1 - m)
-    return zbuffer_visible(uv, depth, camera.width, camera.height), inside & (depth > 0.5)
+    return vis, inside & (depth > 0.5)
 
 
 def _prepare(frame: SceneFrame, T_init: np.ndarray, rng: np.random.Generator, want_nid: bool,
@@ -109,13 +118,14 @@ def _prepare(frame: SceneFrame, T_init: np.ndarray, rng: np.random.Generator, wa
     # occlusion culling at the start pose: z-buffer of the whole cloud, then the edge points against it
     ne = len(edge_xyz)
     uv, depth = project_transformed(T_init, np.r_[edge_xyz, xyz], frame.camera.K, *camera_code(frame.camera))
-    vis, inside = _visible(uv, depth, frame.camera)
+    with_nid = want_nid and frame.intensity is not None  # NID's points are drawn from the visible scan
+    vis, inside = _visible(uv, depth, frame.camera, query=None if with_nid else ne)
     keep = np.flatnonzero((vis & inside)[:ne])
     if len(keep) > max_edge:
         keep = rng.choice(keep, max_edge, replace=False)
     nid_xyz = np.zeros((0, 3))
     nid_int = np.zeros(0)
-    if want_nid and frame.intensity is not None:
+    if with_nid:
         p_idx = np.flatnonzero((vis & inside)[ne:])
         if len(p_idx) > max_nid:
             p_idx = rng.choice(p_idx, max_nid, replace=False)
@@ -269,7 +279,7 @@ def _optimise(frames: list[_Group], T0: np.ndarray, max_rot: float, max_trans: f
         if scale > 0 and fun(np.zeros(6)) < fun(x):
             x = np.zeros(6)
         minimize(fun, x, method="Powell", bounds=list(zip(-lim, lim)),
-                 options={"xtol": 0.1, "ftol": 1e-5, "maxfev": 1500})
+                 options={"xtol": POWELL_XTOL[min(scale, len(POWELL_XTOL) - 1)], "ftol": POWELL_FTOL, "maxfev": 1500})
         # keep the best point evaluated: scipy's bounded Powell can return a worse point than it visited
         x = best[1]
     d = x * unit
@@ -387,6 +397,11 @@ class Refinement:
             # NID has no self-culled score of its own: with it, the objective as prepared
             score = (lambda T: edge_score(self.scene, T)) if self.nid_weight == 0 else self.score
             d_all = min(inside, key=lambda d: score(perturb(self.T_init, d)))
+        self.fix_optimum(d_all)
+
+    def fix_optimum(self, d_all: np.ndarray) -> None:
+        """The all-frames answer is ``d_all`` (a perturb() tangent at T_init): T_all, and the jittered folds'
+        starts around it."""
         self.d_all, self.T_all = d_all, perturb(self.T_init, d_all)
         # the jittered folds' starts (drawn now, as one refine_extrinsic call draws them)
         self._fold_starts = ([perturb(self.T_all, _jitter(self.rng, *self.fold_jitter)) for _ in self.trains]
@@ -399,6 +414,10 @@ class Refinement:
     def jittered_fold_jobs(self) -> list[tuple]:
         """Folds started off T_all (after set_optimum): the spread of a second start's answer."""
         return [(tr, T_s, *self.bounds) for tr, T_s in zip(self.trains, self._fold_starts)]
+
+    def jittered_fold_deltas(self, found: list[np.ndarray]) -> np.ndarray:
+        """(k, 6) the jittered folds' optima (jittered_fold_jobs' answers) as tangents at T_init."""
+        return np.array([delta_between(self.T_init, perturb(T_s, d)) for T_s, d in zip(self._fold_starts, found)])
 
     def fold_jobs(self) -> list[tuple]:
         return self.plain_fold_jobs() + self.jittered_fold_jobs()
@@ -420,8 +439,7 @@ class Refinement:
             ho_before += b / k
             ho_after += a / k
             wins += a < b
-        fold_deltas = ([delta_between(T_init, perturb(T_s, d)) for T_s, d in zip(self._fold_starts, jittered)]
-                       if self._fold_starts else plain_folds)
+        fold_deltas = self.jittered_fold_deltas(jittered) if self._fold_starts else plain_folds
         improved = ho_after < ho_before * (1 - MIN_IMPROVEMENT) and wins > k // 2
         dr, dt = np.rad2deg(np.linalg.norm(d_all[:3])), np.linalg.norm(d_all[3:])
         at_bound = bool(dr >= AT_BOUND * self.max_rot_deg or dt >= AT_BOUND * self.max_trans_m)

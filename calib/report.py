@@ -69,11 +69,11 @@ def _spread_plot(run) -> bytes:
 
     used = [r for r in run.records if r.T_cam_lidar is not None]
     fig, axes = plt.subplots(1, 2, figsize=(10, 3.2))
-    for r in used:
-        d = delta_between(run.T_final, r.T_cam_lidar)
-        ok = r.status == "used"
-        axes[0].scatter(r.index, np.degrees(np.linalg.norm(d[:3])), c="tab:blue" if ok else "tab:red", s=14)
-        axes[1].scatter(r.index, 100 * np.linalg.norm(d[3:]), c="tab:blue" if ok else "tab:red", s=14)
+    d = np.array([delta_between(run.T_final, r.T_cam_lidar) for r in used]).reshape(-1, 6)
+    index = np.array([r.index for r in used])
+    colour = ["tab:blue" if r.status == "used" else "tab:red" for r in used]  # one scatter each: 50 calls took 1.5 s
+    axes[0].scatter(index, np.degrees(np.linalg.norm(d[:, :3], axis=1)), c=colour, s=14)
+    axes[1].scatter(index, 100 * np.linalg.norm(d[:, 3:], axis=1), c=colour, s=14)
     for ax, label in zip(axes, ("rotation from final (deg)", "translation from final (cm)")):
         ax.set(xlabel="frame", ylabel=label)
         ax.set_yscale("symlog", linthresh=0.1)

@@ -10,10 +10,10 @@ from calib.geometry.camera import resize_camera
 from calib.geometry.lidar_edges import depth_edges, scan_lines
 from calib.geometry.metrics import pose_errors
 from calib.geometry.se3 import delta_between, perturb
-from calib.intensity_check import apply_check, intensity_check, joint_answer, widen
+from calib.intensity_check import apply_check, bias_stage, intensity_check, joint_answer, widen
 from calib.pipeline import RunConfig
-from calib.quality import Verdict
-from calib.refine import refine_extrinsic
+from calib.quality import Verdict, judge_prior_refinement
+from calib.refine import RefineResult, refine_extrinsic
 from calib.sim.rig import Rig, kitti_like
 from calib.sim.sampler import SimSampler
 
@@ -300,10 +300,38 @@ def test_joint_answer_of_edges_and_nid_lands_near_the_truth(drive):
     run to the refinement's bounds is refused."""
     frames, T_gt, _ = drive
     T_off = perturb(T_gt, _offset(np.random.default_rng(0), 1.0, 0.05))
-    T_joint = joint_answer(frames, T_off, RunConfig(), [])
-    e = pose_errors(T_gt, T_joint)
+    joint = joint_answer(frames, T_off, RunConfig(), [])
+    e = pose_errors(T_gt, joint.T)
     assert e["rot_deg"] < 0.3 and e["trans_m"] < 0.03, e
+    assert joint.fold_deltas is None  # only asked for where the answer is judged on folds
     notes: list[str] = []
     far = perturb(T_gt, _offset(np.random.default_rng(1), 2.0, 0.15))
     assert joint_answer(frames, far, RunConfig(refine_max_rot_deg=0.5, refine_max_trans_m=0.02), notes) is None
     assert "bounds" in notes[0]
+
+
+def test_a_joint_answer_is_judged_on_its_own_folds(drive):
+    """Where the answer is a second start's edge refinement, judged on its folds, and the joint answer
+    replaces it, the verdict is judged again on the joint objective's own jittered folds plus the move to
+    it, not on the folds of the edge answer it replaced; the written 1-sigma covers the move."""
+    frames, T_gt, _ = drive
+    T_edges = perturb(T_gt, _offset(np.random.default_rng(0), 1.0, 0.05))  # a biased edge answer
+    refine = RefineResult(T_edges, True, "held-out score 0.5 -> 0.4 (3/3 folds better)", 0.5, 0.4, 0.5, 0.4)
+    asked: list[str] = []
+
+    def rejudge(cov, folds="refinement folds"):
+        asked.append(folds)
+        return judge_prior_refinement(refine, cov, len(frames), "its translation was metres off", folds=folds)
+
+    edge_folds = np.diag(np.r_[[np.deg2rad(2.0) ** 2] * 3, [0.5 ** 2] * 3])  # edge folds that disagree: FAIL
+    verdict = rejudge(edge_folds)
+    assert verdict.verdict == "FAIL" and "refinement folds disagree" in verdict.reasons[0]
+    T, cov, verdict, check, joint = bias_stage(frames, refine, T_edges, edge_folds, verdict, RunConfig(), [], rejudge)
+    assert joint and asked[-1].startswith("joint refinement folds"), asked
+    assert pose_errors(T_gt, T)["rot_deg"] < 0.3
+    assert not any("refinement folds disagree" in r and not r.startswith("joint") for r in verdict.reasons)
+    assert any("joint optimum" in r for r in verdict.reasons)
+    move = delta_between(T_edges, T)
+    assert np.all(np.deg2rad(verdict.sigma_rot_deg) >= np.abs(move[:3]) - 1e-9)
+    assert np.all(verdict.sigma_trans_m >= np.abs(move[3:]) - 1e-9)
+    assert np.all(np.isfinite(cov)) and cov[0, 0] < edge_folds[0, 0]  # the edge folds' spread is gone

@@ -12,7 +12,7 @@ from calib._jit import compiled
 
 
 @compiled
-def _visible(u, v, depth, width, height, radius, rel_tol):  # pragma: no cover (compiled)
+def _visible(u, v, depth, width, height, radius, rel_tol, n_query):  # pragma: no cover (compiled)
     n = u.shape[0]
     ok = np.zeros(n, np.bool_)
     zbuf = np.full((height, width), np.inf)
@@ -25,8 +25,8 @@ def _visible(u, v, depth, width, height, radius, rel_tol):  # pragma: no cover (
                 xi, yi = int(x), int(y)
                 if d < zbuf[yi, xi]:
                     zbuf[yi, xi] = d
-    visible = np.zeros(n, np.bool_)
-    for i in range(n):  # against the nearest depth within radius (pixels outside the image: none)
+    visible = np.zeros(n_query, np.bool_)
+    for i in range(n_query):  # against the nearest depth within radius (pixels outside the image: none)
         if not ok[i]:
             continue
         xi, yi = int(np.floor(u[i])), int(np.floor(v[i]))
@@ -40,16 +40,20 @@ def _visible(u, v, depth, width, height, radius, rel_tol):  # pragma: no cover (
 
 
 def zbuffer_visible(
-    uv: np.ndarray, depth: np.ndarray, width: int, height: int, radius_px: int = 2, rel_tol: float = 0.05
+    uv: np.ndarray, depth: np.ndarray, width: int, height: int, radius_px: int = 2, rel_tol: float = 0.05,
+    query: int | None = None,
 ) -> np.ndarray:
     """Bool (N,): True where the point is not occluded by a nearer point nearby.
 
     uv: (N, 2) pixels; depth: (N,) metres. Points outside the image or with depth <= 0 are False.
+    query: answer for the first ``query`` points only (bool (query,)); every point still fills the
+    z-buffer. Refinement asks about its few thousand depth-edge points in front of a 200k-point scan.
     ``rel_tol`` is the relative depth margin (5 %: LiDAR noise plus the slant of a surface over a few px).
     The nearest depth within ``radius_px`` is a grey erosion of the z-buffer, read only at the points'
     pixels (compiled: ~3x faster than a full-image cv2.erode, the same answer).
     """
     uv = np.asarray(uv, dtype=np.float64)
     depth = np.ascontiguousarray(depth, dtype=np.float64).reshape(-1)
+    n_query = len(depth) if query is None else min(max(int(query), 0), len(depth))
     return _visible(np.ascontiguousarray(uv[:, 0]), np.ascontiguousarray(uv[:, 1]), depth, int(width), int(height),
-                    int(radius_px), float(rel_tol))
+                    int(radius_px), float(rel_tol), n_query)
