@@ -119,9 +119,9 @@ def joint_answer(frames: list, T_edges: np.ndarray, config: RunConfig, notes: li
     the refinement's bounds (one at a bound only says the minimum lies beyond it), or None (noted) where
     every one is at a bound. Neither objective is trusted alone then; on synthetic drives (whose
     intensity follows albedo) the joint optimum sits nearer the truth where edges alone are biased.
-    folds: also solve the joint objective's jittered folds around that optimum (as a second start's, from
-    fold_jitter_deg / fold_jitter_m off it), so the answer can be judged on its own spread."""
-    from calib.geometry.se3 import delta_between
+    folds: also solve the joint objective's folds, each started fold_jitter_deg / fold_jitter_m off the edge
+    answer as the joint answer itself is (so they run in one batch with it: 2.8 s sooner on the sample
+    log than started off the joint optimum), and the answer can be judged on its own spread."""
     from calib.refine import Refinement, prepare_frames, solve_all
     from calib.refine_starts import deviation
 
@@ -129,7 +129,10 @@ def joint_answer(frames: list, T_edges: np.ndarray, config: RunConfig, notes: li
                      max_trans_m=config.refine_max_trans_m, objective="edges+nid", seed=config.seed,
                      restarts=JOINT_RESTARTS, restart_jitter=JOINT_JITTER, nid_weight=JOINT_NID_WEIGHT,
                      fold_jitter=(config.fold_jitter_deg, config.fold_jitter_m) if folds else (0.0, 0.0))
-    found = solve_all(run.optimum_jobs(), config.workers)
+    jobs = run.optimum_jobs()
+    fold_jobs = run.folds_around(T_edges) if folds else []
+    found = solve_all(jobs + fold_jobs, config.workers)
+    found, fold_found = found[:len(jobs)], found[len(jobs):]
     inside = [T for T in (perturb(T_s, d) for T_s, d in zip([run.T_init, *run.starts], found))
               if not _at_bound(*deviation(T_edges, T), config)]
     best = min(inside, key=run.score, default=None)
@@ -137,9 +140,7 @@ def joint_answer(frames: list, T_edges: np.ndarray, config: RunConfig, notes: li
         notes.append("the joint optimum of image edges and NID ran to the refinement's bounds from every start: "
                      "kept the edge answer")
         return None
-    run.fix_optimum(delta_between(T_edges, best))
-    jobs = run.jittered_fold_jobs()
-    return JointAnswer(best, run.jittered_fold_deltas(solve_all(jobs, config.workers)) if jobs else None)
+    return JointAnswer(best, run.jittered_fold_deltas(fold_found) if fold_jobs else None)
 
 
 def disagrees(check: IntensityCheck | None) -> bool:

@@ -397,11 +397,6 @@ class Refinement:
             # NID has no self-culled score of its own: with it, the objective as prepared
             score = (lambda T: edge_score(self.scene, T)) if self.nid_weight == 0 else self.score
             d_all = min(inside, key=lambda d: score(perturb(self.T_init, d)))
-        self.fix_optimum(d_all)
-
-    def fix_optimum(self, d_all: np.ndarray) -> None:
-        """The all-frames answer is ``d_all`` (a perturb() tangent at T_init): T_all, and the jittered folds'
-        starts around it."""
         self.d_all, self.T_all = d_all, perturb(self.T_init, d_all)
         # the jittered folds' starts (drawn now, as one refine_extrinsic call draws them)
         self._fold_starts = ([perturb(self.T_all, _jitter(self.rng, *self.fold_jitter)) for _ in self.trains]
@@ -414,6 +409,12 @@ class Refinement:
     def jittered_fold_jobs(self) -> list[tuple]:
         """Folds started off T_all (after set_optimum): the spread of a second start's answer."""
         return [(tr, T_s, *self.bounds) for tr, T_s in zip(self.trains, self._fold_starts)]
+
+    def folds_around(self, T: np.ndarray) -> list[tuple]:
+        """Jittered folds started fold_jitter off ``T`` instead of off the optimum: jobs that do not wait for
+        it (stage 5's joint answer solves them beside its optimum); jittered_fold_deltas reads their answers."""
+        self._fold_starts = [perturb(T, _jitter(self.rng, *self.fold_jitter)) for _ in self.trains]
+        return self.jittered_fold_jobs()
 
     def jittered_fold_deltas(self, found: list[np.ndarray]) -> np.ndarray:
         """(k, 6) the jittered folds' optima (jittered_fold_jobs' answers) as tangents at T_init."""
