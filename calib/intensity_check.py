@@ -120,8 +120,9 @@ def joint_answer(frames: list, T_edges: np.ndarray, config: RunConfig, notes: li
     every one is at a bound. Neither objective is trusted alone then; on synthetic drives (whose
     intensity follows albedo) the joint optimum sits nearer the truth where edges alone are biased.
     folds: also solve the joint objective's folds, each started fold_jitter_deg / fold_jitter_m off the edge
-    answer as the joint answer itself is (so they run in one batch with it: 2.8 s sooner on the sample
-    log than started off the joint optimum), and the answer can be judged on its own spread."""
+    answer as the joint answer itself is (so they run in one batch with it: on the sample log they add
+    ~1 s, about half what they cost solved after it from around the joint optimum), and the answer can be
+    judged on its own spread."""
     from calib.refine import Refinement, prepare_frames, solve_all
     from calib.refine_starts import deviation
 

@@ -77,6 +77,21 @@ def test_zbuffer_hides_background_behind_foreground():
     assert vis.tolist() == [True, False, True]
 
 
+def test_zbuffer_query_answers_the_first_points_against_every_point():
+    """query=k answers for the first k points only, and they are still hidden by points after them (the
+    refinement asks about its depth-edge points in front of the whole scan)."""
+    rng = np.random.default_rng(0)
+    uv = rng.uniform(0, 100, size=(2000, 2))
+    depth = rng.uniform(1, 50, size=2000)
+    full = zbuffer_visible(uv, depth, 100, 100)
+    part = zbuffer_visible(uv, depth, 100, 100, query=300)
+    assert part.shape == (300,) and np.array_equal(part, full[:300]) and not part.all()
+    # a query point hidden only by a later point: still hidden
+    uv2 = np.array([[10.5, 10.5], [10.6, 10.4]])
+    assert zbuffer_visible(uv2, np.array([20.0, 5.0]), 100, 100, query=1).tolist() == [False]
+    assert zbuffer_visible(uv2, np.array([20.0, 5.0]), 100, 100, query=0).shape == (0,)
+
+
 def test_pnp_refuses_inliers_bunched_on_one_pixel():
     rng = np.random.default_rng(3)
     _, xyz, _ = _scene(rng, 60)
