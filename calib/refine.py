@@ -48,10 +48,8 @@ NID_WEIGHT = 0.5  # the NID term is weaker evidence than edges (intensity and gr
 # Default objective "edges": on synthetic drives (8 frames, 3 scenes) edges alone reach 0.01-0.08 deg /
 # 0.5-1.2 cm from a 1 deg / 5 cm start, "edges+nid" the same within noise at 3-4x the time, "nid" alone
 # 0.3 deg / 4.5 cm (tools/bench_refine.py --synthetic).
-POWELL_XTOL = (0.1, 0.1)  # per scale, line-search tolerance in the solve's units (0.1 deg, 1 cm). Looser is faster
-# but not free: (1.0, 0.3) with POWELL_FTOL 1e-4 made 41 % fewer evaluations, the same answers within noise from
-# the truth and planted 1 deg / 5 cm starts on 5 cached drives, yet seed 3 (HDL-64E) with no prior went 0.06 deg /
-# 1.2 cm -> 0.40 deg / 10.7 cm and the sample log from the 10 deg prior 0.03 -> 0.11 deg (docs/results.md, session 9)
+POWELL_XTOL = (0.1, 0.1)  # per scale, line-search tolerance in the solve's units (0.1 deg, 1 cm); (1.0, 0.3) with
+# POWELL_FTOL 1e-4 made 41 % fewer evaluations but lost seed 3 (HDL-64E) to 0.40 deg / 10.7 cm (docs/results.md, s. 9)
 POWELL_FTOL = 1e-5  # relative drop of the objective per Powell iteration below which it stops
 MARGIN_PX = 10.0  # edge points must project this far inside the image at the start
 FOLDS_SMALL, FOLDS_LARGE = 2, 3  # cross-validation folds below / from 6 frames
