@@ -290,18 +290,10 @@ def _optimise(frames: list[_Group], T0: np.ndarray, max_rot: float, max_trans: f
     return d
 
 
-def refine_extrinsic(
-    frames: list,
-    T_init: np.ndarray,
-    max_rot_deg: float = 3.0,
-    max_trans_m: float = 0.2,
-    objective: str = "edges",
-    seed: int = 0,
-    workers: int = 0,
-    fold_jitter: tuple[float, float] = (0.0, 0.0),
-    restarts: int = 0,
-    restart_jitter: tuple[float, float] = (0.0, 0.0),
-) -> RefineResult:
+def refine_extrinsic(frames: list, T_init: np.ndarray, max_rot_deg: float = 3.0, max_trans_m: float = 0.2,
+                     objective: str = "edges", seed: int = 0, workers: int = 0,
+                     fold_jitter: tuple[float, float] = (0.0, 0.0), restarts: int = 0,
+                     restart_jitter: tuple[float, float] = (0.0, 0.0)) -> RefineResult:
     """Refine T_cam_lidar over several frames; keep the result only if held-out frames agree better.
 
     fold_jitter (deg, m): the folds are solved a second time, each from a start this far (random direction)
@@ -421,6 +413,12 @@ class Refinement:
     def fold_jobs(self) -> list[tuple]:
         return self.plain_fold_jobs() + self.jittered_fold_jobs()
 
+    @property
+    def optimum_at_bound(self) -> bool:
+        """After set_optimum: the result's at_bound, known before its folds are solved."""
+        dr, dt = np.rad2deg(np.linalg.norm(self.d_all[:3])), np.linalg.norm(self.d_all[3:])
+        return self.n >= 2 and bool(dr >= AT_BOUND * self.max_rot_deg or dt >= AT_BOUND * self.max_trans_m)
+
     def result(self, found_folds: list[np.ndarray]) -> RefineResult:
         """The RefineResult from fold_jobs' answers (in that order)."""
         n, k, T_init, T_all, d_all = self.n, self.k, self.T_init, self.T_all, self.d_all
@@ -441,7 +439,7 @@ class Refinement:
         fold_deltas = self.jittered_fold_deltas(jittered) if self._fold_starts else plain_folds
         improved = ho_after < ho_before * (1 - MIN_IMPROVEMENT) and wins > k // 2
         dr, dt = np.rad2deg(np.linalg.norm(d_all[:3])), np.linalg.norm(d_all[3:])
-        at_bound = bool(dr >= AT_BOUND * self.max_rot_deg or dt >= AT_BOUND * self.max_trans_m)
+        at_bound = self.optimum_at_bound
         extra = dict(fold_deltas=np.asarray(fold_deltas), at_bound=at_bound, objective=self.objective)
         if improved and at_bound:
             reason = (f"ran to its bounds ({dr:.2f} deg, {dt:.3f} m; held-out score {ho_before:.4f} -> {ho_after:.4f}): "

@@ -56,6 +56,7 @@ def refine_stage(frames: list, fusion: FusionResult | None, prior_T: np.ndarray 
     the best eligible one by edge score over all frames wins if it beats the network's answer, and
     judge_prior_refinement then gives WARN at best.
     """
+    from calib.intensity_check import JOINT_NID_WEIGHT
     from calib.refine import edge_score, prepare_frames, solve_grouped
 
     if not config.refine:
@@ -116,19 +117,30 @@ def refine_stage(frames: list, fusion: FusionResult | None, prior_T: np.ndarray 
         s_fused = score(fused.T_all)
         s_opt, kind, T_alt, run = min(((score(r.T_all), k, T, r) for k, T, r in runs if r is not None),
                                       key=lambda e: e[0], default=(np.inf, None, None, None))
-        if s_opt < min(s_fusion, s_fused):
+        if s_opt < min(s_fusion, s_fused) and not run.optimum_at_bound:  # (one at its bounds is never taken here)
             validate(run)
             alt = validated[id(run)]
             if alt.accepted and not alt.at_bound:
                 return alt, alt.T_cam_lidar, kind, _why_lost(kind, T_alt, alt, fusion, prior_T, min(s_fusion, s_fused),
                                                              s_opt, "refined " + START_NAMES[kind])
-    validate(fused, *[r for _, _, r in runs])
+    # The prior where edges alone ran to its bounds: solved again on edges + NID now, so that its edge folds
+    # (only a FAIL's covariance then) are solved only where that answer is not kept either.
+    prior_run = next((r for kind, _, r in runs if kind == "prior"), None)
+    retry = _joint_retry(frames, prior_T, config, notes) if prior_run is not None and prior_run.optimum_at_bound else None
+    retry_kept = retry is not None and retry.accepted and not retry.at_bound
+    validate(fused, *[r for _, _, r in runs if not (retry_kept and r is prior_run)])
     refine = validated[id(fused)] if fused is not None else None
     T_net = None if fusion is None else (refine.T_cam_lidar if refine is not None and refine.accepted
                                          else fusion.T_cam_lidar)
-    refined = [(kind, T_alt, None if r is None else validated[id(r)]) for kind, T_alt, r in runs]
-    refined = [(kind, T_alt, _joint_retry(frames, T_alt, alt, config, notes) if kind == "prior" else alt)
-               for kind, T_alt, alt in refined]
+    refined = [(kind, T_alt, retry if retry_kept and r is prior_run else None if r is None else validated[id(r)])
+               for kind, T_alt, r in runs]
+    if retry is not None:
+        edges_alone = (f"ran to its bounds ({np.degrees(np.linalg.norm(prior_run.d_all[:3])):.2f} deg, "
+                       f"{np.linalg.norm(prior_run.d_all[3:]):.3f} m)" if retry_kept else
+                       validated[id(prior_run)].reason.removesuffix("; kept the start"))
+        notes.append(f"refinement from {START_LABELS['prior']} on image edges alone {edges_alone}; solved again on "
+                     f"image edges and NID together (edges + {JOINT_NID_WEIGHT:g} x NID): " +
+                     (f"kept ({retry.reason})" if retry_kept else f"not kept either ({retry.reason}); kept the start"))
     usable = {kind: alt is not None and alt.accepted and not alt.at_bound for kind, _, alt in refined}
     if fusion is None:  # PnP failed everywhere: only the prior is there
         kind, _, alt = refined[0]
@@ -186,9 +198,10 @@ def _inside(T: np.ndarray, T_fused: np.ndarray, config: RunConfig) -> bool:
     return dr <= config.refine_max_rot_deg and dt <= config.refine_max_trans_m
 
 
-def _joint_retry(frames: list, T_prior: np.ndarray, alt, config: RunConfig, notes: list[str]):
-    """The prior's refinement, solved again on edges + JOINT_NID_WEIGHT x NID where on image edges alone it
-    ran to its bounds: the retry's RefineResult where that one is kept inside them, else ``alt``.
+def _joint_retry(frames: list, T_prior: np.ndarray, config: RunConfig, notes: list[str]):
+    """The prior's refinement solved again on edges + JOINT_NID_WEIGHT x NID, for where on image edges alone
+    it ran to its bounds (refine_stage keeps it when it stays inside them); None where that cannot run
+    (joint refinement off, no intensity, no depth edges in view).
 
     Image edges can hold a degree of freedom weakly: on the sample log's street the camera's height, whose
     edge optimum lies ~16-20 cm above the truth, so from a prior 1 deg / 5 cm off edges alone ran to the
@@ -197,22 +210,14 @@ def _joint_retry(frames: list, T_prior: np.ndarray, alt, config: RunConfig, note
     from calib.intensity_check import JOINT_NID_WEIGHT, has_intensity
     from calib.refine import prepare_frames
 
-    if alt is None or not alt.at_bound or not config.joint_refine:
-        return alt
+    if not config.joint_refine:
+        return None
     frames = prepare_frames(frames)  # refine_stage's Scene as it is
     if not has_intensity(frames):
-        return alt
+        return None
     run = _refinement(frames, T_prior, config, notes, START_LABELS["prior"], second_start=True,
                       objective="edges+nid", nid_weight=JOINT_NID_WEIGHT)
-    if run is None:
-        return alt
-    retry = run.solve(config.workers)
-    kept = retry.accepted and not retry.at_bound
-    edges_alone = alt.reason.removesuffix("; kept the start")
-    notes.append(f"refinement from {START_LABELS['prior']} on image edges alone {edges_alone}; solved again on image "
-                 f"edges and NID together (edges + {JOINT_NID_WEIGHT:g} x NID): " +
-                 (f"kept ({retry.reason})" if kept else f"not kept either ({retry.reason}); kept the start"))
-    return retry if kept else alt
+    return None if run is None else run.solve(config.workers)
 
 
 def _refinement(frames: list, T_start: np.ndarray, config: RunConfig, notes: list[str], what: str,

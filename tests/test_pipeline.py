@@ -386,27 +386,21 @@ def test_a_rough_prior_lends_its_translation_to_the_median_rotation_too(small_fr
 
 
 def test_a_prior_whose_edge_refinement_ran_to_its_bounds_is_solved_again_on_edges_and_nid(small_frames):
-    """Where edges alone ran to the bounds from the prior (a degree of freedom they hold weakly), the prior is
-    refined again on edges + NID; that answer is kept when it stays inside them, and the note says so.
-    Not where edges stayed inside, nor with the joint refinement switched off."""
-    from calib.refine import RefineResult
+    """Where edges alone ran to the bounds from the prior (a degree of freedom they hold weakly), refine_stage
+    refines the prior again on edges + NID (_joint_retry) and keeps that answer when it stays inside them.
+    Not with the joint refinement switched off, nor where the scans carry no intensity."""
     from calib.refine_starts import _joint_retry
 
     frames, T_gt = small_frames
     prior = _prior(T_gt, deg=1.0, m=0.05)
-    ran_out = RefineResult(prior, False, "ran to its bounds (1.10 deg, 0.196 m)", 0.5, 0.4, 0.5, 0.4, np.zeros(6),
-                           at_bound=True)
-    notes: list[str] = []
-    got = _joint_retry(frames, prior, ran_out, RunConfig(), notes)
-    assert got is not ran_out and got.accepted and not got.at_bound and got.objective == "edges+nid", got.reason
+    got = _joint_retry(frames, prior, RunConfig(), [])
+    assert got.accepted and not got.at_bound and got.objective == "edges+nid", got.reason
     e = pose_errors(T_gt, got.T_cam_lidar)
     assert e["rot_deg"] < 0.6 and e["trans_m"] < 0.1, e  # from 1 deg / 5 cm (0.34 deg / 6.6 cm measured)
-    assert "on image edges and NID together" in notes[-1], notes
-    inside = RefineResult(prior, True, "moved", 0.5, 0.4, 0.5, 0.4, np.zeros(6), at_bound=False)
-    assert _joint_retry(frames, prior, inside, RunConfig(), []) is inside
-    assert _joint_retry(frames, prior, ran_out, RunConfig(joint_refine=False), []) is ran_out
+    assert np.asarray(got.fold_deltas).shape == (3, 6)  # its own jittered folds (3 from 6 frames): its covariance
+    assert _joint_retry(frames, prior, RunConfig(joint_refine=False), []) is None
     no_intensity = [(*f[:3], None, *f[4:]) for f in frames]  # a LiDAR that writes no intensity: nothing to add
-    assert _joint_retry(no_intensity, prior, ran_out, RunConfig(), []) is ran_out
+    assert _joint_retry(no_intensity, prior, RunConfig(), []) is None
 
 
 def test_stage_two_on_worker_processes_answers_as_in_one_process(small_log):

@@ -2,6 +2,7 @@
 
     git worktree add /tmp/base <commit>
     .venv/bin/python tools/bench_alternate.py --trees /tmp/base . --logs sample_logs/synthetic_drive.mcap --repeat 3
+    .venv/bin/python tools/bench_alternate.py --trees /tmp/base . --logs LOG --init "0.27 0.06 -0.08 -90 0 -90"
 
 The machine's speed drifts by ~20 % within an hour (docs/results.md, session 9): timings taken an hour apart do
 not compare, runs taken in turn do. Each run is `python -m calib.cli run LOG --out TMP [--max-frames N]` with
@@ -24,11 +25,11 @@ from pathlib import Path
 import yaml
 
 
-def one_run(tree: Path, log: Path, max_frames: int | None) -> tuple[float, int, float]:
+def one_run(tree: Path, log: Path, max_frames: int | None, extra: list[str]) -> tuple[float, int, float]:
     """(seconds, frames, max RSS MB of the run's main process)."""
     with tempfile.TemporaryDirectory() as out, tempfile.TemporaryFile() as console:
         cmd = [sys.executable, "-m", "calib.cli", "run", str(log.resolve()), "--out", out]
-        cmd += ["--max-frames", str(max_frames)] if max_frames else []
+        cmd += (["--max-frames", str(max_frames)] if max_frames else []) + extra
         t0 = time.perf_counter()
         proc = subprocess.Popen(cmd, cwd=tree, stdout=console, stderr=console)
         _, status, usage = os.wait4(proc.pid, 0)  # this run's own rusage (its peak RSS), not every child's
@@ -49,17 +50,19 @@ def main() -> None:
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--max-frames", type=int, default=None)
     ap.add_argument("--warm", type=int, default=1, help="uncounted runs per tree first (numba's cache)")
+    ap.add_argument("--init", default=None, help="calib run's --init, for every run (a prior)")
     args = ap.parse_args()
+    extra = ["--init", args.init] if args.init else []
     for tree in args.trees:
         for _ in range(args.warm):
-            one_run(tree, args.logs[0], args.max_frames)
+            one_run(tree, args.logs[0], args.max_frames, extra)
     print("| log | tree | runs (s, launch to exit) | s per frame | main process max RSS (MB) |")
     print("|---|---|---|---|---|")
     for log in args.logs:
         got: dict[Path, list[tuple[float, int, float]]] = {t: [] for t in args.trees}
         for _ in range(args.repeat):
             for tree in args.trees:  # in turn: each repeat sees every tree once
-                got[tree].append(one_run(tree, log, args.max_frames))
+                got[tree].append(one_run(tree, log, args.max_frames, extra))
         for tree, runs in got.items():
             per = [dt / max(n, 1) for dt, n, _ in runs]
             print(f"| {log.name} | {tree} | {' / '.join(f'{dt:.1f}' for dt, _, _ in runs)} | "
