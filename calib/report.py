@@ -77,6 +77,8 @@ def _spread_plot(run) -> bytes:
     for ax, label in zip(axes, ("rotation from final (deg)", "translation from final (cm)")):
         ax.set(xlabel="frame", ylabel=label)
         ax.set_yscale("symlog", linthresh=0.1)
+        # ticks at 1, 2, 5 x each decade: with powers of ten alone a spread within one decade had no label
+        ax.yaxis.set_major_locator(matplotlib.ticker.SymmetricalLogLocator(base=10, linthresh=0.1, subs=[1, 2, 5]))
         ax.yaxis.set_major_formatter(matplotlib.ticker.FormatStrFormatter("%g"))
         ax.grid(alpha=0.3)
     fig.tight_layout()
@@ -164,8 +166,8 @@ def write_report(out_dir, run, calibration, log_name: str, extra_notes: list[str
         (f"- pooled inlier ratio: {v.inlier_ratio:.2f}; joint reprojection RMSE: {v.reprojection_rmse_px:.2f} px; "
          f"held-out RMSE: {v.heldout_rmse_px:.2f} px") if run.refine_start == "fused" else
         "- the network's matches are not part of this answer (see the verdict); the 1-sigma above is the "
-        "jackknife spread of the refinement's held-out folds"
-        + (" plus the move to the joint answer of edges and NID" if run.joint else "")
+        + ("jackknife spread of the joint refinement's folds (edges and NID) plus the move to it from the edge "
+           "answer" if run.joint else "jackknife spread of the refinement's held-out folds")
         + (" plus the bias check's disagreement" if run.intensity_check is not None else ""),
     ]
     if run.refine is not None:
