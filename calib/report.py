@@ -95,12 +95,19 @@ def _stage_plot(stages: dict[str, np.ndarray], T_final: np.ndarray) -> bytes:
     names = list(stages)
     rot = [deviation_pair(T_final, stages[n])[0] for n in names]
     tr = [100 * deviation_pair(T_final, stages[n])[1] for n in names]
-    fig, axes = plt.subplots(1, 2, figsize=(8, 2.8))
-    axes[0].bar(names, rot, color="tab:blue")
-    axes[0].set(ylabel="deg from final")
-    axes[1].bar(names, tr, color="tab:orange")
-    axes[1].set(ylabel="cm from final")
+    # horizontal bars: the stages' names ("refined from the co-located start") overlapped as x labels
+    fig, axes = plt.subplots(1, 2, figsize=(9, 0.45 * len(names) + 1.2), sharey=True)
+    y = np.arange(len(names))[::-1]  # the first stage on top
+    for ax, values, colour, label, fmt in ((axes[0], rot, "tab:blue", "deg from final", "{:.2f}"),
+                                           (axes[1], tr, "tab:orange", "cm from final", "{:.1f}")):
+        ax.barh(y, values, color=colour)
+        ax.set(xlabel=label)
+        ax.set_xlim(0, 1.25 * max(max(values), 1e-9))
+        for yi, v in zip(y, values):
+            ax.text(v, yi, " " + fmt.format(v), va="center", fontsize=8)
+    axes[0].set_yticks(y, names)
     fig.suptitle("how far each stage's answer is from the final one", fontsize=9)
+    fig.tight_layout()
     return _fig_png(fig)
 
 
