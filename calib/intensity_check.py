@@ -97,10 +97,10 @@ def has_intensity(scene: list) -> bool:
 
 
 def _at_bound(rot_deg: float, trans_m: float, config: RunConfig) -> bool:
-    """A move this close to the refinement's bounds says the minimum lies at or beyond them (refine.AT_BOUND)."""
-    from calib.refine import AT_BOUND
+    """A move this close to the refinement's bounds says the minimum lies at or beyond them (refine.at_bound)."""
+    from calib.refine import at_bound
 
-    return bool(rot_deg >= AT_BOUND * config.refine_max_rot_deg or trans_m >= AT_BOUND * config.refine_max_trans_m)
+    return at_bound(rot_deg, trans_m, config.refine_max_rot_deg, config.refine_max_trans_m)
 
 
 @dataclass
@@ -129,7 +129,7 @@ def joint_answer(frames: list, T_edges: np.ndarray, config: RunConfig, notes: li
     run = Refinement(prepare_frames(frames), T_edges, max_rot_deg=config.refine_max_rot_deg,
                      max_trans_m=config.refine_max_trans_m, objective="edges+nid", seed=config.seed,
                      restarts=JOINT_RESTARTS, restart_jitter=JOINT_JITTER, nid_weight=JOINT_NID_WEIGHT,
-                     fold_jitter=(config.fold_jitter_deg, config.fold_jitter_m) if folds else (0.0, 0.0))
+                     fold_jitter=(config.fold_jitter_deg, config.fold_jitter_m))  # used by folds_around only
     jobs = run.optimum_jobs()
     fold_jobs = run.folds_around(T_edges) if folds else []
     found = solve_all(jobs + fold_jobs, config.workers)
@@ -172,15 +172,14 @@ def bias_stage(scene, refine, T_final: np.ndarray, covariance: np.ndarray, verdi
     joint answer is judged on its own folds (plus the move), not on the edge folds of the answer it replaced."""
     from calib.geometry.se3 import delta_between
     from calib.quality import jackknife_covariance
-    from calib.refine_starts import deviation
 
     check = intensity_check(scene, T_final, config, notes) if config.refine and scene else None
     edge_answer = refine is not None and refine.accepted
     joint = joint_answer(scene, T_final, config, notes, folds=rejudge is not None) \
         if config.joint_refine and edge_answer and disagrees(check) else None
     if joint is not None:
-        dr, dt = deviation(T_final, joint.T)
         move = delta_between(T_final, joint.T)
+        dr, dt = np.degrees(np.linalg.norm(move[:3])), np.linalg.norm(move[3:])
         if joint.fold_deltas is not None:
             covariance = widen(jackknife_covariance(joint.fold_deltas), move)
             verdict = rejudge(covariance, "joint refinement folds (and the move to them)")

@@ -277,7 +277,7 @@ def _optimise(frames: list[_Group], T0: np.ndarray, max_rot: float, max_trans: f
         if scale > 0 and fun(np.zeros(6)) < fun(x):
             x = np.zeros(6)
         minimize(fun, x, method="Powell", bounds=list(zip(-lim, lim)),
-                 options={"xtol": POWELL_XTOL[min(scale, len(POWELL_XTOL) - 1)], "ftol": POWELL_FTOL, "maxfev": 1500})
+                 options={"xtol": POWELL_XTOL[scale], "ftol": POWELL_FTOL, "maxfev": 1500})
         # keep the best point evaluated: scipy's bounded Powell can return a worse point than it visited
         x = best[1]
     d = x * unit
@@ -417,7 +417,7 @@ class Refinement:
     def optimum_at_bound(self) -> bool:
         """After set_optimum: the result's at_bound, known before its folds are solved."""
         dr, dt = np.rad2deg(np.linalg.norm(self.d_all[:3])), np.linalg.norm(self.d_all[3:])
-        return self.n >= 2 and bool(dr >= AT_BOUND * self.max_rot_deg or dt >= AT_BOUND * self.max_trans_m)
+        return self.n >= 2 and at_bound(dr, dt, self.max_rot_deg, self.max_trans_m)
 
     def result(self, found_folds: list[np.ndarray]) -> RefineResult:
         """The RefineResult from fold_jobs' answers (in that order)."""
@@ -450,6 +450,11 @@ class Refinement:
             return RefineResult(T_all, True, reason, before, after, ho_before, ho_after, d_all, per_frame, **extra)
         reason = f"held-out frames did not agree better ({ho_before:.4f} -> {ho_after:.4f}, {wins}/{k} folds); kept the start"
         return RefineResult(T_init, False, reason, before, after, ho_before, ho_after, d_all, per_frame, **extra)
+
+
+def at_bound(rot_deg: float, trans_m: float, max_rot_deg: float, max_trans_m: float) -> bool:
+    """A move this close to its bounds (AT_BOUND of either) says the objective's minimum lies at or beyond them."""
+    return bool(rot_deg >= AT_BOUND * max_rot_deg or trans_m >= AT_BOUND * max_trans_m)
 
 
 def solve_all(jobs: list[tuple], workers: int = 0) -> list[np.ndarray]:

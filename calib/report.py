@@ -93,8 +93,8 @@ def _stage_plot(stages: dict[str, np.ndarray], T_final: np.ndarray) -> bytes:
     import matplotlib.pyplot as plt
 
     names = list(stages)
-    rot = [deviation_pair(T_final, stages[n])[0] for n in names]
-    tr = [100 * deviation_pair(T_final, stages[n])[1] for n in names]
+    devs = [deviation_pair(T_final, stages[n]) for n in names]
+    rot, tr = [d[0] for d in devs], [100 * d[1] for d in devs]
     # horizontal bars: the stages' names ("refined from the co-located start") overlapped as x labels
     fig, axes = plt.subplots(1, 2, figsize=(9, 0.45 * len(names) + 1.2), sharey=True)
     y = np.arange(len(names))[::-1]  # the first stage on top
@@ -102,7 +102,7 @@ def _stage_plot(stages: dict[str, np.ndarray], T_final: np.ndarray) -> bytes:
                                            (axes[1], tr, "tab:orange", "cm from final", "{:.1f}")):
         ax.barh(y, values, color=colour)
         ax.set(xlabel=label)
-        ax.set_xlim(0, 1.25 * max(max(values), 1e-9))
+        ax.set_xlim(0, 1.25 * max([*values, 1e-9]))
         for yi, v in zip(y, values):
             ax.text(v, yi, " " + fmt.format(v), va="center", fontsize=8)
     axes[0].set_yticks(y, names)
