@@ -226,15 +226,17 @@ class _Collected:
     frames: list[Frame]
     T_init: np.ndarray
     notes: list[str]
-    scene: list = field(default_factory=list)  # refine_scene.SceneFrame per frame (stage 4 on)
+    scene: Scene = field(default_factory=Scene)  # refine_scene.SceneFrame per frame (stage 4 on), stacked as they come
     heading: list = field(default_factory=list)  # motion_heading.HeadingPair of the pairs that gave one
 
 
 def collect_estimates(frames, prior_T, estimator, config: RunConfig, progress, skipped: list[int] | None = None,
-                      heading_frames: list[tuple[Frame, Frame]] = ()) -> _Collected:
+                      heading_frames: list[tuple[Frame, Frame]] = (), warm_up=None) -> _Collected:
     """Stages 1-2 over a stream of frames: gate on content, then network + PnP per accepted frame.
     ``skipped``: where given, the index of each frame the gates skip is appended as it is skipped.
     ``heading_frames``: consecutive frame pairs, first measured for the direction of travel (``heading``).
+    ``warm_up``: what the later stages will need loaded (imports, compiled code), done here once the first
+    frames are on the workers, while this process would only wait for them.
 
     The first ``sweep_frames`` accepted frames pick the start (choose_start): among yaw hypotheses with no
     prior; with one (and ``sweep_with_prior``), between the prior and the hypotheses beside it. Accepted
@@ -243,7 +245,7 @@ def collect_estimates(frames, prior_T, estimator, config: RunConfig, progress, s
     from calib.frame_workers import TaskPool, worker_count
 
     contest = prior_T is not None and config.sweep_with_prior
-    out = _Collected([], [], [], None if contest else prior_T, [])
+    out = _Collected([], [], [], None if contest else prior_T, [], Scene(capacity=config.max_frames))
     accepted_scores, pending, submitted = {}, [], 0  # frame index -> its gate score, for near duplicates
     workers = worker_count(config.workers, estimator)
     functions = {"frame": lambda f, T: process_frame(f, T, estimator, config),
@@ -268,6 +270,12 @@ def collect_estimates(frames, prior_T, estimator, config: RunConfig, progress, s
         out.notes += notes
         for fr in batch:
             pool.submit("frame", fr, out.T_init)
+        if config.refine:  # stage 4's compiled kernels, from numba's cache (~0.2 s)
+            from calib.refine_kernel import warm_up as warm_up_refinement
+
+            warm_up_refinement()
+        if warm_up is not None:
+            warm_up()
 
     with TaskPool(functions, workers) as pool:
         if heading_frames:
@@ -357,8 +365,10 @@ def run_camera(
     progress,
     use_receive_time: bool = False,
     tolerance_ns: int | None = None,
+    warm_up=None,
 ) -> CameraRun:
-    """Calibrate one camera against the LiDAR. ``progress(done, total, note)`` is called per frame."""
+    """Calibrate one camera against the LiDAR. ``progress(done, total, note)`` is called per frame;
+    ``warm_up()`` once, while the workers run stage 2 (what the caller's outputs will import)."""
     from calib._threads import one_thread_libraries
     from calib.io import open_log, plan_sync
 
@@ -372,7 +382,7 @@ def run_camera(
         skipped: list[int] = []  # filled by the content gates as the frames stream past
         # 2. Per frame: network -> correspondences -> RANSAC PnP (first, the direction of travel).
         got = collect_estimates(_spread_frames(log, plan, config, skipped), prior_T, estimator, config, progress,
-                                skipped, _heading_frames(log, plan, config))
+                                skipped, _heading_frames(log, plan, config), warm_up)
     if not got.frames:
         reasons = sorted({r.reason for r in got.records if r.reason})
         raise PipelineError(f"no frames left after selection ({len(got.records)} looked at): "
@@ -395,7 +405,7 @@ def run_camera(
 
     # 4. Refine over all selected frames, bounded, kept only if held-out frames agree better; with a prior
     #    the prior is a second start, kept when image edges prefer it to the network's answer.
-    scene = Scene(got.scene)  # one stack of edge maps for every start, score and the bias check
+    scene = got.scene  # one stack of edge maps for every start, score and the bias check
     refine, T_final, start, why = refine_stage(scene, fusion, prior_T, config, got.notes)
     t_refine = time.perf_counter()
 

@@ -31,9 +31,23 @@ from scipy.optimize import minimize
 from calib.errors import GeometryError, InputError
 from calib.geometry.lidar_edges import ALONG_RING
 from calib.geometry.se3 import check_rigid, delta_between, perturb
-from calib.geometry.visibility import zbuffer_visible
-from calib.refine_kernel import camera_code, edge_cost_sums, nid_histogram, project_transformed
-from calib.refine_scene import REF_WIDTH, SCALES, SIDEWAYS, UP_DOWN, Scene, SceneFrame, prepare_frames
+from calib.refine_kernel import (
+    camera_code,
+    edge_cost_sums,
+    nid_histogram,
+    project_transformed,
+    visible_inside,
+)
+from calib.refine_scene import (
+    REF_WIDTH,
+    SCALES,
+    SIDEWAYS,
+    UP_DOWN,
+    Scene,
+    SceneFrame,
+    camera_key,
+    prepare_frames,
+)
 from calib.types import CameraModel
 
 # Defaults, each with why (tuned on synthetic drives only; never on the real validation frames).
@@ -52,6 +66,7 @@ POWELL_XTOL = (0.1, 0.1)  # per scale, line-search tolerance in the solve's unit
 # POWELL_FTOL 1e-4 made 41 % fewer evaluations but lost seed 3 (HDL-64E) to 0.40 deg / 10.7 cm (docs/results.md, s. 9)
 POWELL_FTOL = 1e-5  # relative drop of the objective per Powell iteration below which it stops
 MARGIN_PX = 10.0  # edge points must project this far inside the image at the start
+MIN_DEPTH_M = 0.5  # and be this far in front of the camera
 FOLDS_SMALL, FOLDS_LARGE = 2, 3  # cross-validation folds below / from 6 frames
 MIN_IMPROVEMENT = 1e-4  # held-out score must drop by at least this (relative) to accept the refinement
 AT_BOUND = 0.9  # a move this close to a bound means the objective's minimum lies at or beyond it
@@ -97,34 +112,22 @@ class _Prepared:
     nid_int: np.ndarray  # (P,) in [0, 1]
 
 
-def _visible(uv: np.ndarray, depth: np.ndarray, camera: CameraModel, query: int | None = None
-             ) -> tuple[np.ndarray, np.ndarray]:
-    """(visible, inside-with-margin) bools for the first ``query`` projected points (None: all of them);
-    visibility from the z-buffer of all of them."""
-    vis = zbuffer_visible(uv, depth, camera.width, camera.height, query=query)
-    uv, depth = uv[:len(vis)], depth[:len(vis)]
-    m = MARGIN_PX * camera.width / REF_WIDTH
-    with np.errstate(invalid="ignore"):
-        inside = (uv[:, 0] > m) & (uv[:, 0] < camera.width - 1 - m) & (uv[:, 1] > m) & (uv[:, 1] < camera.height - 1 - m)
-    return vis, inside & (depth > 0.5)
-
-
 def _prepare(frame: SceneFrame, T_init: np.ndarray, rng: np.random.Generator, want_nid: bool,
              max_edge: int = MAX_EDGE_POINTS, max_nid: int = MAX_NID_POINTS) -> _Prepared:
     """The frame's points for the objective at T_init: occlusion culled, subsampled."""
-    edge_xyz, xyz = frame.edge_xyz, frame.xyz
+    edge_xyz, xyz, camera = frame.edge_xyz, frame.xyz, frame.camera
     # occlusion culling at the start pose: z-buffer of the whole cloud, then the edge points against it
     ne = len(edge_xyz)
-    uv, depth = project_transformed(T_init, np.r_[edge_xyz, xyz], frame.camera.K, *camera_code(frame.camera))
     with_nid = want_nid and frame.intensity is not None  # NID's points are drawn from the visible scan
-    vis, inside = _visible(uv, depth, frame.camera, query=None if with_nid else ne)
-    keep = np.flatnonzero((vis & inside)[:ne])
+    seen = visible_inside(T_init, edge_xyz, xyz, camera.K, *camera_code(camera), camera.width, camera.height,
+                          MARGIN_PX * camera.width / REF_WIDTH, MIN_DEPTH_M, with_nid)
+    keep = np.flatnonzero(seen[:ne])
     if len(keep) > max_edge:
         keep = rng.choice(keep, max_edge, replace=False)
     nid_xyz = np.zeros((0, 3))
     nid_int = np.zeros(0)
     if with_nid:
-        p_idx = np.flatnonzero((vis & inside)[ne:])
+        p_idx = np.flatnonzero(seen[ne:])
         if len(p_idx) > max_nid:
             p_idx = rng.choice(p_idx, max_nid, replace=False)
         if len(p_idx):
@@ -181,7 +184,7 @@ class _Group:
     camera: CameraModel
     n_frames: int
     maps: list[np.ndarray]  # per scale, (F * CHANNELS * H * W,) uint16: the frames' cost maps flattened
-    grey: np.ndarray  # (F * H * W,) float32
+    grey: np.ndarray  # (F * H * W,) uint8
     edge_xyz: np.ndarray  # (P, 3)
     edge_fid: np.ndarray  # (P,) frame index within the group
     edge_ch: np.ndarray  # (P,) image-edge channel (refine_scene.UP_DOWN, SIDEWAYS; -1: any edge)
@@ -207,9 +210,7 @@ def _groups(frames: list[_Prepared], scene: Scene) -> list[_Group]:
     """frames: the _prepare of each of scene's frames, in order."""
     keyed: dict[tuple, list[int]] = {}
     for i, f in enumerate(frames):
-        c = f.camera
-        key = (c.K.tobytes(), c.D.tobytes(), c.width, c.height, c.distortion_model)
-        keyed.setdefault(key, []).append(i)
+        keyed.setdefault(camera_key(f.camera), []).append(i)
     out = []
     for ids in keyed.values():
         fs = [frames[i] for i in ids]

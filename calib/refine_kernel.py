@@ -12,12 +12,15 @@ from __future__ import annotations
 import numpy as np
 
 from calib._jit import compiled
+from calib.geometry.visibility import RADIUS_PX, REL_TOL, zbuffer_put, zbuffer_sees
 from calib.refine_scene import CHANNELS, MAP_LEVELS
 from calib.types import CameraModel
 
 # distortion model codes for the kernel
 _NONE, _RADTAN, _EQUIDISTANT = 0, 1, 2
 _SCALE = 1.0 / MAP_LEVELS  # uint16 map value -> cost in [0, 1]
+_GREY = np.arange(256).astype(np.float32) / np.float32(255.0)  # uint8 grey level -> grey in [0, 1], as float32:
+# the values the float32 grey image held, read from a 4x smaller stack (NID's histogram: ~20 % sooner)
 
 
 def camera_code(camera: CameraModel) -> tuple[int, np.ndarray]:
@@ -71,6 +74,41 @@ def project_transformed(T, xyz, K, model, D):  # pragma: no cover (compiled)
         uv[i, 0] = K[0, 0] * x + K[0, 1] * y + K[0, 2]
         uv[i, 1] = K[1, 1] * y + K[1, 2]
     return uv, depth
+
+
+@compiled
+def visible_inside(T, xyz_a, xyz_b, K, model, D, width, height, margin, min_depth, answer_b):  # pragma: no cover
+    """Bool (A,) or (A + B,) with answer_b: the points of ``xyz_a`` (then ``xyz_b``) under T that project more
+    than ``margin`` px inside the image, deeper than ``min_depth``, and not hidden in the z-buffer of all
+    A + B points (geometry.visibility, RADIUS_PX / REL_TOL). project_transformed then zbuffer_visible on
+    the concatenated points, and the margin test on their pixels, in one pass with no (N, 2) temporaries."""
+    na = xyz_a.shape[0]
+    n = na + xyz_b.shape[0]
+    nq = n if answer_b else na
+    u, v, d = np.empty(nq), np.empty(nq), np.empty(nq)
+    ok = np.zeros(nq, np.bool_)
+    zbuf = np.full((height, width), np.inf)
+    for i in range(n):
+        if i < na:
+            X, Y, Z = xyz_a[i, 0], xyz_a[i, 1], xyz_a[i, 2]
+        else:
+            X, Y, Z = xyz_b[i - na, 0], xyz_b[i - na, 1], xyz_b[i - na, 2]
+        zc = T[2, 0] * X + T[2, 1] * Y + T[2, 2] * Z + T[2, 3]
+        if not zc > 1e-9:
+            continue  # NaN pixels: in no z-buffer cell, never inside
+        x, y = _distort((T[0, 0] * X + T[0, 1] * Y + T[0, 2] * Z + T[0, 3]) / zc,
+                        (T[1, 0] * X + T[1, 1] * Y + T[1, 2] * Z + T[1, 3]) / zc, model, D)
+        pu = K[0, 0] * x + K[0, 1] * y + K[0, 2]
+        pv = K[1, 1] * y + K[1, 2]
+        entered = zbuffer_put(zbuf, pu, pv, zc)
+        if i < nq:
+            u[i], v[i], d[i] = pu, pv, zc
+            ok[i] = (entered and pu > margin and pu < width - 1 - margin and pv > margin and pv < height - 1 - margin
+                     and zc > min_depth)
+    for i in range(nq):
+        if ok[i]:
+            ok[i] = zbuffer_sees(zbuf, u[i], v[i], d[i], RADIUS_PX, REL_TOL)
+    return ok
 
 
 @compiled
@@ -133,7 +171,8 @@ def edge_cost_sums(T, xyz, fid, ch, flat, K, width, height, model, D, n_frames, 
 @compiled
 def nid_histogram(T, xyz, fid, intensity, grey, K, width, height, model, D, bins):  # pragma: no cover (compiled)
     """The (bins * bins,) joint histogram of LiDAR intensity (in [0, 1]) against the bilinear image grey
-    ``grey`` (refine_scene.Scene.stacked: frame-major) at each point projected into its frame, with linear
+    ``grey`` (uint8 levels, read as _GREY; refine_scene.Scene.stacked: frame-major) at each point projected
+    into its frame, with linear
     (Parzen triangle) binning; points behind the camera or outside [0, w-1] x [0, h-1] are left out. Each
     point adds weight 1, so the sum is the point count (refine.nid_of_histogram reads it)."""
     hist = np.zeros(bins * bins)
@@ -154,7 +193,9 @@ def nid_histogram(T, xyz, fid, intensity, grey, K, width, height, model, D, bins
         v0 = min(max(int(np.floor(v)), 0), h - 2)
         fu = min(max(u - u0, 0.0), 1.0)
         fv = min(max(v - v0, 0.0), 1.0)
-        g = _bilinear(grey, fid[i] * (h * w) + v0 * w + u0, w, fu, fv)
+        j = fid[i] * (h * w) + v0 * w + u0
+        g = (_GREY[grey[j]] * (1 - fu) * (1 - fv) + _GREY[grey[j + 1]] * fu * (1 - fv)
+             + _GREY[grey[j + w]] * (1 - fu) * fv + _GREY[grey[j + w + 1]] * fu * fv)
         a = min(max(intensity[i], 0.0), 1.0) * top
         b = min(max(g, 0.0), 1.0) * top
         a0 = min(int(np.floor(a)), bins - 2)
@@ -166,3 +207,19 @@ def nid_histogram(T, xyz, fid, intensity, grey, K, width, height, model, D, bins
         hist[j + bins] += fa * (1 - fb)
         hist[j + bins + 1] += fa * fb
     return hist
+
+
+def warm_up() -> None:
+    """Load every kernel here (and geometry.visibility's) from numba's cache now, on tiny inputs of the types
+    refinement passes: the pipeline calls this while its workers run stage 2, rather than paying it (~0.2 s,
+    one core busy) when refinement starts."""
+    from calib.geometry.visibility import zbuffer_visible
+
+    T, K, xyz = np.eye(4), np.eye(3), np.zeros((1, 3))
+    model, D = camera_code(CameraModel(K, np.zeros(5), 8, 8, "none"))
+    ids = np.zeros(1, np.int64)
+    visible_inside(T, xyz, xyz, K, model, D, 8, 8, 1.0, 0.5, True)
+    project_transformed(T, xyz, K, model, D)
+    edge_cost_sums(T, xyz, ids, ids, np.zeros(CHANNELS * 64, np.uint16), K, 8, 8, model, D, 1, 1.0)
+    nid_histogram(T, xyz, ids, np.zeros(1), np.zeros(64, np.uint8), K, 8, 8, model, D, 4)
+    zbuffer_visible(np.zeros((1, 2)), np.ones(1), 8, 8)

@@ -99,36 +99,86 @@ class SceneFrame:
 
     camera: CameraModel
     cost_maps: list[np.ndarray]  # per scale, (CHANNELS, H, W) uint16 (edge_cost_maps)
-    grey: np.ndarray  # (H, W) float32 [0, 1]
+    grey: np.ndarray  # (H, W) uint8 (NID reads level / 255)
     xyz: np.ndarray  # (P, 3) finite points beyond 1 m, LiDAR frame
     intensity: np.ndarray | None  # (P,) of those points
     edge_xyz: np.ndarray  # (E, 3) every depth-edge point, before occlusion culling
     edge_kind: np.ndarray  # (E,) lidar_edges.ALONG_RING / ACROSS_RINGS, or -1 (unknown: any edge)
 
 
+def camera_key(camera: CameraModel) -> tuple:
+    """Frames with equal keys share one camera model: one stack of maps, one projection (refine._groups)."""
+    return camera.K.tobytes(), camera.D.tobytes(), camera.width, camera.height, camera.distortion_model
+
+
 class Scene(list):
     """prepare_frames' answer: its SceneFrames, plus their maps stacked per camera model (built on first
-    use, then shared by every start and score: stacking 50 full-size frames copies ~280 MB)."""
+    use, then shared by every start and score: stacking 50 full-size frames copies ~280 MB).
 
-    def __init__(self, frames=()):
-        super().__init__(frames)
+    capacity > 0: each appended frame's maps are copied into its camera's stack as it comes (the pipeline
+    appends frames as its workers return them, while the parent mostly waits), so the stack of all of a
+    camera's frames is there when refinement starts. Stacked at once there, 50 KITTI-size frames took
+    0.63 s on one core (filling 280 MB of fresh memory), the other core idle. Unused capacity is never
+    written, so it takes no memory."""
+
+    def __init__(self, frames=(), capacity: int = 0):
+        super().__init__()
         self._stacks: dict[tuple[int, ...], tuple[list[np.ndarray], np.ndarray]] = {}
+        self._capacity = int(capacity)
+        self._growing: dict[tuple, tuple[list[int], list[np.ndarray], np.ndarray]] = {}  # camera key -> ids, stacks
+        for frame in frames:
+            self.append(frame)
+
+    def append(self, frame: SceneFrame) -> None:
+        super().append(frame)
+        if self._capacity > 0:
+            self._grow(len(self) - 1, frame)
+
+    def _grow(self, i: int, f: SceneFrame) -> None:
+        key = camera_key(f.camera)
+        h, w = f.grey.shape
+        if key not in self._growing:
+            self._growing[key] = ([], [np.empty(self._capacity * CHANNELS * h * w, m.dtype) for m in f.cost_maps],
+                                  np.empty(self._capacity * h * w, f.grey.dtype))
+        ids, maps, grey = self._growing[key]
+        j = len(ids)
+        if (j + 1) * h * w > grey.size:  # more frames than foreseen: twice the room (a copy, once in a while)
+            maps = [np.concatenate([m, np.empty_like(m)]) for m in maps]
+            grey = np.concatenate([grey, np.empty_like(grey)])
+            for slot, k in enumerate(ids):
+                self._view_into(self[k], slot, maps, grey)
+            self._growing[key] = (ids, maps, grey)
+        ids.append(i)
+        for m, src in zip(maps, f.cost_maps):
+            m[CHANNELS * j * h * w:CHANNELS * (j + 1) * h * w] = src.ravel()
+        grey[j * h * w:(j + 1) * h * w] = f.grey.ravel()
+        self._view_into(f, j, maps, grey)
+
+    @staticmethod
+    def _view_into(f: SceneFrame, j: int, maps: list[np.ndarray], grey: np.ndarray) -> None:
+        """Frame f's own maps become views of slot j of the stacks: one copy in memory, not two (50 frames
+        of a 1920x1200 camera are 1.4 GB per copy)."""
+        h, w = f.grey.shape
+        cut, cut_c = slice(j * h * w, (j + 1) * h * w), slice(CHANNELS * j * h * w, CHANNELS * (j + 1) * h * w)
+        f.cost_maps, f.grey = [m[cut_c].reshape(CHANNELS, h, w) for m in maps], grey[cut].reshape(h, w)
 
     def stacked(self, ids: list[int]) -> tuple[list[np.ndarray], np.ndarray]:
         """(cost maps per scale, each (F * CHANNELS * H * W,) uint16, frame-major then channel; grey
-        (F * H * W,) float32) of frames ``ids`` (one camera model)."""
+        (F * H * W,) uint8) of frames ``ids`` (one camera model)."""
         key = tuple(ids)
         if key not in self._stacks:
-            fs = [self[i] for i in ids]
-            maps = [np.concatenate([f.cost_maps[k].ravel() for f in fs]) for k in range(len(fs[0].cost_maps))]
-            grey = np.concatenate([f.grey.ravel() for f in fs])
-            # each frame's own maps become views into the stack: one copy in memory, not two (50 frames
-            # of a 1920x1200 camera are 1.4 GB per copy)
-            for i, f in enumerate(fs):
-                h, w = f.grey.shape
-                cut, cut_c = slice(i * h * w, (i + 1) * h * w), slice(CHANNELS * i * h * w, CHANNELS * (i + 1) * h * w)
-                f.cost_maps, f.grey = [m[cut_c].reshape(CHANNELS, h, w) for m in maps], grey[cut].reshape(h, w)
-            self._stacks[key] = (maps, grey)
+            grown = self._growing.get(camera_key(self[ids[0]].camera)) if ids else None
+            if grown is not None and grown[0] == list(ids):  # every frame of that camera, stacked as they came
+                h, w = self[ids[0]].grey.shape
+                n = len(ids) * h * w
+                self._stacks[key] = ([m[:CHANNELS * n] for m in grown[1]], grown[2][:n])
+            else:
+                fs = [self[i] for i in ids]
+                maps = [np.concatenate([f.cost_maps[k].ravel() for f in fs]) for k in range(len(fs[0].cost_maps))]
+                grey = np.concatenate([f.grey.ravel() for f in fs])
+                for j, f in enumerate(fs):
+                    self._view_into(f, j, maps, grey)
+                self._stacks[key] = (maps, grey)
         return self._stacks[key]
 
 
@@ -152,7 +202,7 @@ def prepare_frames(frames: list) -> Scene:
         xyz = np.asarray(xyz, dtype=np.float64).reshape(-1, 3)
         ok = np.all(np.isfinite(xyz), axis=1) & (np.linalg.norm(xyz, axis=1) > MIN_RANGE_M)
         inten = None if intensity is None else np.asarray(intensity, dtype=np.float64).reshape(-1)[ok]
-        grey = cv2.cvtColor(np.asarray(image).astype(np.uint8), cv2.COLOR_RGB2GRAY).astype(np.float32) / 255.0
+        grey = cv2.cvtColor(np.asarray(image).astype(np.uint8), cv2.COLOR_RGB2GRAY)
         if edges is None:
             lines = scan_lines(xyz[ok]) if ring is None else np.asarray(ring).reshape(-1)[ok]
             edges, kinds = depth_edges(xyz[ok], lines, return_kind=True)
@@ -164,4 +214,4 @@ def prepare_frames(frames: list) -> Scene:
     return out
 
 
-__all__ = ["CHANNELS", "MAP_LEVELS", "SIDEWAYS", "UP_DOWN", "edge_cost_maps", "prepare_frames", "Scene", "SceneFrame"]
+__all__ = ["CHANNELS", "MAP_LEVELS", "SIDEWAYS", "UP_DOWN", "camera_key", "edge_cost_maps", "prepare_frames", "Scene", "SceneFrame"]

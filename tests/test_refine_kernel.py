@@ -127,20 +127,22 @@ def test_one_pass_projection_matches_project_points(name):
 
 @pytest.mark.parametrize("name", sorted(CAMERAS))
 def test_nid_histogram_matches_the_numpy_sampling_and_soft_histogram(name):
-    """The compiled joint histogram of intensity against image grey is the soft histogram of the grey that
-    bilinear sampling reads at the in-view points; and NID from it is the entropies' NID of the two samples."""
+    """The compiled joint histogram of intensity against image grey (uint8 levels read as level / 255 in
+    float32, as the image's grey in [0, 1] was) is the soft histogram of the grey that bilinear sampling reads
+    at the in-view points; and NID from it is the entropies' NID of the two samples."""
     from calib.refine_kernel import nid_histogram
 
     camera = CAMERAS[name]
     rng = np.random.default_rng(5)
     n_frames, bins = 3, 16
-    grey = rng.uniform(0, 1, n_frames * camera.height * camera.width).astype(np.float32)
+    levels = rng.integers(0, 256, n_frames * camera.height * camera.width).astype(np.uint8)
+    grey = levels.astype(np.float32) / np.float32(255.0)
     xyz = np.c_[rng.uniform(-12, 12, 3000), rng.uniform(-6, 6, 3000), rng.uniform(-5, 30, 3000)]
     fid = np.sort(rng.integers(0, n_frames, len(xyz)))
     intensity = rng.uniform(0, 1, len(xyz))
     intensity[:5] = [0.0, 1.0, 1.0, 0.5, 0.0]  # the top and bottom bins' edges
     T = make_T(so3_exp([0.02, -0.03, 0.01]), [0.1, -0.05, 0.2])
-    hist = nid_histogram(T, xyz, fid, intensity, grey, camera.K, camera.width, camera.height, *camera_code(camera),
+    hist = nid_histogram(T, xyz, fid, intensity, levels, camera.K, camera.width, camera.height, *camera_code(camera),
                          bins)
     b = _sample_stack(grey, fid, _project(T, xyz, camera), camera.width, camera.height, np.nan)
     seen = np.isfinite(b)
@@ -149,3 +151,32 @@ def test_nid_histogram_matches_the_numpy_sampling_and_soft_histogram(name):
                                atol=1e-9)
     assert abs(nid_of_histogram(hist.reshape(bins, bins)) - _nid(intensity[seen], b[seen], bins)) < 1e-12
     assert nid_of_histogram(np.zeros((bins, bins))) == 1.0
+
+
+@pytest.mark.parametrize("name", sorted(CAMERAS))
+@pytest.mark.parametrize("answer_b", [False, True])
+def test_one_pass_culling_matches_projection_then_zbuffer(name, answer_b):
+    """visible_inside is project_transformed + zbuffer_visible over both point sets + the margin test on
+    the pixels, exactly (refinement's starts and scores cull with it)."""
+    from calib.geometry.visibility import zbuffer_visible
+    from calib.refine_kernel import project_transformed, visible_inside
+
+    camera = CAMERAS[name]
+    rng = np.random.default_rng(5)
+    # a wall at 8 m behind a post at 4 m (hidden points), points outside the image and behind the camera
+    wall = np.c_[rng.uniform(-6, 6, 20000), rng.uniform(-4, 4, 20000), np.full(20000, 8.0)]
+    post = np.c_[rng.uniform(-0.5, 0.5, 3000), rng.uniform(-4, 4, 3000), np.full(3000, 4.0)]
+    stray = np.c_[rng.uniform(-12, 12, 2000), rng.uniform(-6, 6, 2000), rng.uniform(-5, 30, 2000)]
+    a, b = np.r_[wall[:1500], stray[:500]], np.r_[wall[1500:], post, stray[500:]]
+    T = make_T(so3_exp([0.01, -0.02, 0.01]), [0.05, -0.02, 0.1])
+    margin, min_depth = 7.5, 0.5
+    got = visible_inside(T, a, b, camera.K, *camera_code(camera), camera.width, camera.height, margin, min_depth,
+                         answer_b)
+    uv, depth = project_transformed(T, np.r_[a, b], camera.K, *camera_code(camera))
+    vis = zbuffer_visible(uv, depth, camera.width, camera.height, query=None if answer_b else len(a))
+    uv, depth = uv[:len(vis)], depth[:len(vis)]
+    with np.errstate(invalid="ignore"):
+        inside = ((uv[:, 0] > margin) & (uv[:, 0] < camera.width - 1 - margin) & (uv[:, 1] > margin)
+                  & (uv[:, 1] < camera.height - 1 - margin) & (depth > min_depth))
+    np.testing.assert_array_equal(got, vis & inside)
+    assert got.sum() > 100 and (inside & ~vis).sum() > 100  # some seen, some hidden behind the post
