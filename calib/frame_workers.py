@@ -135,3 +135,12 @@ class TaskPool:
         for args in tasks:
             self.submit(name, *args)
         return self.collect()
+
+
+def run_tasks(tasks: list, workers: int = 0) -> list:
+    """task() for every zero-argument callable, answers in order: on forked worker processes where there
+    are several tasks and cores (they reach the workers by the fork, copy-on-write, never pickled; only their
+    answers are), in this process otherwise. process_count(workers) processes at most."""
+    n = min(len(tasks), process_count(workers))
+    with TaskPool({"task": lambda i: tasks[i]()}, n, torch_threads_one=False) as pool:
+        return pool.map("task", [(i,) for i in range(len(tasks))])

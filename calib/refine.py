@@ -23,7 +23,7 @@ moving points onto strong texture. So here:
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from functools import cached_property
+from functools import cached_property, partial
 
 import numpy as np
 from scipy.optimize import minimize
@@ -376,18 +376,28 @@ class Refinement:
         """The all-frames solve and its restarts."""
         return [(self.groups, T_s, *self.bounds) for T_s in [self.T_init, *self.starts]]
 
-    def set_optimum(self, found: list[np.ndarray]) -> None:
-        """From optimum_jobs' answers: the best optimum within the bounds (d_all, T_all)."""
-        d_all = found[0]
-        if self.starts:  # keep the best optimum over all frames, each scored with occlusion culled at itself
-            # (culled at the start, 0.3 m from the camera for a co-located start, the sample log's two basins
-            # 0.28 deg / 2.4 cm and 0.56 deg / 20 cm from the truth scored the wrong way round)
-            moves = [delta_between(self.T_init, perturb(T_s, d_s)) for T_s, d_s in zip(self.starts, found[1:])]
-            inside = [d_all] + [d for d in moves if np.linalg.norm(d[:3]) <= self.max_rot * 1.001
-                                and np.linalg.norm(d[3:]) <= self.max_trans_m * 1.001]
-            # NID has no self-culled score of its own: with it, the objective as prepared
-            score = (lambda T: edge_score(self.scene, T)) if self.nid_weight == 0 else self.score
-            d_all = min(inside, key=lambda d: score(perturb(self.T_init, d)))
+    def optimum_candidates(self, found: list[np.ndarray]) -> list[np.ndarray]:
+        """optimum_jobs' answers as tangents at T_init: the all-frames optimum, then each restart's optimum
+        that stayed inside the bounds (set_optimum keeps the best-scoring of them)."""
+        moves = [delta_between(self.T_init, perturb(T_s, d_s)) for T_s, d_s in zip(self.starts, found[1:])]
+        return [found[0]] + [d for d in moves if np.linalg.norm(d[:3]) <= self.max_rot * 1.001
+                             and np.linalg.norm(d[3:]) <= self.max_trans_m * 1.001]
+
+    def candidate_score(self, T: np.ndarray) -> float:
+        """How set_optimum ranks a candidate optimum: each scored with occlusion culled at itself (edge_score;
+        culled at the start, 0.3 m from the camera for a co-located start, the sample log's two basins
+        0.28 deg / 2.4 cm and 0.56 deg / 20 cm from the truth scored the wrong way round). NID has no
+        self-culled score of its own: with it, the objective as prepared."""
+        return edge_score(self.scene, T) if self.nid_weight == 0 else self.score(T)
+
+    def set_optimum(self, found: list[np.ndarray], scores: list[float] | None = None) -> None:
+        """From optimum_jobs' answers: the best optimum within the bounds (d_all, T_all). scores: the
+        candidate_score of each optimum_candidates pose (perturb(T_init, d)), where already computed (in
+        parallel: refine_starts); scored here otherwise."""
+        inside = self.optimum_candidates(found)
+        if len(inside) > 1 and scores is None:
+            scores = [self.candidate_score(perturb(self.T_init, d)) for d in inside]
+        d_all = inside[min(range(len(inside)), key=lambda i: scores[i])] if len(inside) > 1 else inside[0]
         self.d_all, self.T_all = d_all, perturb(self.T_init, d_all)
         # the jittered folds' starts (drawn now, as one refine_extrinsic call draws them)
         self._fold_starts = ([perturb(self.T_all, _jitter(self.rng, *self.fold_jitter)) for _ in self.trains]
@@ -459,14 +469,11 @@ def at_bound(rot_deg: float, trans_m: float, max_rot_deg: float, max_trans_m: fl
 
 
 def solve_all(jobs: list[tuple], workers: int = 0) -> list[np.ndarray]:
-    """_optimise(*job) for every job (groups, T0, max_rot, max_trans, nid_weight), in order; on forked
-    worker processes when there are several jobs and cores (calib.frame_workers: the jobs reach the
-    workers by the fork, copy-on-write, never pickled). Each solve is the same either way."""
-    from calib.frame_workers import TaskPool, process_count
+    """_optimise(*job) for every job (groups, T0, max_rot, max_trans, nid_weight), in order, on forked
+    workers (frame_workers.run_tasks). Each solve is the same either way."""
+    from calib.frame_workers import run_tasks
 
-    n = min(len(jobs), process_count(workers))
-    with TaskPool({"solve": lambda i: _optimise(*jobs[i])}, n, torch_threads_one=False) as pool:
-        return pool.map("solve", [(i,) for i in range(len(jobs))])
+    return run_tasks([partial(_optimise, *job) for job in jobs], workers)
 
 
 def solve_grouped(job_lists: list[list[tuple]], workers: int = 0) -> list[list[np.ndarray]]:

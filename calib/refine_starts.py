@@ -8,6 +8,7 @@ and keeps whichever fits image edges best (docs/pipeline.md, stage 4).
 
 from __future__ import annotations
 
+from functools import partial
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -56,6 +57,7 @@ def refine_stage(frames: list, fusion: FusionResult | None, prior_T: np.ndarray 
     the best eligible one by edge score over all frames wins if it beats the network's answer, and
     judge_prior_refinement then gives WARN at best.
     """
+    from calib.frame_workers import run_tasks
     from calib.intensity_check import JOINT_NID_WEIGHT
     from calib.refine import edge_score, prepare_frames, solve_grouped
 
@@ -91,10 +93,9 @@ def refine_stage(frames: list, fusion: FusionResult | None, prior_T: np.ndarray 
     # Every start's all-frames optimum in one batch; then the held-out folds of only the starts the choice
     # below depends on (each start's answers are what refine_extrinsic would give).
     pending = [r for r in [fused] + [r for _, _, r in runs] if r is not None]
-    for r, found in zip(pending, solve_grouped([r.optimum_jobs() for r in pending], config.workers)):
-        r.set_optimum(found)
+    found = solve_grouped([r.optimum_jobs() for r in pending], config.workers)
     validated: dict[int, object] = {}
-    scores: dict[bytes, float] = {}
+    scores: dict[bytes, float] = _set_optima(pending, found, config.workers)
 
     # edge_score over all frames, each pose once; inf for an implausible lever arm (seen from far away the
     # scan shrinks into a patch of texture, which can score better than a rough prior: quality.py)
@@ -103,6 +104,11 @@ def refine_stage(frames: list, fusion: FusionResult | None, prior_T: np.ndarray 
         if key not in scores:
             scores[key] = edge_score(frames, T) if plausible_mount(T) else np.inf
         return scores[key]
+
+    def prefetch(poses: list[np.ndarray]) -> None:  # score's answers for several poses at once, in parallel
+        todo = {np.asarray(T, np.float64).tobytes(): T for T in poses if plausible_mount(T)}
+        todo = {k: T for k, T in todo.items() if k not in scores}
+        scores.update(zip(todo, run_tasks([partial(edge_score, frames, T) for T in todo.values()], config.workers)))
 
     for r in pending:  # a start's own points are edge_score's at that pose (same culling, same subset)
         scores[np.asarray(r.T_init, np.float64).tobytes()] = r.score(r.T_init) if plausible_mount(r.T_init) else np.inf
@@ -113,6 +119,7 @@ def refine_stage(frames: list, fusion: FusionResult | None, prior_T: np.ndarray 
             validated[id(r)] = r.result(found)
 
     if fused is not None and runs:  # an alternative that beats even the network's refined optimum wins
+        prefetch([fusion.T_cam_lidar, fused.T_all, *[r.T_all for _, _, r in runs if r is not None]])
         s_fusion = score(fusion.T_cam_lidar)  # if it is usable, whatever the network's held-out check
         s_fused = score(fused.T_all)
         s_opt, kind, T_alt, run = min(((score(r.T_all), k, T, r) for k, T, r in runs if r is not None),
@@ -169,6 +176,26 @@ def refine_stage(frames: list, fusion: FusionResult | None, prior_T: np.ndarray 
     notes.append(f"the {what} scored {s_alt:.4f} on image edges, the network's answer {s_net:.4f}: kept the "
                  "network's" + ("" if usable[kind] else f" (refinement from {START_LABELS[kind]}: {alt.reason})"))
     return refine, T_net, "fused", ""
+
+
+def _set_optima(runs: list, found: list[list[np.ndarray]], workers: int) -> dict[bytes, float]:
+    """Each Refinement's set_optimum from its optimum_jobs' answers, the candidates of every restarted one
+    scored in one parallel batch (each edge_score culls every frame at its pose: ~0.1 s for 50 frames, and
+    two starts with restarts score eight). Returns the edge scores among them, by pose (refine_stage's
+    cache: a start's optimum is one of its candidates), of plausible mounts only."""
+    from calib.frame_workers import run_tasks
+    from calib.geometry.se3 import perturb
+
+    poses = [[perturb(r.T_init, d) for d in r.optimum_candidates(f)] for r, f in zip(runs, found)]
+    poses = [p if len(p) > 1 else [] for p in poses]
+    got = iter(run_tasks([partial(r.candidate_score, T) for r, ps in zip(runs, poses) for T in ps], workers))
+    edge_scores = {}
+    for r, f, ps in zip(runs, found, poses):
+        scores = [next(got) for _ in ps]
+        r.set_optimum(f, scores or None)
+        if r.nid_weight == 0:  # candidate_score is edge_score then (refine_stage scores no implausible mount)
+            edge_scores.update({np.asarray(T, np.float64).tobytes(): s for T, s in zip(ps, scores) if plausible_mount(T)})
+    return edge_scores
 
 
 def _why_lost(kind: str, T_alt: np.ndarray, alt, fusion: FusionResult, prior_T, s_net: float, s_alt: float,
