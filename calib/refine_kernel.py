@@ -112,6 +112,26 @@ def visible_inside(T, xyz_a, xyz_b, K, model, D, width, height, margin, min_dept
 
 
 @compiled
+def visible_in_image(T, xyz, K, model, D, width, height, min_depth):  # pragma: no cover (compiled)
+    """(uv (N, 2), depth (N,), visible (N,) bool) of T @ xyz: project_transformed, then of the points
+    in_image and deeper than ``min_depth``, those the z-buffer of only those points does not hide
+    (zbuffer_visible on them), in one pass (run.rrd's overlays: 4 per frame)."""
+    n = xyz.shape[0]
+    uv, depth = project_transformed(T, xyz, K, model, D)
+    keep = np.zeros(n, np.bool_)
+    zbuf = np.full((height, width), np.inf)
+    for i in range(n):
+        u, v = uv[i, 0], uv[i, 1]
+        if (np.isfinite(u) and np.isfinite(v) and u >= 0 and v >= 0 and u < width and v < height
+                and depth[i] > min_depth):
+            keep[i] = zbuffer_put(zbuf, u, v, depth[i])
+    for i in range(n):
+        if keep[i]:
+            keep[i] = zbuffer_sees(zbuf, uv[i, 0], uv[i, 1], depth[i], RADIUS_PX, REL_TOL)
+    return uv, depth, keep
+
+
+@compiled
 def _bilinear(flat, j, w, fu, fv):  # pragma: no cover (compiled)
     return (flat[j] * (1 - fu) * (1 - fv) + flat[j + 1] * fu * (1 - fv)
             + flat[j + w] * (1 - fu) * fv + flat[j + w + 1] * fu * fv)
@@ -219,6 +239,7 @@ def warm_up() -> None:
     model, D = camera_code(CameraModel(K, np.zeros(5), 8, 8, "none"))
     ids = np.zeros(1, np.int64)
     visible_inside(T, xyz, xyz, K, model, D, 8, 8, 1.0, 0.5, True)
+    visible_in_image(T, xyz, K, model, D, 8, 8, 0.5)
     project_transformed(T, xyz, K, model, D)
     edge_cost_sums(T, xyz, ids, ids, np.zeros(CHANNELS * 64, np.uint16), K, 8, 8, model, D, 1, 1.0)
     nid_histogram(T, xyz, ids, np.zeros(1), np.zeros(64, np.uint8), K, 8, 8, model, D, 4)

@@ -32,9 +32,9 @@ import rerun.blueprint as rrb
 from calib.errors import InputError, OutputError
 from calib.export.atomic import commit_temp, temp_path_beside
 from calib.geometry import se3
-from calib.geometry.camera import folds_back, in_image, project_lidar
+from calib.geometry.camera import folds_back, project_lidar
 from calib.geometry.visibility import zbuffer_visible
-from calib.refine_kernel import camera_code, project_transformed
+from calib.refine_kernel import camera_code, visible_in_image
 from calib.types import CameraModel
 
 log = logging.getLogger(__name__)
@@ -84,12 +84,13 @@ def visible_projection(T_cam_lidar: np.ndarray, xyz_lidar: np.ndarray, camera: C
     nearer points (z-buffer), under T_cam_lidar."""
     if folds_back(camera):  # with project_lidar's fold-back guard
         uv, depth, inside = project_lidar(T_cam_lidar, xyz_lidar, camera, min_depth=min_depth)
-    else:  # the same projection in one compiled pass (4 overlays x 50 frames x 200k points: 1.5 s in numpy)
-        uv, depth = project_transformed(np.asarray(T_cam_lidar, np.float64), np.asarray(xyz_lidar, np.float64),
-                                        camera.K, *camera_code(camera))
-        inside = in_image(uv, camera) & (depth > min_depth)
-    uv, depth = uv[inside], depth[inside]
-    keep = zbuffer_visible(uv, depth, camera.width, camera.height)
+        uv, depth = uv[inside], depth[inside]
+        keep = zbuffer_visible(uv, depth, camera.width, camera.height)
+        return uv[keep], depth[keep]
+    # the same in one compiled pass (4 overlays x 50 frames x 200k points: 1.5 s in numpy, 0.75 s with only
+    # the projection compiled)
+    uv, depth, keep = visible_in_image(np.asarray(T_cam_lidar, np.float64), np.asarray(xyz_lidar, np.float64),
+                                       camera.K, *camera_code(camera), camera.width, camera.height, float(min_depth))
     return uv[keep], depth[keep]
 
 
