@@ -35,6 +35,7 @@ from calib.refine_kernel import (
     camera_code,
     edge_cost_sums,
     nid_histogram,
+    nid_of_histogram,
     project_transformed,
     visible_inside,
 )
@@ -158,23 +159,6 @@ def _edge_channels(T: np.ndarray, edge_xyz: np.ndarray, kind: np.ndarray, camera
     du, dv = np.abs(uv1 - uv0).T
     ch = np.where(dv >= du, UP_DOWN, SIDEWAYS)
     return np.where((kind >= 0) & np.isfinite(du) & np.isfinite(dv), ch, -1).astype(np.int64)
-
-
-def nid_of_histogram(hist: np.ndarray) -> float:
-    """nid from a (bins, bins) joint histogram (each sample adding weight 1); 1 for fewer than 10 samples."""
-    total = float(hist.sum())
-    if total < 10 - 1e-6:
-        return 1.0
-    p = hist / total
-    px, py = p.sum(1), p.sum(0)
-
-    def ent(q: np.ndarray) -> float:
-        q = q[q > 0]
-        return float(-(q * np.log(q)).sum())
-
-    hxy = ent(p)
-    mi = ent(px) + ent(py) - hxy
-    return (hxy - mi) / hxy if hxy > 0 else 1.0
 
 
 @dataclass

@@ -5,6 +5,10 @@ temporaries per call over 20000 points) it was most of stage 4's time. This is t
 pass per point, compiled once by numba (cached on disk after the first run). calib.geometry.camera is
 the reference: the projection matches project_points (OpenCV's models); tests/test_refine_kernel.py holds
 them equal, and the sampling and NID's histogram equal to the numpy they replaced (kept there).
+
+Also here, the same projection fused with geometry.visibility's z-buffer: the occlusion culling at each
+refinement start and score (visible_inside) and run.rrd's overlays (visible_in_image), each equal to
+project_transformed followed by zbuffer_visible, without the (N, 2) temporaries between them.
 """
 
 from __future__ import annotations
@@ -194,7 +198,7 @@ def nid_histogram(T, xyz, fid, intensity, grey, K, width, height, model, D, bins
     ``grey`` (uint8 levels, read as _GREY; refine_scene.Scene.stacked: frame-major) at each point projected
     into its frame, with linear
     (Parzen triangle) binning; points behind the camera or outside [0, w-1] x [0, h-1] are left out. Each
-    point adds weight 1, so the sum is the point count (refine.nid_of_histogram reads it)."""
+    point adds weight 1, so the sum is the point count (nid_of_histogram reads it)."""
     hist = np.zeros(bins * bins)
     w, h = width, height
     top = bins - 1
@@ -227,6 +231,23 @@ def nid_histogram(T, xyz, fid, intensity, grey, K, width, height, model, D, bins
         hist[j + bins] += fa * (1 - fb)
         hist[j + bins + 1] += fa * fb
     return hist
+
+
+def nid_of_histogram(hist: np.ndarray) -> float:
+    """nid from a (bins, bins) joint histogram (each sample adding weight 1); 1 for fewer than 10 samples."""
+    total = float(hist.sum())
+    if total < 10 - 1e-6:
+        return 1.0
+    p = hist / total
+    px, py = p.sum(1), p.sum(0)
+
+    def ent(q: np.ndarray) -> float:
+        q = q[q > 0]
+        return float(-(q * np.log(q)).sum())
+
+    hxy = ent(p)
+    mi = ent(px) + ent(py) - hxy
+    return (hxy - mi) / hxy if hxy > 0 else 1.0
 
 
 def warm_up() -> None:

@@ -7,8 +7,7 @@ import pytest
 
 from calib.geometry.camera import project_points
 from calib.geometry.se3 import make_T, so3_exp
-from calib.refine import nid_of_histogram
-from calib.refine_kernel import camera_code, edge_cost_sums
+from calib.refine_kernel import camera_code, edge_cost_sums, nid_of_histogram
 from calib.refine_scene import CHANNELS, MAP_LEVELS, SIDEWAYS, UP_DOWN
 from calib.types import CameraModel
 
