@@ -231,12 +231,10 @@ class _Collected:
 
 
 def collect_estimates(frames, prior_T, estimator, config: RunConfig, progress, skipped: list[int] | None = None,
-                      heading_frames: list[tuple[Frame, Frame]] = (), warm_up=None) -> _Collected:
+                      heading_frames: list[tuple[Frame, Frame]] = ()) -> _Collected:
     """Stages 1-2 over a stream of frames: gate on content, then network + PnP per accepted frame.
     ``skipped``: where given, the index of each frame the gates skip is appended as it is skipped.
     ``heading_frames``: consecutive frame pairs, first measured for the direction of travel (``heading``).
-    ``warm_up``: what the later stages will need loaded (imports, compiled code), done here once the first
-    frames are on the workers, while this process would only wait for them.
 
     The first ``sweep_frames`` accepted frames pick the start (choose_start): among yaw hypotheses with no
     prior; with one (and ``sweep_with_prior``), between the prior and the hypotheses beside it. Accepted
@@ -270,12 +268,6 @@ def collect_estimates(frames, prior_T, estimator, config: RunConfig, progress, s
         out.notes += notes
         for fr in batch:
             pool.submit("frame", fr, out.T_init)
-        if config.refine:  # stage 4's compiled kernels, from numba's cache (~0.2 s)
-            from calib.refine_kernel import warm_up as warm_up_refinement
-
-            warm_up_refinement()
-        if warm_up is not None:
-            warm_up()
 
     with TaskPool(functions, workers) as pool:
         if heading_frames:
@@ -365,10 +357,8 @@ def run_camera(
     progress,
     use_receive_time: bool = False,
     tolerance_ns: int | None = None,
-    warm_up=None,
 ) -> CameraRun:
-    """Calibrate one camera against the LiDAR. ``progress(done, total, note)`` is called per frame;
-    ``warm_up()`` once, while the workers run stage 2 (what the caller's outputs will import)."""
+    """Calibrate one camera against the LiDAR. ``progress(done, total, note)`` is called per frame."""
     from calib._threads import one_thread_libraries
     from calib.io import open_log, plan_sync
 
@@ -382,7 +372,7 @@ def run_camera(
         skipped: list[int] = []  # filled by the content gates as the frames stream past
         # 2. Per frame: network -> correspondences -> RANSAC PnP (first, the direction of travel).
         got = collect_estimates(_spread_frames(log, plan, config, skipped), prior_T, estimator, config, progress,
-                                skipped, _heading_frames(log, plan, config), warm_up)
+                                skipped, _heading_frames(log, plan, config))
     if not got.frames:
         reasons = sorted({r.reason for r in got.records if r.reason})
         raise PipelineError(f"no frames left after selection ({len(got.records)} looked at): "

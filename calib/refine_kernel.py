@@ -248,20 +248,3 @@ def nid_of_histogram(hist: np.ndarray) -> float:
     hxy = ent(p)
     mi = ent(px) + ent(py) - hxy
     return (hxy - mi) / hxy if hxy > 0 else 1.0
-
-
-def warm_up() -> None:
-    """Load every kernel here (and geometry.visibility's) from numba's cache now, on tiny inputs of the types
-    refinement passes: the pipeline calls this while its workers run stage 2, rather than paying it (~0.2 s,
-    one core busy) when refinement starts."""
-    from calib.geometry.visibility import zbuffer_visible
-
-    T, K, xyz = np.eye(4), np.eye(3), np.zeros((1, 3))
-    model, D = camera_code(CameraModel(K, np.zeros(5), 8, 8, "none"))
-    ids = np.zeros(1, np.int64)
-    visible_inside(T, xyz, xyz, K, model, D, 8, 8, 1.0, 0.5, True)
-    visible_in_image(T, xyz, K, model, D, 8, 8, 0.5)
-    project_transformed(T, xyz, K, model, D)
-    edge_cost_sums(T, xyz, ids, ids, np.zeros(CHANNELS * 64, np.uint16), K, 8, 8, model, D, 1, 1.0)
-    nid_histogram(T, xyz, ids, np.zeros(1), np.zeros(64, np.uint8), K, 8, 8, model, D, 4)
-    zbuffer_visible(np.zeros((1, 2)), np.ones(1), 8, 8)

@@ -26,14 +26,6 @@ def _fig_png(fig) -> bytes:
     return buf.getvalue()
 
 
-def warm_up() -> None:
-    """matplotlib, with the Agg backend, imported now (runner calls this while the workers run)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot  # noqa: F401
-
-
 def frames_csv(run) -> str:
     """frames.csv: one row per frame looked at: pose, inliers, RMSE, status and why."""
     out = io.StringIO()

@@ -112,16 +112,6 @@ def write_outputs(out_dir: Path, run: CameraRun, calibration, config: RunConfig,
     write_calibration(out_dir / "calibration.yaml", calibration)
 
 
-def _warm_up_outputs(write_rerun: bool) -> None:
-    """Import what write_outputs will (matplotlib ~0.35 s, rerun ~0.2 s) while the run's workers are busy:
-    after the run, the report and run.rrd (written on a fork of this process) start with them loaded."""
-    from calib.report import warm_up
-
-    warm_up()
-    if write_rerun:
-        import calib.viz.rerun  # noqa: F401
-
-
 def _plain(v):
     if isinstance(v, dict):
         return {str(k): _plain(x) for k, x in v.items()}
@@ -196,7 +186,7 @@ def run_from_cli(log: str, camera, lidar, intrinsics, init, max_frames, weights,
             tol = None if sync_tolerance_ms is None else int(sync_tolerance_ms * 1e6)
             try:
                 run = run_camera(log_path, topic, lidar, intrinsics, prior_T, estimator, config, progress,
-                                 receive_time, tol, lambda: _warm_up_outputs(write_rerun))
+                                 receive_time, tol)
             except PipelineError as err:
                 if len(topics) == 1:
                     raise
