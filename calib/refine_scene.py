@@ -113,13 +113,13 @@ def camera_key(camera: CameraModel) -> tuple:
 
 class Scene(list):
     """prepare_frames' answer: its SceneFrames, plus their maps stacked per camera model (built on first
-    use, then shared by every start and score: stacking 50 full-size frames copies ~280 MB).
+    use, then shared by every start and score: 50 KITTI-size frames stack ~210 MB).
 
-    capacity > 0: each appended frame's maps are copied into its camera's stack as it comes (the pipeline
-    appends frames as its workers return them, while the parent mostly waits), so the stack of all of a
-    camera's frames is there when refinement starts. Stacked at once there, 50 KITTI-size frames took
-    0.63 s on one core (filling 280 MB of fresh memory), the other core idle. Unused capacity is never
-    written, so it takes no memory."""
+    capacity > 0: each appended frame's maps are copied into its camera's stack as it comes, and the
+    frame's own arrays are freed (the pipeline appends frames as its workers return them). The run never
+    holds two copies (main RSS with 50 frames 1.43 -> 1.10 GB), and the stack of all of a camera's frames
+    is there when refinement starts; stacked at once there it had taken 0.63 s on one core. Unused capacity
+    is never written, so it takes no memory."""
 
     def __init__(self, frames=(), capacity: int = 0):
         super().__init__()

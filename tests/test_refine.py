@@ -335,3 +335,30 @@ def test_a_joint_answer_is_judged_on_its_own_folds(drive):
     assert np.all(np.deg2rad(verdict.sigma_rot_deg) >= np.abs(move[:3]) - 1e-9)
     assert np.all(verdict.sigma_trans_m >= np.abs(move[3:]) - 1e-9)
     assert np.all(np.isfinite(cov)) and cov[0, 0] < edge_folds[0, 0]  # the edge folds' spread is gone
+
+
+def test_a_scene_stacked_as_frames_come_equals_one_stacked_at_once(drive):
+    """Scene(capacity=...) copies each frame's maps into its camera's stack as it is appended (the
+    pipeline's way, past its capacity too); the stacks, the frames' own views and the objective are those
+    of a scene stacked on first use."""
+    from calib.refine import Refinement
+    from calib.refine_scene import Scene, prepare_frames
+
+    frames, T, _ = drive
+    at_once = prepare_frames(frames)
+    grown = Scene(capacity=4)
+    for f in prepare_frames(frames):  # 6 frames: the stacks double once
+        grown.append(f)
+    ids = list(range(len(frames)))
+    (maps_a, grey_a), (maps_b, grey_b) = at_once.stacked(ids), grown.stacked(ids)
+    assert grey_b.dtype == np.uint8 and len(grey_b) == len(grey_a)
+    np.testing.assert_array_equal(grey_a, grey_b)
+    for a, b in zip(maps_a, maps_b):
+        np.testing.assert_array_equal(a, b)
+    for fa, fb in zip(at_once, grown):  # each frame's maps are views into its scene's stack
+        np.testing.assert_array_equal(fa.grey, fb.grey)
+        assert all(np.shares_memory(m, maps_b[k]) for k, m in enumerate(fb.cost_maps))
+    T_off = perturb(T, np.r_[np.deg2rad([0.3, -0.2, 0.1]), 0.02, 0.0, -0.03])
+    score_a = Refinement(at_once, T, objective="edges+nid").score(T_off)
+    score_b = Refinement(grown, T, objective="edges+nid").score(T_off)
+    assert score_a == score_b and np.isfinite(score_a)
