@@ -117,9 +117,9 @@ class Scene(list):
 
     capacity > 0: each appended frame's maps are copied into its camera's stack as it comes, and the
     frame's own arrays are freed (the pipeline appends frames as its workers return them). The run never
-    holds two copies (with the grey as uint8 too, main RSS with 50 frames went 1.43 -> 1.10 GB), and the stack of all of a camera's frames
-    is there when refinement starts; stacked at once there it had taken 0.63 s on one core. Unused capacity
-    is never written, so it takes no memory."""
+    holds two copies (with the grey as uint8 too, main RSS with 50 frames went 1.43 -> 1.10 GB), and the
+    stack of all of a camera's frames is there when refinement starts; stacked at once there it had taken
+    0.63 s on one core. Unused capacity is never written, so it takes no memory."""
 
     def __init__(self, frames=(), capacity: int = 0):
         super().__init__()
