@@ -231,10 +231,13 @@ class _Collected:
 
 
 def collect_estimates(frames, prior_T, estimator, config: RunConfig, progress, skipped: list[int] | None = None,
-                      heading_frames: list[tuple[Frame, Frame]] = ()) -> _Collected:
+                      heading_frames: list[tuple[Frame, Frame]] = (), available: int | None = None) -> _Collected:
     """Stages 1-2 over a stream of frames: gate on content, then network + PnP per accepted frame.
     ``skipped``: where given, the index of each frame the gates skip is appended as it is skipped.
     ``heading_frames``: consecutive frame pairs, first measured for the direction of travel (``heading``).
+    ``available``: how many frames the stream can hold at most (the log's synchronized pairs): with
+    max_frames, it bounds the room reserved for the scene's stacked maps (a --max-frames far beyond a short
+    log's length must not reserve gigabytes).
 
     The first ``sweep_frames`` accepted frames pick the start (choose_start): among yaw hypotheses with no
     prior; with one (and ``sweep_with_prior``), between the prior and the hypotheses beside it. Accepted
@@ -243,7 +246,8 @@ def collect_estimates(frames, prior_T, estimator, config: RunConfig, progress, s
     from calib.frame_workers import TaskPool, worker_count
 
     contest = prior_T is not None and config.sweep_with_prior
-    out = _Collected([], [], [], None if contest else prior_T, [], Scene(capacity=config.max_frames))
+    capacity = config.max_frames if available is None else min(config.max_frames, available)
+    out = _Collected([], [], [], None if contest else prior_T, [], Scene(capacity=max(capacity, 1)))
     accepted_scores, pending, submitted = {}, [], 0  # frame index -> its gate score, for near duplicates
     workers = worker_count(config.workers, estimator)
     functions = {"frame": lambda f, T: process_frame(f, T, estimator, config),
@@ -372,7 +376,7 @@ def run_camera(
         skipped: list[int] = []  # filled by the content gates as the frames stream past
         # 2. Per frame: network -> correspondences -> RANSAC PnP (first, the direction of travel).
         got = collect_estimates(_spread_frames(log, plan, config, skipped), prior_T, estimator, config, progress,
-                                skipped, _heading_frames(log, plan, config))
+                                skipped, _heading_frames(log, plan, config), len(plan.pairs))
     if not got.frames:
         reasons = sorted({r.reason for r in got.records if r.reason})
         raise PipelineError(f"no frames left after selection ({len(got.records)} looked at): "
