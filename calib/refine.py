@@ -132,7 +132,7 @@ def _prepare(frame: SceneFrame, T_init: np.ndarray, rng: np.random.Generator, wa
         if len(p_idx) > max_nid:
             p_idx = rng.choice(p_idx, max_nid, replace=False)
         if len(p_idx):
-            inten = frame.intensity[p_idx]
+            inten = frame.intensity[p_idx].astype(np.float64)  # (float32 from a scan: its percentiles as before)
             lo, hi = np.percentile(inten, [1, 99])
             nid_xyz = xyz[p_idx]
             nid_int = np.clip((inten - lo) / max(hi - lo, 1e-9), 0, 1)

@@ -100,8 +100,8 @@ class SceneFrame:
     camera: CameraModel
     cost_maps: list[np.ndarray]  # per scale, (CHANNELS, H, W) uint16 (edge_cost_maps)
     grey: np.ndarray  # (H, W) uint8 (NID reads level / 255)
-    xyz: np.ndarray  # (P, 3) finite points beyond 1 m, LiDAR frame
-    intensity: np.ndarray | None  # (P,) of those points
+    xyz: np.ndarray  # (P, 3) finite points beyond 1 m, LiDAR frame (float32 or float64, as given)
+    intensity: np.ndarray | None  # (P,) of those points (float32 or float64, as given)
     edge_xyz: np.ndarray  # (E, 3) every depth-edge point, before occlusion culling
     edge_kind: np.ndarray  # (E,) lidar_edges.ALONG_RING / ACROSS_RINGS, or -1 (unknown: any edge)
 
@@ -199,9 +199,10 @@ def prepare_frames(frames: list) -> Scene:
         if np.asarray(image).shape[:2] != (camera.height, camera.width):
             raise InputError(f"image is {np.asarray(image).shape[:2]} (H, W) but its camera is "
                              f"{camera.height}x{camera.width}: pass the camera model of this image")
-        xyz = np.asarray(xyz, dtype=np.float64).reshape(-1, 3)
+        given = _as_float(xyz).reshape(-1, 3)  # kept as given (float32 from a scan: half the memory, the same
+        xyz = given.astype(np.float64, copy=False)  # values to the compiled kernels, which widen them exactly)
         ok = np.all(np.isfinite(xyz), axis=1) & (np.linalg.norm(xyz, axis=1) > MIN_RANGE_M)
-        inten = None if intensity is None else np.asarray(intensity, dtype=np.float64).reshape(-1)[ok]
+        inten = None if intensity is None else _as_float(intensity).reshape(-1)[ok]
         grey = cv2.cvtColor(np.asarray(image).astype(np.uint8), cv2.COLOR_RGB2GRAY)
         if edges is None:
             lines = scan_lines(xyz[ok]) if ring is None else np.asarray(ring).reshape(-1)[ok]
@@ -210,8 +211,14 @@ def prepare_frames(frames: list) -> Scene:
         kinds = np.full(len(edges), -1, np.int64) if kinds is None else np.asarray(kinds, np.int64).reshape(-1)
         if len(kinds) != len(edges):
             raise InputError(f"{len(edges)} depth edges but {len(kinds)} edge kinds: pass one kind per edge")
-        out.append(SceneFrame(camera, edge_cost_maps(image), grey, xyz[ok], inten, edges, kinds))
+        out.append(SceneFrame(camera, edge_cost_maps(image), grey, given[ok], inten, edges, kinds))
     return out
+
+
+def _as_float(values) -> np.ndarray:
+    """float32 values as they are, anything else as float64: either way the exact values."""
+    values = np.asarray(values)
+    return values if values.dtype == np.float32 else values.astype(np.float64)
 
 
 __all__ = ["CHANNELS", "MAP_LEVELS", "SIDEWAYS", "UP_DOWN", "camera_key", "edge_cost_maps", "prepare_frames", "Scene", "SceneFrame"]
