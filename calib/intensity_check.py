@@ -26,7 +26,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from calib.geometry.se3 import perturb
+from calib.geometry.se3 import delta_size, deviation, perturb
 from calib.quality import SIGMA_ROT_WARN_DEG, SIGMA_TRANS_WARN_M, Verdict, sigmas
 
 if TYPE_CHECKING:
@@ -84,7 +84,7 @@ def intensity_check(frames: list, T_final: np.ndarray, config: RunConfig, notes:
         notes.append(f"no bias check against LiDAR intensity: only {points} points with intensity in view")
         return None
     (d,) = solve_all(run.optimum_jobs()[:1], config.workers)
-    rot_deg, trans_m = float(np.degrees(np.linalg.norm(d[:3]))), float(np.linalg.norm(d[3:]))
+    rot_deg, trans_m = delta_size(d)
     return IntensityCheck(np.asarray(d, dtype=np.float64), rot_deg, trans_m, _at_bound(rot_deg, trans_m, config),
                           int(points))
 
@@ -123,8 +123,7 @@ def joint_answer(frames: list, T_edges: np.ndarray, config: RunConfig, notes: li
     answer as the joint answer itself is (so they run in one batch with it: on the sample log they add
     ~1 s, about half what they cost solved after it from around the joint optimum), and the answer can be
     judged on its own spread."""
-    from calib.refine import Refinement, prepare_frames, solve_all
-    from calib.refine_starts import deviation
+    from calib.refine import Refinement, prepare_frames, solve_grouped
 
     run = Refinement(prepare_frames(frames), T_edges, max_rot_deg=config.refine_max_rot_deg,
                      max_trans_m=config.refine_max_trans_m, objective="edges+nid", seed=config.seed,
@@ -132,8 +131,7 @@ def joint_answer(frames: list, T_edges: np.ndarray, config: RunConfig, notes: li
                      fold_jitter=(config.fold_jitter_deg, config.fold_jitter_m))  # used by folds_around only
     jobs = run.optimum_jobs()
     fold_jobs = run.folds_around(T_edges) if folds else []
-    found = solve_all(jobs + fold_jobs, config.workers)
-    found, fold_found = found[:len(jobs)], found[len(jobs):]
+    found, fold_found = solve_grouped([jobs, fold_jobs], config.workers)
     inside = [T for T in (perturb(T_s, d) for T_s, d in zip([run.T_init, *run.starts], found))
               if not _at_bound(*deviation(T_edges, T), config)]
     best = min(inside, key=run.score, default=None)
@@ -179,7 +177,7 @@ def bias_stage(scene, refine, T_final: np.ndarray, covariance: np.ndarray, verdi
         if config.joint_refine and edge_answer and disagrees(check) else None
     if joint is not None:
         move = delta_between(T_final, joint.T)
-        dr, dt = np.degrees(np.linalg.norm(move[:3])), np.linalg.norm(move[3:])
+        dr, dt = delta_size(move)
         if joint.fold_deltas is not None:
             covariance = widen(jackknife_covariance(joint.fold_deltas), move)
             verdict = rejudge(covariance, "joint refinement folds (and the move to them)")

@@ -19,7 +19,7 @@ from calib.frame_workers import frame_rng
 from calib.fuse import FrameEstimate, FusionResult, fuse_estimates
 from calib.geometry.motion_heading import heading_frame_indices, heading_pair, usable_pairs
 from calib.geometry.pnp import solve_pnp_ransac
-from calib.geometry.se3 import T_CAM_LIDAR_FORWARD, invert, transform_points
+from calib.geometry.se3 import T_CAM_LIDAR_FORWARD, delta_size, invert, transform_points
 from calib.intensity_check import bias_stage
 from calib.quality import (
     Verdict,
@@ -468,7 +468,7 @@ def _edge_check(verdict: Verdict, refine) -> None:
     """
     if refine is None or not refine.at_bound:
         return
-    dr, dt = np.degrees(np.linalg.norm(refine.delta[:3])), float(np.linalg.norm(refine.delta[3:]))
+    dr, dt = delta_size(refine.delta)
     verdict.reasons.insert(0,
         f"image edges pull the answer to the refinement bound ({dr:.2f} deg, {dt:.3f} m): the network's answer "
         "is off by at least that much, whatever its spread over frames says; check the overlays"

@@ -23,7 +23,7 @@ from calib.fuse import (
     reprojection_residuals,
 )
 from calib.geometry.motion_heading import heading_error_deg
-from calib.geometry.se3 import delta_between
+from calib.geometry.se3 import delta_between, deviation
 
 # Verdict thresholds, each with why. "sigma" is the 1-sigma from the covariance.
 MIN_FRAMES_FAIL = 2  # one frame cannot reveal its own failure: no consensus, no spread
@@ -222,8 +222,7 @@ def judge(
                      f"{MAX_LEVER_ARM_M:g} m): the network's answer is degenerate; give an --init prior")
 
     if prior_T is not None:
-        d = delta_between(np.asarray(prior_T, dtype=np.float64), T_final)
-        dr, dt = float(np.rad2deg(np.linalg.norm(d[:3]))), float(np.linalg.norm(d[3:]))
+        dr, dt = deviation(np.asarray(prior_T, dtype=np.float64), T_final)
         if dr > prior_rot_warn_deg or dt > prior_trans_warn_m:
             warns.append(f"far from the prior: {dr:.1f} deg, {dt:.2f} m (check the prior or the result)")
 

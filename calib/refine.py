@@ -30,7 +30,7 @@ from scipy.optimize import minimize
 
 from calib.errors import GeometryError, InputError
 from calib.geometry.lidar_edges import ALONG_RING
-from calib.geometry.se3 import check_rigid, delta_between, perturb
+from calib.geometry.se3 import check_rigid, delta_between, delta_size, perturb
 from calib.refine_kernel import (
     camera_code,
     edge_cost_sums,
@@ -411,8 +411,7 @@ class Refinement:
     @property
     def optimum_at_bound(self) -> bool:
         """After set_optimum: the result's at_bound, known before its folds are solved."""
-        dr, dt = np.rad2deg(np.linalg.norm(self.d_all[:3])), np.linalg.norm(self.d_all[3:])
-        return self.n >= 2 and at_bound(dr, dt, self.max_rot_deg, self.max_trans_m)
+        return self.n >= 2 and at_bound(*delta_size(self.d_all), self.max_rot_deg, self.max_trans_m)
 
     def result(self, found_folds: list[np.ndarray]) -> RefineResult:
         """The RefineResult from fold_jobs' answers (in that order)."""
@@ -433,7 +432,7 @@ class Refinement:
             wins += a < b
         fold_deltas = self.jittered_fold_deltas(jittered) if self._fold_starts else plain_folds
         improved = ho_after < ho_before * (1 - MIN_IMPROVEMENT) and wins > k // 2
-        dr, dt = np.rad2deg(np.linalg.norm(d_all[:3])), np.linalg.norm(d_all[3:])
+        dr, dt = delta_size(d_all)
         at_bound = self.optimum_at_bound
         extra = dict(fold_deltas=np.asarray(fold_deltas), at_bound=at_bound, objective=self.objective)
         if improved and at_bound:

@@ -16,7 +16,7 @@ import numpy as np
 from calib.errors import GeometryError, PipelineError
 from calib.fuse import FusionResult
 from calib.geometry.metrics import rotation_error_deg
-from calib.geometry.se3 import delta_between, make_T
+from calib.geometry.se3 import delta_size, deviation, make_T
 from calib.quality import MAX_LEVER_ARM_M, lever_arm_m, plausible_mount
 
 if TYPE_CHECKING:
@@ -100,18 +100,17 @@ def refine_stage(frames: list, fusion: FusionResult | None, prior_T: np.ndarray 
     # edge_score over all frames, each pose once; inf for an implausible lever arm (seen from far away the
     # scan shrinks into a patch of texture, which can score better than a rough prior: quality.py)
     def score(T: np.ndarray) -> float:
-        key = np.asarray(T, np.float64).tobytes()
+        key = _pose_key(T)
         if key not in scores:
             scores[key] = edge_score(frames, T) if plausible_mount(T) else np.inf
         return scores[key]
 
     def prefetch(poses: list[np.ndarray]) -> None:  # score's answers for several poses at once, in parallel
-        todo = {np.asarray(T, np.float64).tobytes(): T for T in poses if plausible_mount(T)}
-        todo = {k: T for k, T in todo.items() if k not in scores}
+        todo = {_pose_key(T): T for T in poses if plausible_mount(T) and _pose_key(T) not in scores}
         scores.update(zip(todo, run_tasks([partial(edge_score, frames, T) for T in todo.values()], config.workers)))
 
     for r in pending:  # a start's own points are edge_score's at that pose (same culling, same subset)
-        scores[np.asarray(r.T_init, np.float64).tobytes()] = r.score(r.T_init) if plausible_mount(r.T_init) else np.inf
+        scores[_pose_key(r.T_init)] = r.score(r.T_init) if plausible_mount(r.T_init) else np.inf
 
     def validate(*rs) -> None:
         todo = [r for r in rs if r is not None and id(r) not in validated]
@@ -142,8 +141,7 @@ def refine_stage(frames: list, fusion: FusionResult | None, prior_T: np.ndarray 
     refined = [(kind, T_alt, retry if retry_kept and r is prior_run else None if r is None else validated[id(r)])
                for kind, T_alt, r in runs]
     if retry is not None:
-        edges_alone = (f"ran to its bounds ({np.degrees(np.linalg.norm(prior_run.d_all[:3])):.2f} deg, "
-                       f"{np.linalg.norm(prior_run.d_all[3:]):.3f} m)" if retry_kept else
+        edges_alone = ("ran to its bounds ({:.2f} deg, {:.3f} m)".format(*delta_size(prior_run.d_all)) if retry_kept else
                        validated[id(prior_run)].reason.removesuffix("; kept the start"))
         notes.append(f"refinement from {START_LABELS['prior']} on image edges alone {edges_alone}; solved again on "
                      f"image edges and NID together (edges + {JOINT_NID_WEIGHT:g} x NID): " +
@@ -194,8 +192,13 @@ def _set_optima(runs: list, found: list[list[np.ndarray]], workers: int) -> dict
         scores = [next(got) for _ in ps]
         r.set_optimum(f, scores or None)
         if r.nid_weight == 0:  # candidate_score is edge_score then (refine_stage scores no implausible mount)
-            edge_scores.update({np.asarray(T, np.float64).tobytes(): s for T, s in zip(ps, scores) if plausible_mount(T)})
+            edge_scores.update({_pose_key(T): s for T, s in zip(ps, scores) if plausible_mount(T)})
     return edge_scores
+
+
+def _pose_key(T: np.ndarray) -> bytes:
+    """A pose's key in refine_stage's cache of edge scores (each pose scored once)."""
+    return np.asarray(T, np.float64).tobytes()
 
 
 def _why_lost(kind: str, T_alt: np.ndarray, alt, fusion: FusionResult, prior_T, s_net: float, s_alt: float,
@@ -262,12 +265,6 @@ def _refinement(frames: list, T_start: np.ndarray, config: RunConfig, notes: lis
     except GeometryError as err:  # e.g. no depth edges in view: the start stands
         notes.append(f"refinement from {what} skipped: {err}")
         return None
-
-
-def deviation(T_ref: np.ndarray, T: np.ndarray) -> tuple[float, float]:
-    """(degrees, metres) between two extrinsics in the decoupled tangent space."""
-    d = delta_between(T_ref, T)
-    return float(np.degrees(np.linalg.norm(d[:3]))), float(np.linalg.norm(d[3:]))
 
 
 __all__ = ["START_LABELS", "START_NAMES", "refine_stage", "deviation", "every_frame"]

@@ -13,7 +13,7 @@ import numpy as np
 
 from calib.export.atomic import atomic_write_bytes, atomic_write_text
 from calib.geometry.camera import project_lidar
-from calib.geometry.se3 import delta_between, quat_xyzw_from_R, rpy_from_R
+from calib.geometry.se3 import delta_between, deviation, quat_xyzw_from_R, rpy_from_R
 from calib.geometry.visibility import zbuffer_visible
 
 
@@ -93,7 +93,7 @@ def _stage_plot(stages: dict[str, np.ndarray], T_final: np.ndarray) -> bytes:
     import matplotlib.pyplot as plt
 
     names = list(stages)
-    devs = [deviation_pair(T_final, stages[n]) for n in names]
+    devs = [deviation(T_final, stages[n]) for n in names]
     rot, tr = [d[0] for d in devs], [100 * d[1] for d in devs]
     # horizontal bars: the stages' names ("refined from the co-located start") overlapped as x labels
     fig, axes = plt.subplots(1, 2, figsize=(9, 0.45 * len(names) + 1.2), sharey=True)
@@ -109,11 +109,6 @@ def _stage_plot(stages: dict[str, np.ndarray], T_final: np.ndarray) -> bytes:
     fig.suptitle("how far each stage's answer is from the final one", fontsize=9)
     fig.tight_layout()
     return _fig_png(fig)
-
-
-def deviation_pair(T_ref: np.ndarray, T: np.ndarray) -> tuple[float, float]:
-    d = delta_between(T_ref, T)
-    return float(np.degrees(np.linalg.norm(d[:3]))), float(np.linalg.norm(d[3:]))
 
 
 def write_report(out_dir, run, calibration, log_name: str, extra_notes: list[str]) -> None:
@@ -194,7 +189,8 @@ def write_report(out_dir, run, calibration, log_name: str, extra_notes: list[str
         "",
         "| stage | deg from final | cm from final |",
         "|---|---|---|",
-        *[f"| {n} | {deviation_pair(T, S)[0]:.3f} | {100 * deviation_pair(T, S)[1]:.2f} |" for n, S in stages.items()],
+        *[f"| {n} | {dr:.3f} | {100 * dt:.2f} |" for n, (dr, dt) in
+          ((n, deviation(T, S)) for n, S in stages.items())],
         "",
         "![stages](plots/stages.png)",
         "",

@@ -124,6 +124,17 @@ def delta_between(T_ref: np.ndarray, T: np.ndarray) -> np.ndarray:
     return np.concatenate([so3_log(T[:3, :3] @ T_ref[:3, :3].T), T[:3, 3] - T_ref[:3, 3]])
 
 
+def delta_size(delta: np.ndarray) -> tuple[float, float]:
+    """(degrees, metres): the rotation angle and the translation length of a perturb() delta."""
+    delta = np.asarray(delta, dtype=np.float64).reshape(6)
+    return float(np.degrees(np.linalg.norm(delta[:3]))), float(np.linalg.norm(delta[3:]))
+
+
+def deviation(T_ref: np.ndarray, T: np.ndarray) -> tuple[float, float]:
+    """(degrees, metres) between two extrinsics in the decoupled tangent space."""
+    return delta_size(delta_between(T_ref, T))
+
+
 def quat_xyzw_from_R(R: np.ndarray) -> np.ndarray:
     """(3, 3) rotation -> unit quaternion (x, y, z, w) with w >= 0."""
     R = np.asarray(R, dtype=np.float64)
