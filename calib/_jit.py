@@ -20,3 +20,33 @@ def compiled(fn):
         return njit(cache=True, nogil=True)(fn)
     except RuntimeError:  # "cannot cache function ...: no locator available"
         return njit(cache=False, nogil=True)(fn)
+
+
+def _prefetch_intrinsic():
+    """``prefetch(array, index)``: ask the CPU to bring array[index]'s cache line in (LLVM's llvm.prefetch:
+    a read, kept in every cache level). A hint only: it never faults and changes no value."""
+    from llvmlite import ir
+    from numba import types
+    from numba.core import cgutils
+    from numba.extending import intrinsic
+
+    @intrinsic
+    def prefetch(typingctx, array, index):
+        def codegen(context, builder, signature, args):
+            array_type = signature.args[0]
+            view = context.make_array(array_type)(context, builder, args[0])
+            ptr = cgutils.get_item_pointer(context, builder, array_type, view, [args[1]], wraparound=False,
+                                           boundscheck=False)
+            i32 = ir.IntType(32)
+            byte_ptr = builder.bitcast(ptr, ir.IntType(8).as_pointer())
+            fn = cgutils.get_or_insert_function(builder.module, ir.FunctionType(ir.VoidType(), [byte_ptr.type, i32, i32, i32]),
+                                                "llvm.prefetch.p0i8")
+            builder.call(fn, [byte_ptr, ir.Constant(i32, 0), ir.Constant(i32, 3), ir.Constant(i32, 1)])
+            return context.get_dummy_value()
+
+        return types.void(array, index), codegen
+
+    return prefetch
+
+
+prefetch = _prefetch_intrinsic()

@@ -15,13 +15,16 @@ from __future__ import annotations
 
 import numpy as np
 
-from calib._jit import compiled
+from calib._jit import compiled, prefetch
 from calib.geometry.visibility import RADIUS_PX, REL_TOL, zbuffer_put, zbuffer_sees
 from calib.refine_scene import CHANNELS, MAP_LEVELS
 from calib.types import CameraModel
 
 # distortion model codes for the kernel
 _NONE, _RADTAN, _EQUIDISTANT = 0, 1, 2
+BLOCK = 32  # points per block in the sampling kernels: each block's map rows are prefetched before any is read,
+# so the cache misses overlap instead of stalling one point at a time. One evaluation on 50 frames, edges
+# 0.41 -> 0.34 ms, edges + NID 1.14 -> 0.85 ms (tools/bench_objective.py --frames 50; 8, 16, 64 within 10 %)
 _SCALE = 1.0 / MAP_LEVELS  # uint16 map value -> cost in [0, 1]
 _GREY = np.arange(256).astype(np.float32) / np.float32(255.0)  # uint8 grey level -> grey in [0, 1], as float32:
 # the values the float32 grey image held, read from a 4x smaller stack (NID's histogram: ~20 % sooner)
@@ -146,46 +149,68 @@ def edge_cost_sums(T, xyz, fid, ch, flat, K, width, height, model, D, n_frames, 
     """Per-frame sums and counts of the bilinear cost at each projected point: of the uint16 maps ``flat``
     (refine_scene.Scene.stacked: frame-major, then CHANNELS), oriented x its own channel ``ch`` +
     (1 - oriented) x the lower of both (any edge; ch -1: that alone); 1 (the truncation value) for points
-    behind the camera or outside [0, w-1] x [0, h-1], as refine._objective scores them."""
+    behind the camera or outside [0, w-1] x [0, h-1], as refine._objective scores them.
+
+    In blocks of BLOCK points: first each one's pixel, its map rows prefetched; then the reads and sums, in
+    point order (the same arithmetic in the same order as one pass: the same bits)."""
     sums = np.zeros(n_frames)
     counts = np.zeros(n_frames, dtype=np.int64)
     w, h = width, height
+    hw = h * w
+    one_read = oriented >= 1.0
+    at, fus, fvs = np.empty(BLOCK, np.int64), np.empty(BLOCK), np.empty(BLOCK)  # at: map index, -1 off-image
     cur, acc, cnt = -1, 0.0, 0  # points come grouped by frame: accumulate locally, flush on a new frame
-    for i in range(xyz.shape[0]):
-        X, Y, Z = xyz[i, 0], xyz[i, 1], xyz[i, 2]
-        xc = T[0, 0] * X + T[0, 1] * Y + T[0, 2] * Z + T[0, 3]
-        yc = T[1, 0] * X + T[1, 1] * Y + T[1, 2] * Z + T[1, 3]
-        zc = T[2, 0] * X + T[2, 1] * Y + T[2, 2] * Z + T[2, 3]
-        f = fid[i]
-        if f != cur:
-            if cur >= 0:
-                sums[cur] += acc
-                counts[cur] += cnt
-            cur, acc, cnt = f, 0.0, 0
-        cnt += 1
-        if not zc > 1e-9:
-            acc += 1.0
-            continue
-        x, y = _distort(xc / zc, yc / zc, model, D)
-        u = K[0, 0] * x + K[0, 1] * y + K[0, 2]
-        v = K[1, 1] * y + K[1, 2]
-        if not (u >= 0 and v >= 0 and u <= w - 1 and v <= h - 1):
-            acc += 1.0
-            continue
-        u0 = min(max(int(np.floor(u)), 0), w - 2)
-        v0 = min(max(int(np.floor(v)), 0), h - 2)
-        fu = min(max(u - u0, 0.0), 1.0)
-        fv = min(max(v - v0, 0.0), 1.0)
-        j = CHANNELS * f * (h * w) + v0 * w + u0
-        c = ch[i]
-        if c >= 0 and oriented >= 1.0:  # its own channel alone: one read
-            acc += _bilinear(flat, j + c * (h * w), w, fu, fv) * _SCALE
-            continue
-        a, b = _bilinear(flat, j, w, fu, fv), _bilinear(flat, j + h * w, w, fu, fv)
-        cost = min(a, b)
-        if c >= 0:
-            cost = (1.0 - oriented) * cost + oriented * (a if c == 0 else b)
-        acc += cost * _SCALE
+    n = xyz.shape[0]
+    for start in range(0, n, BLOCK):
+        stop = min(start + BLOCK, n)
+        for i in range(start, stop):
+            k = i - start
+            at[k] = -1
+            X, Y, Z = xyz[i, 0], xyz[i, 1], xyz[i, 2]
+            xc = T[0, 0] * X + T[0, 1] * Y + T[0, 2] * Z + T[0, 3]
+            yc = T[1, 0] * X + T[1, 1] * Y + T[1, 2] * Z + T[1, 3]
+            zc = T[2, 0] * X + T[2, 1] * Y + T[2, 2] * Z + T[2, 3]
+            if not zc > 1e-9:
+                continue
+            x, y = _distort(xc / zc, yc / zc, model, D)
+            u = K[0, 0] * x + K[0, 1] * y + K[0, 2]
+            v = K[1, 1] * y + K[1, 2]
+            if not (u >= 0 and v >= 0 and u <= w - 1 and v <= h - 1):
+                continue
+            u0 = min(max(int(np.floor(u)), 0), w - 2)
+            v0 = min(max(int(np.floor(v)), 0), h - 2)
+            fus[k] = min(max(u - u0, 0.0), 1.0)
+            fvs[k] = min(max(v - v0, 0.0), 1.0)
+            j = CHANNELS * fid[i] * hw + v0 * w + u0
+            at[k] = j
+            c = ch[i]
+            for channel in range(CHANNELS):
+                if channel == c or not (c >= 0 and one_read):
+                    prefetch(flat, j + channel * hw)
+                    prefetch(flat, j + channel * hw + w)
+        for i in range(start, stop):
+            k = i - start
+            f = fid[i]
+            if f != cur:
+                if cur >= 0:
+                    sums[cur] += acc
+                    counts[cur] += cnt
+                cur, acc, cnt = f, 0.0, 0
+            cnt += 1
+            j = at[k]
+            if j < 0:
+                acc += 1.0
+                continue
+            fu, fv = fus[k], fvs[k]
+            c = ch[i]
+            if c >= 0 and one_read:  # its own channel alone: one read
+                acc += _bilinear(flat, j + c * hw, w, fu, fv) * _SCALE
+                continue
+            a, b = _bilinear(flat, j, w, fu, fv), _bilinear(flat, j + hw, w, fu, fv)
+            cost = min(a, b)
+            if c >= 0:
+                cost = (1.0 - oriented) * cost + oriented * (a if c == 0 else b)
+            acc += cost * _SCALE
     if cur >= 0:
         sums[cur] += acc
         counts[cur] += cnt
@@ -196,40 +221,56 @@ def edge_cost_sums(T, xyz, fid, ch, flat, K, width, height, model, D, n_frames, 
 def nid_histogram(T, xyz, fid, intensity, grey, K, width, height, model, D, bins):  # pragma: no cover (compiled)
     """The (bins * bins,) joint histogram of LiDAR intensity (in [0, 1]) against the bilinear image grey
     ``grey`` (uint8 levels, read as _GREY; refine_scene.Scene.stacked: frame-major) at each point projected
-    into its frame, with linear
-    (Parzen triangle) binning; points behind the camera or outside [0, w-1] x [0, h-1] are left out. Each
-    point adds weight 1, so the sum is the point count (nid_of_histogram reads it)."""
+    into its frame, with linear (Parzen triangle) binning; points behind the camera or outside
+    [0, w-1] x [0, h-1] are left out. Each point adds weight 1, so the sum is the point count
+    (nid_of_histogram reads it). In blocks, as edge_cost_sums: pixels and prefetches, then the histogram
+    in point order."""
     hist = np.zeros(bins * bins)
     w, h = width, height
     top = bins - 1
-    for i in range(xyz.shape[0]):
-        X, Y, Z = xyz[i, 0], xyz[i, 1], xyz[i, 2]
-        zc = T[2, 0] * X + T[2, 1] * Y + T[2, 2] * Z + T[2, 3]
-        if not zc > 1e-9:
-            continue
-        x, y = _distort((T[0, 0] * X + T[0, 1] * Y + T[0, 2] * Z + T[0, 3]) / zc,
-                        (T[1, 0] * X + T[1, 1] * Y + T[1, 2] * Z + T[1, 3]) / zc, model, D)
-        u = K[0, 0] * x + K[0, 1] * y + K[0, 2]
-        v = K[1, 1] * y + K[1, 2]
-        if not (u >= 0 and v >= 0 and u <= w - 1 and v <= h - 1):
-            continue
-        u0 = min(max(int(np.floor(u)), 0), w - 2)
-        v0 = min(max(int(np.floor(v)), 0), h - 2)
-        fu = min(max(u - u0, 0.0), 1.0)
-        fv = min(max(v - v0, 0.0), 1.0)
-        j = fid[i] * (h * w) + v0 * w + u0
-        g = (_GREY[grey[j]] * (1 - fu) * (1 - fv) + _GREY[grey[j + 1]] * fu * (1 - fv)
-             + _GREY[grey[j + w]] * (1 - fu) * fv + _GREY[grey[j + w + 1]] * fu * fv)
-        a = min(max(intensity[i], 0.0), 1.0) * top
-        b = min(max(g, 0.0), 1.0) * top
-        a0 = min(int(np.floor(a)), bins - 2)
-        b0 = min(int(np.floor(b)), bins - 2)
-        fa, fb = a - a0, b - b0
-        j = a0 * bins + b0
-        hist[j] += (1 - fa) * (1 - fb)
-        hist[j + 1] += (1 - fa) * fb
-        hist[j + bins] += fa * (1 - fb)
-        hist[j + bins + 1] += fa * fb
+    at, fus, fvs = np.empty(BLOCK, np.int64), np.empty(BLOCK), np.empty(BLOCK)  # at: grey index, -1 left out
+    n = xyz.shape[0]
+    for start in range(0, n, BLOCK):
+        stop = min(start + BLOCK, n)
+        for i in range(start, stop):
+            k = i - start
+            at[k] = -1
+            X, Y, Z = xyz[i, 0], xyz[i, 1], xyz[i, 2]
+            zc = T[2, 0] * X + T[2, 1] * Y + T[2, 2] * Z + T[2, 3]
+            if not zc > 1e-9:
+                continue
+            x, y = _distort((T[0, 0] * X + T[0, 1] * Y + T[0, 2] * Z + T[0, 3]) / zc,
+                            (T[1, 0] * X + T[1, 1] * Y + T[1, 2] * Z + T[1, 3]) / zc, model, D)
+            u = K[0, 0] * x + K[0, 1] * y + K[0, 2]
+            v = K[1, 1] * y + K[1, 2]
+            if not (u >= 0 and v >= 0 and u <= w - 1 and v <= h - 1):
+                continue
+            u0 = min(max(int(np.floor(u)), 0), w - 2)
+            v0 = min(max(int(np.floor(v)), 0), h - 2)
+            fus[k] = min(max(u - u0, 0.0), 1.0)
+            fvs[k] = min(max(v - v0, 0.0), 1.0)
+            j = fid[i] * (h * w) + v0 * w + u0
+            at[k] = j
+            prefetch(grey, j)
+            prefetch(grey, j + w)
+        for i in range(start, stop):
+            k = i - start
+            j = at[k]
+            if j < 0:
+                continue
+            fu, fv = fus[k], fvs[k]
+            g = (_GREY[grey[j]] * (1 - fu) * (1 - fv) + _GREY[grey[j + 1]] * fu * (1 - fv)
+                 + _GREY[grey[j + w]] * (1 - fu) * fv + _GREY[grey[j + w + 1]] * fu * fv)
+            a = min(max(intensity[i], 0.0), 1.0) * top
+            b = min(max(g, 0.0), 1.0) * top
+            a0 = min(int(np.floor(a)), bins - 2)
+            b0 = min(int(np.floor(b)), bins - 2)
+            fa, fb = a - a0, b - b0
+            j = a0 * bins + b0
+            hist[j] += (1 - fa) * (1 - fb)
+            hist[j + 1] += (1 - fa) * fb
+            hist[j + bins] += fa * (1 - fb)
+            hist[j + bins + 1] += fa * fb
     return hist
 
 

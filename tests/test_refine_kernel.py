@@ -7,7 +7,7 @@ import pytest
 
 from calib.geometry.camera import project_points
 from calib.geometry.se3 import make_T, so3_exp
-from calib.refine_kernel import camera_code, edge_cost_sums, nid_of_histogram
+from calib.refine_kernel import BLOCK, camera_code, edge_cost_sums, nid_of_histogram
 from calib.refine_scene import CHANNELS, MAP_LEVELS, SIDEWAYS, UP_DOWN
 from calib.types import CameraModel
 
@@ -96,6 +96,36 @@ def test_kernel_matches_the_numpy_projection_and_bilinear_sampling(name):
         np.testing.assert_allclose(s, s_ref, rtol=1e-12, atol=1e-9)
     inside = (s_ref < n_ref)  # some points landed in the image, or the test proves nothing
     assert inside.all()
+
+
+@pytest.mark.parametrize("count", [0, 1, BLOCK - 1, BLOCK, BLOCK + 1, 2 * BLOCK + 5])
+def test_sampling_kernels_at_block_boundaries(count):
+    """The kernels work in blocks of BLOCK points (pixels first, then the reads): any count, a frame
+    change inside a block, and points off the image at either end of one score as in one pass."""
+    from calib.refine_kernel import nid_histogram
+
+    camera = CAMERAS["plumb_bob"]
+    rng = np.random.default_rng(count)
+    n_frames = 2
+    flat = rng.integers(0, MAP_LEVELS + 1, n_frames * CHANNELS * camera.height * camera.width).astype(np.uint16)
+    levels = rng.integers(0, 256, n_frames * camera.height * camera.width).astype(np.uint8)
+    xyz = np.c_[rng.uniform(-8, 8, count), rng.uniform(-5, 5, count), rng.uniform(-2, 25, count)]
+    fid = (np.arange(count) >= count // 3).astype(np.int64)
+    ch = rng.integers(-1, CHANNELS, count)
+    intensity = rng.uniform(0, 1, count)
+    T = make_T(so3_exp([0.01, 0.02, -0.01]), [0.05, 0.0, 0.1])
+    s, n = edge_cost_sums(T, xyz, fid, ch, flat, camera.K, camera.width, camera.height, *camera_code(camera),
+                          n_frames, 1.0)
+    s_ref, n_ref = _numpy_sums(T, xyz, fid, ch, flat, camera, n_frames, 1.0)
+    np.testing.assert_array_equal(n, n_ref)
+    np.testing.assert_allclose(s, s_ref, rtol=1e-12, atol=1e-9)
+    hist = nid_histogram(T, xyz, fid, intensity, levels, camera.K, camera.width, camera.height, *camera_code(camera), 16)
+    grey = levels.astype(np.float32) / np.float32(255.0)
+    b = _sample_stack(grey, fid, _project(T, xyz, camera), camera.width, camera.height, np.nan)
+    seen = np.isfinite(b)
+    np.testing.assert_allclose(hist.reshape(16, 16), _soft_hist(intensity[seen], b[seen], 16), rtol=1e-9, atol=1e-9)
+    if count > BLOCK:  # points in view and out of it, or the test proves little
+        assert 0 < seen.sum() < count
 
 
 def test_plumb_bob_ignores_rational_terms():
