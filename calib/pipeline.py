@@ -219,6 +219,12 @@ def process_frame(frame: Frame, T_init: np.ndarray, estimator, config: RunConfig
     return FrameOutcome(thin, rec, est, f"scans not deskewed ({why})" if why else "", scene)
 
 
+def _without_image(outcome: FrameOutcome) -> FrameOutcome:
+    """What a worker sends back: the frame without its image, which the parent still holds (1.4 MB less
+    to pickle per KITTI-sized frame)."""
+    return replace(outcome, frame=replace(outcome.frame, image=None))
+
+
 @dataclass
 class _Collected:
     records: list[FrameRecord]
@@ -250,9 +256,10 @@ def collect_estimates(frames, prior_T, estimator, config: RunConfig, progress, s
     out = _Collected([], [], [], None if contest else prior_T, [], Scene(capacity=max(capacity, 1)))
     accepted_scores, pending, submitted = {}, [], 0  # frame index -> its gate score, for near duplicates
     workers = worker_count(config.workers, estimator)
-    functions = {"frame": lambda f, T: process_frame(f, T, estimator, config),
+    functions = {"frame": lambda f, T: _without_image(process_frame(f, T, estimator, config)),
                  "sweep": lambda f, T: sweep_task(f, T, estimator, config),
                  "heading": heading_pair}
+    images = {}  # frame index -> its image, from submission until its outcome is recorded (it comes back without)
 
     def record(outcomes: list[FrameOutcome]) -> None:
         for o in outcomes:
@@ -261,7 +268,7 @@ def collect_estimates(frames, prior_T, estimator, config: RunConfig, progress, s
                 out.estimates.append(o.estimate)
             if o.note and o.note not in out.notes:
                 out.notes.append(o.note)
-            out.frames.append(o.frame)
+            out.frames.append(replace(o.frame, image=images.pop(o.frame.index)))
             if o.scene is not None:
                 out.scene.append(o.scene)
             r = o.record
@@ -271,7 +278,11 @@ def collect_estimates(frames, prior_T, estimator, config: RunConfig, progress, s
         out.T_init, notes = choose_start(batch, pool, config, prior_T, out.heading)
         out.notes += notes
         for fr in batch:
-            pool.submit("frame", fr, out.T_init)
+            submit(fr)
+
+    def submit(frame: Frame) -> None:
+        images[frame.index] = frame.image
+        pool.submit("frame", frame, out.T_init)
 
     with TaskPool(functions, workers) as pool:
         if heading_frames:
@@ -301,7 +312,7 @@ def collect_estimates(frames, prior_T, estimator, config: RunConfig, progress, s
                     start_from(pending)
                     submitted, pending = submitted + len(pending), []
             else:
-                pool.submit("frame", frame, out.T_init)
+                submit(frame)
                 submitted += 1
             record(pool.collect(keep=2 * workers))  # a few frames ahead of the reader, no more
         if pending:  # fewer accepted frames than the sweep wanted

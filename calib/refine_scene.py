@@ -199,10 +199,10 @@ def prepare_frames(frames: list) -> Scene:
         if np.asarray(image).shape[:2] != (camera.height, camera.width):
             raise InputError(f"image is {np.asarray(image).shape[:2]} (H, W) but its camera is "
                              f"{camera.height}x{camera.width}: pass the camera model of this image")
-        given = _as_float(xyz).reshape(-1, 3)  # kept as given (float32 from a scan: half the memory, the same
-        xyz = given.astype(np.float64, copy=False)  # values to the compiled kernels, which widen them exactly)
+        given = _as_float(xyz, 3)  # kept as given (float32 from a scan: half the memory, the same values to the
+        xyz = given.astype(np.float64, copy=False)  # compiled kernels, which widen them exactly)
         ok = np.all(np.isfinite(xyz), axis=1) & (np.linalg.norm(xyz, axis=1) > MIN_RANGE_M)
-        inten = None if intensity is None else _as_float(intensity).reshape(-1)[ok]
+        inten = None if intensity is None else _kept(_as_float(intensity), ok)
         grey = cv2.cvtColor(np.asarray(image).astype(np.uint8), cv2.COLOR_RGB2GRAY)
         if edges is None:
             lines = scan_lines(xyz[ok]) if ring is None else np.asarray(ring).reshape(-1)[ok]
@@ -211,14 +211,23 @@ def prepare_frames(frames: list) -> Scene:
         kinds = np.full(len(edges), -1, np.int64) if kinds is None else np.asarray(kinds, np.int64).reshape(-1)
         if len(kinds) != len(edges):
             raise InputError(f"{len(edges)} depth edges but {len(kinds)} edge kinds: pass one kind per edge")
-        out.append(SceneFrame(camera, edge_cost_maps(image), grey, given[ok], inten, edges, kinds))
+        out.append(SceneFrame(camera, edge_cost_maps(image), grey, _kept(given, ok), inten, edges, kinds))
     return out
 
 
-def _as_float(values) -> np.ndarray:
-    """float32 values as they are, anything else as float64: either way the exact values."""
+def _kept(values: np.ndarray, ok: np.ndarray) -> np.ndarray:
+    """values[ok], or the array itself where every one is kept: the scene then shares the scan's arrays
+    (a worker's result pickles them once, and the parent holds one copy)."""
+    return values if ok.all() else values[ok]
+
+
+def _as_float(values, width: int = 0) -> np.ndarray:
+    """float32 values as they are, anything else as float64: either way the exact values; as (N, width), or
+    (N,) for width 0 (the same array object where it already is one)."""
     values = np.asarray(values)
-    return values if values.dtype == np.float32 else values.astype(np.float64)
+    values = values if values.dtype == np.float32 else values.astype(np.float64)
+    shape = (-1, width) if width else (-1,)
+    return values if values.ndim == len(shape) and (not width or values.shape[1] == width) else values.reshape(shape)
 
 
 __all__ = ["CHANNELS", "MAP_LEVELS", "SIDEWAYS", "UP_DOWN", "camera_key", "edge_cost_maps", "prepare_frames", "Scene", "SceneFrame"]

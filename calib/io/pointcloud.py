@@ -90,12 +90,13 @@ def decode_fields(
     return np.ascontiguousarray(rows).reshape(-1).view(dtype)
 
 
-def decode_pointcloud2(msg: Any) -> PointCloud:
+def decode_pointcloud2(msg: Any, xyz_only: bool = False) -> PointCloud:
     """Decode a PointCloud2 (rosbags, mcap-ros1 or mcap-ros2 object) into a PointCloud.
 
     xyz (N, 3) float32 finite; intensity from the first of INTENSITY_NAMES present; time_s from the first of
     TIME_NAMES present (seconds relative to header.stamp); ring from the first of RING_NAMES. Raises LogError
-    without x, y, z.
+    without x, y, z. ``xyz_only``: the points and stamp alone (intensity, time_s and ring None), for a scan
+    only registered against (a frame's neighbouring scan).
     """
     fields = [(f.name, int(f.offset), int(f.datatype), int(f.count)) for f in msg.fields]
     names = {f[0] for f in fields}
@@ -108,6 +109,8 @@ def decode_pointcloud2(msg: Any) -> PointCloud:
     keep = np.isfinite(xyz).all(axis=1)
     stamp_ns = _stamp_ns(msg.header)
     intensity = time_s = None
+    if xyz_only:
+        names = set()
     for name in INTENSITY_NAMES:
         if name in names:
             intensity = arr[name][keep].astype(np.float32)

@@ -421,7 +421,7 @@ def _decode_pair(log: Log, plan: SyncPlan, pair: SyncPair, halves: dict[str, tup
     meta = {"scan_log_time_ns": scan_log_ns, "image_log_time_ns": image_log_ns, "scan_seq": pair.scan_seq,
             "image_seq": pair.image_seq}
     if _NEIGHBOUR in halves:
-        meta["neighbour_cloud"] = decode_pointcloud2(log.decode(plan.lidar_topic, halves[_NEIGHBOUR][1]))
+        meta["neighbour_cloud"] = decode_pointcloud2(log.decode(plan.lidar_topic, halves[_NEIGHBOUR][1]), xyz_only=True)
     return Frame(
         index=pair.index, cloud=cloud, image=image, camera=camera, gap_ns=pair.gap_ns, camera_topic=plan.camera_topic,
         lidar_topic=plan.lidar_topic, meta=meta,
