@@ -66,3 +66,19 @@ def test_cli_help_and_export_stay_light():
     )
     res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert res.returncode == 0, res.stdout + res.stderr
+
+
+def test_open3d_loads_without_its_plotly_viewer_until_it_is_used():
+    """calib._open3d defers open3d's plotly viewer (dash, plotly: half of open3d's import in every worker);
+    the viewer still works on first use, from the real module."""
+    code = (
+        "import sys, numpy as np; from calib._open3d import open3d; o3d = open3d(); "
+        "assert 'dash' not in sys.modules and 'plotly' not in sys.modules, 'viewer loaded with open3d'; "
+        "pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.random.default_rng(0).random((50, 3)))); "
+        "fig = o3d.visualization.get_plotly_fig([pc]); "
+        "assert type(fig).__name__ == 'Figure' and 'dash' in sys.modules; "
+        "assert sys.modules['open3d.visualization.draw_plotly'].__file__.endswith('draw_plotly.py'); "
+        "assert o3d.visualization.draw_plotly is sys.modules['open3d.visualization.draw_plotly'].draw_plotly"
+    )
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert res.returncode == 0, res.stdout + res.stderr
