@@ -274,15 +274,15 @@ def collect_estimates(frames, prior_T, estimator, config: RunConfig, progress, s
             r = o.record
             progress(len(out.frames), config.max_frames, f"frame {r.index}: " + (r.reason or f"{r.num_inliers} inliers"))
 
+    def submit(frame: Frame) -> None:
+        images[frame.index] = frame.image
+        pool.submit("frame", frame, out.T_init)
+
     def start_from(batch: list[Frame]) -> None:
         out.T_init, notes = choose_start(batch, pool, config, prior_T, out.heading)
         out.notes += notes
         for fr in batch:
             submit(fr)
-
-    def submit(frame: Frame) -> None:
-        images[frame.index] = frame.image
-        pool.submit("frame", frame, out.T_init)
 
     with TaskPool(functions, workers) as pool:
         if heading_frames:
@@ -374,6 +374,7 @@ def run_camera(
     tolerance_ns: int | None = None,
 ) -> CameraRun:
     """Calibrate one camera against the LiDAR. ``progress(done, total, note)`` is called per frame."""
+    from calib._memory import return_freed_memory
     from calib._threads import one_thread_libraries
     from calib.io import open_log, plan_sync
 
@@ -455,19 +456,6 @@ def run_camera(
         timings={"network_s": t_net - t0, "fuse_s": t_fuse - t_net, "refine_s": t_refine - t_fuse,
                  "judge_s": t_judge - t_refine, "total_s": t_judge - t0, "frames": len(got.frames)},
     )
-
-
-def return_freed_memory() -> None:
-    """Hand the heap's free pages back to the OS (glibc; elsewhere nothing). A run's arrays are freed when
-    it ends, but glibc keeps most of that memory for reuse, fragmented: three 30-frame runs in one process
-    held 1157 MB, 435 MB after malloc_trim. With --camera all (one run per camera) it would pile up."""
-    import ctypes
-    import ctypes.util
-
-    try:
-        ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6").malloc_trim(0)
-    except (OSError, AttributeError):
-        pass
 
 
 def _edge_check(verdict: Verdict, refine) -> None:

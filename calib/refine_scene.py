@@ -226,8 +226,8 @@ def _as_float(values, width: int = 0) -> np.ndarray:
     (N,) for width 0 (the same array object where it already is one)."""
     values = np.asarray(values)
     values = values if values.dtype == np.float32 else values.astype(np.float64)
-    shape = (-1, width) if width else (-1,)
-    return values if values.ndim == len(shape) and (not width or values.shape[1] == width) else values.reshape(shape)
+    shaped = values.ndim == 2 and values.shape[1] == width if width else values.ndim == 1
+    return values if shaped else values.reshape((-1, width) if width else -1)
 
 
 __all__ = ["CHANNELS", "MAP_LEVELS", "SIDEWAYS", "UP_DOWN", "camera_key", "edge_cost_maps", "prepare_frames", "Scene", "SceneFrame"]

@@ -109,17 +109,16 @@ def decode_pointcloud2(msg: Any, xyz_only: bool = False) -> PointCloud:
     keep = np.isfinite(xyz).all(axis=1)
     stamp_ns = _stamp_ns(msg.header)
     intensity = time_s = None
-    if xyz_only:
-        names = set()
+    extra = set() if xyz_only else names  # the fields decoded beside x, y, z
     for name in INTENSITY_NAMES:
-        if name in names:
+        if name in extra:
             intensity = arr[name][keep].astype(np.float32)
             break
     for name in TIME_NAMES:
-        if name in names:
+        if name in extra:
             time_s = _field_time_seconds(arr[name][keep], stamp_ns)
             break
-    ring = next((arr[name][keep].astype(np.int16) for name in RING_NAMES if name in names), None)
+    ring = next((arr[name][keep].astype(np.int16) for name in RING_NAMES if name in extra), None)
     return PointCloud(
         xyz=np.ascontiguousarray(xyz[keep]), intensity=intensity, time_s=time_s, stamp_ns=stamp_ns,
         frame_id=str(msg.header.frame_id), ring=ring,
