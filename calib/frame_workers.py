@@ -144,3 +144,15 @@ def run_tasks(tasks: list, workers: int = 0) -> list:
     n = min(len(tasks), process_count(workers))
     with TaskPool({"task": lambda i: tasks[i]()}, n, torch_threads_one=False) as pool:
         return pool.map("task", [(i,) for i in range(len(tasks))])
+
+
+def map_threads(fn, items: list, workers: int = 0) -> list:
+    """fn(item) for every item, answers in order, on up to process_count(workers) threads: for compiled
+    work that releases the GIL (numba's nogil kernels), where forking would cost more than the work."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    n = min(len(items), process_count(workers))
+    if n <= 1:
+        return [fn(item) for item in items]
+    with ThreadPoolExecutor(n) as pool:
+        return list(pool.map(fn, items))

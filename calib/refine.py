@@ -29,6 +29,7 @@ import numpy as np
 from scipy.optimize import minimize
 
 from calib.errors import GeometryError, InputError
+from calib.frame_workers import map_threads, run_tasks
 from calib.geometry.lidar_edges import ALONG_RING
 from calib.geometry.se3 import check_rigid, delta_between, delta_size, perturb
 from calib.refine_kernel import (
@@ -113,21 +114,27 @@ class _Prepared:
     nid_int: np.ndarray  # (P,) in [0, 1]
 
 
+def _culled(frame: SceneFrame, T_init: np.ndarray, want_nid: bool) -> np.ndarray:
+    """Occlusion culling at the start pose: the z-buffer of the whole cloud, then the edge points (and, for
+    NID, every point) against it: visible_inside's mask (compiled; it releases the GIL)."""
+    camera = frame.camera
+    return visible_inside(T_init, frame.edge_xyz, frame.xyz, camera.K, *camera_code(camera), camera.width,
+                          camera.height, MARGIN_PX * camera.width / REF_WIDTH, MIN_DEPTH_M,
+                          want_nid and frame.intensity is not None)
+
+
 def _prepare(frame: SceneFrame, T_init: np.ndarray, rng: np.random.Generator, want_nid: bool,
-             max_edge: int = MAX_EDGE_POINTS, max_nid: int = MAX_NID_POINTS) -> _Prepared:
-    """The frame's points for the objective at T_init: occlusion culled, subsampled."""
-    edge_xyz, xyz, camera = frame.edge_xyz, frame.xyz, frame.camera
-    # occlusion culling at the start pose: z-buffer of the whole cloud, then the edge points against it
-    ne = len(edge_xyz)
-    with_nid = want_nid and frame.intensity is not None  # NID's points are drawn from the visible scan
-    seen = visible_inside(T_init, edge_xyz, xyz, camera.K, *camera_code(camera), camera.width, camera.height,
-                          MARGIN_PX * camera.width / REF_WIDTH, MIN_DEPTH_M, with_nid)
+             max_edge: int = MAX_EDGE_POINTS, max_nid: int = MAX_NID_POINTS, seen: np.ndarray | None = None
+             ) -> _Prepared:
+    """The frame's points for the objective at T_init: occlusion culled (``seen``: _culled's mask, where
+    already computed), subsampled."""
+    edge_xyz, xyz, ne = frame.edge_xyz, frame.xyz, len(frame.edge_xyz)
+    seen = _culled(frame, T_init, want_nid) if seen is None else seen
     keep = np.flatnonzero(seen[:ne])
     if len(keep) > max_edge:
         keep = rng.choice(keep, max_edge, replace=False)
-    nid_xyz = np.zeros((0, 3))
-    nid_int = np.zeros(0)
-    if with_nid:
+    nid_xyz, nid_int = np.zeros((0, 3)), np.zeros(0)
+    if want_nid and frame.intensity is not None:  # NID's points are drawn from the visible scan
         p_idx = np.flatnonzero(seen[ne:])
         if len(p_idx) > max_nid:
             p_idx = rng.choice(p_idx, max_nid, replace=False)
@@ -322,7 +329,8 @@ class Refinement:
         self.n = n = len(frames)
         per_edge, per_nid = min(MAX_EDGE_POINTS, MAX_EDGE_TOTAL // n), min(MAX_NID_POINTS, nid_points // n)
         self.scene = scene = prepare_frames(frames)
-        prep = [_prepare(f, T_init, rng, want_nid, per_edge, per_nid) for f in scene]
+        culled = map_threads(lambda f: _culled(f, T_init, want_nid), scene)  # ~2 ms a frame, set up in series
+        prep = [_prepare(f, T_init, rng, want_nid, per_edge, per_nid, seen) for f, seen in zip(scene, culled)]
         if objective == "nid":  # no edge term: zero the edge points so only NID is scored
             prep = [_Prepared(p.camera, np.zeros((0, 3)), np.zeros(0, np.int64), p.nid_xyz, p.nid_int) for p in prep]
             self.nid_weight = 1.0
@@ -454,8 +462,6 @@ def at_bound(rot_deg: float, trans_m: float, max_rot_deg: float, max_trans_m: fl
 def solve_all(jobs: list[tuple], workers: int = 0) -> list[np.ndarray]:
     """_optimise(*job) for every job (groups, T0, max_rot, max_trans, nid_weight), in order, on forked
     workers (frame_workers.run_tasks). Each solve is the same either way."""
-    from calib.frame_workers import run_tasks
-
     return run_tasks([partial(_optimise, *job) for job in jobs], workers)
 
 
