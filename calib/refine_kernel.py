@@ -152,7 +152,9 @@ def edge_cost_sums(T, xyz, fid, ch, flat, K, width, height, model, D, n_frames, 
     behind the camera or outside [0, w-1] x [0, h-1], as refine._objective scores them.
 
     In blocks of BLOCK points: first each one's pixel, its map rows prefetched; then the reads and sums, in
-    point order (the same arithmetic in the same order as one pass: the same bits)."""
+    point order (the same arithmetic in the same order as one pass: the same bits). nid_histogram writes
+    the same pixel code out again on purpose: as one shared compiled helper (the same bits) both kernels ran
+    1.4-2.5x slower, inlined by numba or not (docs/results.md, session 11)."""
     sums = np.zeros(n_frames)
     counts = np.zeros(n_frames, dtype=np.int64)
     w, h = width, height

@@ -14,9 +14,10 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from calib.errors import GeometryError, PipelineError
+from calib.frame_workers import run_tasks
 from calib.fuse import FusionResult
 from calib.geometry.metrics import rotation_error_deg
-from calib.geometry.se3 import delta_size, deviation, make_T
+from calib.geometry.se3 import delta_size, deviation, make_T, perturb
 from calib.quality import MAX_LEVER_ARM_M, lever_arm_m, plausible_mount
 
 if TYPE_CHECKING:
@@ -57,7 +58,6 @@ def refine_stage(frames: list, fusion: FusionResult | None, prior_T: np.ndarray 
     the best eligible one by edge score over all frames wins if it beats the network's answer, and
     judge_prior_refinement then gives WARN at best.
     """
-    from calib.frame_workers import run_tasks
     from calib.intensity_check import JOINT_NID_WEIGHT
     from calib.refine import edge_score, prepare_frames, solve_grouped
 
@@ -181,9 +181,6 @@ def _set_optima(runs: list, found: list[list[np.ndarray]], workers: int) -> dict
     scored in one parallel batch (each edge_score culls every frame at its pose: ~0.1 s for 50 frames, and
     two starts with restarts score eight). Returns the edge scores among them, by pose (refine_stage's
     cache: a start's optimum is one of its candidates), of plausible mounts only."""
-    from calib.frame_workers import run_tasks
-    from calib.geometry.se3 import perturb
-
     poses = [[perturb(r.T_init, d) for d in r.optimum_candidates(f)] for r, f in zip(runs, found)]
     poses = [p if len(p) > 1 else [] for p in poses]
     got = iter(run_tasks([partial(r.candidate_score, T) for r, ps in zip(runs, poses) for T in ps], workers))
