@@ -24,6 +24,7 @@ from calib.intensity_check import bias_stage
 from calib.quality import (
     Verdict,
     bootstrap_covariance,
+    confirm_second_start,
     heldout_rmse_px,
     jackknife_covariance,
     judge,
@@ -431,7 +432,9 @@ def run_camera(
         _edge_check(verdict, refine)
     T_final, covariance, verdict, check, joint = bias_stage(scene, refine, T_final, covariance, verdict, config,
                                                             got.notes, rejudge)
-    judge_heading(verdict, T_final, got.heading, got.notes)
+    heading_err = judge_heading(verdict, T_final, got.heading, got.notes)
+    if start != "fused":  # WARN at best so far: lifted where evidence independent of image edges agrees
+        confirm_second_start(verdict, refine, check, heading_err, prior_T, T_final, fusion is not None, got.notes)
     t_judge = time.perf_counter()
     return CameraRun(
         camera_topic=plan.camera_topic,

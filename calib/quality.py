@@ -70,6 +70,9 @@ class Verdict:
     heldout_rmse_px: float = float("nan")
     sigma_rot_deg: np.ndarray = field(default_factory=lambda: np.zeros(3))
     sigma_trans_m: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    single_source: list[str] = field(default_factory=list)  # judge_prior_refinement's reasons where they are
+    # the only ones: the WARN says only that image edges alone gave the answer (confirm_second_start)
+    confirmation: str = ""  # a PASS of such an answer: the independent evidence that agrees (confirm_second_start)
 
 
 def _subset(estimates: list[FrameEstimate], used: list[int]) -> list[FrameEstimate]:
@@ -255,7 +258,8 @@ def judge_prior_refinement(refine, covariance: np.ndarray, frames_total: int, wh
     """Verdict when the answer is a second start refined on image edges (the network's answer lost): the
     user's prior, or the network's rotation with the sensors co-located (``start`` names it).
 
-    Never PASS: one source of evidence (edge alignment), from a start the network did not give. FAIL when
+    WARN at best here: one source of evidence (edge alignment), from a start the network did not give.
+    confirm_second_start lifts that WARN to PASS once evidence independent of image edges agrees. FAIL when
     the refinement was not kept, sits at its bounds, or its folds disagree beyond the spread limits of judge().
     folds: what the covariance's spread is of, for the reasons.
     Its inlier ratio and reprojection RMSEs are NaN (not 0.0, which reads as "no match fitted"): the
@@ -282,7 +286,69 @@ def judge_prior_refinement(refine, covariance: np.ndarray, frames_total: int, wh
         warns.append(f"{folds} spread: 1-sigma {r_max:.2f} deg, {t_max:.3f} m")
     return Verdict(verdict="FAIL" if fails else "WARN", reasons=fails + warns, frames_total=int(frames_total),
                    frames_used=int(frames_total), inlier_ratio=float("nan"), reprojection_rmse_px=float("nan"),
-                   heldout_rmse_px=float("nan"), sigma_rot_deg=sig_r, sigma_trans_m=sig_t)
+                   heldout_rmse_px=float("nan"), sigma_rot_deg=sig_r, sigma_trans_m=sig_t,
+                   single_source=list(warns) if not fails and len(warns) == 2 else [])
+
+
+def confirm_second_start(verdict: Verdict, refine, check, heading_err_deg: float, prior_T: np.ndarray | None,
+                         T_final: np.ndarray, network_found: bool, notes: list[str]) -> bool:
+    """A second start's WARN (judge_prior_refinement) lifted to PASS where evidence independent of image
+    edges agrees with the answer, and nothing else was said against it since. Returns whether it was.
+
+    judge_prior_refinement's "never PASS" predates two independent checks of the answer: LiDAR intensity
+    against image grey (stage 5's NID check, ``check``: it uses no depth edge and no image edge) and the
+    direction of travel both sensors see (``heading_err_deg``, nan where no frame pair gave it). Together
+    they cover what edges alone cannot vouch for: a biased edge optimum (NID would put its own elsewhere)
+    and a rotation in the wrong basin (the heading check; or, with a prior, the answer within judge()'s
+    distance of it). All of these must hold:
+    - the verdict's reasons are still only judge_prior_refinement's two (no joint answer, no NID
+      disagreement, no heading FAIL, no spread or few-frames warning was added);
+    - the answer was refined on image edges alone (an edges + NID answer leaves NID no independent say);
+    - the NID check ran, agreed within the advised spread and did not end at its bound;
+    - the stated 1-sigma (widened by the NID check's offset) is within the advised spread;
+    - the rotation's direction is checked: the heading was measured, or a prior is given and the answer
+      lies within judge()'s PRIOR_ROT_WARN_DEG / PRIOR_TRANS_WARN_M of it;
+    - the network found matches on some frame (PnP failing everywhere says the inputs may be off).
+    On a PASS the two reasons move to ``notes`` (the network's answer was still not used) and
+    ``verdict.confirmation`` says what agreed; otherwise, where only the independent evidence was missing,
+    a third reason says which."""
+    if verdict.verdict != "WARN" or not verdict.single_source or verdict.reasons != verdict.single_source:
+        return False
+    missing = []
+    if not network_found:
+        missing.append("the network found no matches on any frame")
+    if getattr(refine, "objective", "edges") != "edges":
+        missing.append("the answer was refined on image edges and NID together, so NID cannot confirm it")
+    if check is None:
+        missing.append("no LiDAR intensity check ran")
+    elif check.warned or check.at_bound:
+        return False  # bias_stage has said so already
+    r_max, t_max = float(np.max(verdict.sigma_rot_deg)), float(np.max(verdict.sigma_trans_m))
+    if r_max > SIGMA_ROT_WARN_DEG or t_max > SIGMA_TRANS_WARN_M:
+        missing.append(f"the 1-sigma with the NID check's offset is {r_max:.2f} deg, {t_max:.3f} m "
+                       f"(advised < {SIGMA_ROT_WARN_DEG:g} deg, {SIGMA_TRANS_WARN_M:g} m)")
+    if prior_T is not None:
+        dr, dt = deviation(np.asarray(prior_T, dtype=np.float64), T_final)
+        if dr > PRIOR_ROT_WARN_DEG or dt > PRIOR_TRANS_WARN_M:
+            missing.append(f"the answer is far from the prior ({dr:.1f} deg, {dt:.2f} m)")
+    elif not np.isfinite(heading_err_deg):
+        missing.append("the direction of travel could not be measured (no consecutive scans), so nothing "
+                       "independent of the network checks the rotation's direction")
+    if missing:
+        verdict.reasons.append("not a PASS, though the answer fits image edges: " + "; ".join(missing))
+        return False
+    notes.extend(verdict.reasons)
+    checked = [f"LiDAR intensity against image grey (NID): its optimum {check.rot_deg:.2f} deg, {check.trans_m:.3f} m "
+               "from the answer"]
+    if np.isfinite(heading_err_deg):
+        checked.append(f"the direction of travel within {heading_err_deg:.1f} deg")
+    if prior_T is not None:
+        checked.append(f"the prior within {dr:.1f} deg, {dt:.2f} m")
+    verdict.confirmation = ("the answer rests on image edges (the network's answer was not used), and evidence "
+                            "independent of them agrees: " + "; ".join(checked) +
+                            f"; the 1-sigma is {r_max:.2f} deg, {t_max:.3f} m")
+    verdict.verdict, verdict.reasons, verdict.single_source = "PASS", [], []
+    return True
 
 
 def judge_heading(verdict: Verdict, T_cam_lidar: np.ndarray, pairs: list, notes: list[str],

@@ -56,7 +56,8 @@ def refine_stage(frames: list, fusion: FusionResult | None, prior_T: np.ndarray 
     bounded by colocated_max_trans_m and restarted. A second start is eligible
     when its refinement was kept inside its bounds (the prior also when not: its unrefined self, a FAIL);
     the best eligible one by edge score over all frames wins if it beats the network's answer, and
-    judge_prior_refinement then gives WARN at best.
+    judge_prior_refinement then gives WARN at best (quality.confirm_second_start lifts it to PASS where
+    evidence independent of image edges agrees).
     """
     from calib.intensity_check import JOINT_NID_WEIGHT
     from calib.refine import edge_score, prepare_frames, solve_grouped

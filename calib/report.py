@@ -143,10 +143,10 @@ def write_report(out_dir, run, calibration, log_name: str, extra_notes: list[str
     lines = [
         f"# calib run: {log_name} ({run.camera_topic})",
         "",
-        f"**Verdict: {v.verdict}**" + ("" if not v.reasons else ""),
+        f"**Verdict: {v.verdict}**",
         "",
         *[f"- {r}" for r in v.reasons],
-        *([] if v.reasons else ["- every check passed"]),
+        *([] if v.reasons else ["- every check passed" + (f": {v.confirmation}" if v.confirmation else "")]),
         "",
         "## Result: T_cam_lidar (LiDAR -> camera optical frame)",
         "",

@@ -223,6 +223,8 @@ def run_from_cli(log: str, camera, lidar, intrinsics, init, max_frames, weights,
             console.print(f"{run.camera_topic}: {dr:.2f} deg and {dt:.3f} m from the --init prior")
         for reason in cal.reasons:
             console.print(f"  - {reason}")
+        if run.verdict.confirmation:  # a PASS of an answer the network did not give: why
+            console.print(f"  - PASS: {run.verdict.confirmation}")
         worst = max(worst, {"PASS": 0, "WARN": 0, "FAIL": EXIT_FAIL_VERDICT}[cal.verdict])
     if not results:
         raise PipelineError("no camera could be calibrated: " + "; ".join(failed))

@@ -8,8 +8,10 @@ import numpy as np
 
 from calib.fuse import fuse_estimates
 from calib.geometry.se3 import make_T, perturb
+from calib.intensity_check import IntensityCheck
 from calib.quality import (
     bootstrap_covariance,
+    confirm_second_start,
     heldout_rmse_px,
     hessian_covariance,
     jackknife_covariance,
@@ -103,14 +105,62 @@ def _refined(accepted=True, at_bound=False):
                         fold_deltas=np.zeros((3, 6)), at_bound=at_bound)
 
 
-def test_prior_refinement_is_never_a_pass_and_fails_at_its_bound():
+def test_prior_refinement_alone_is_no_pass_and_fails_at_its_bound():
     small = np.diag([1e-6] * 3 + [1e-5] * 3)
     ok = judge_prior_refinement(_refined(), small, 8, "PnP failed on every one of 8 frames")
-    assert ok.verdict == "WARN" and "PnP failed" in ok.reasons[0]
+    assert ok.verdict == "WARN" and "PnP failed" in ok.reasons[0] and ok.single_source == ok.reasons
     assert judge_prior_refinement(_refined(at_bound=True), small, 8, "x").verdict == "FAIL"
     assert judge_prior_refinement(_refined(accepted=False), small, 8, "x").verdict == "FAIL"
     spread = np.diag([np.radians(2.0) ** 2] * 3 + [1e-5] * 3)
     assert judge_prior_refinement(_refined(), spread, 8, "x").verdict == "FAIL"
+
+
+def _second_start(cov=None, frames=8):
+    cov = np.diag([1e-6] * 3 + [1e-5] * 3) if cov is None else cov
+    return judge_prior_refinement(_refined(), cov, frames, "its answer fits image edges worse")
+
+
+def _agreeing(rot_deg=0.05, trans_m=0.01, at_bound=False):
+    return IntensityCheck(np.zeros(6), rot_deg, trans_m, at_bound, 5000)
+
+
+def test_a_second_start_is_a_pass_where_nid_and_the_direction_of_travel_agree():
+    v, notes = _second_start(), []
+    assert confirm_second_start(v, _refined(), _agreeing(), 1.2, None, np.eye(4), True, notes)
+    assert v.verdict == "PASS" and not v.reasons and "not used" in v.confirmation and "1.2 deg" in v.confirmation
+    assert any("fits image edges worse" in n for n in notes)  # the network's loss is still told
+    # with a prior instead of a measured heading: the answer must lie within judge()'s distance of it
+    v = _second_start()
+    assert confirm_second_start(v, _refined(), _agreeing(), float("nan"), np.eye(4), np.eye(4), True, [])
+    far = make_T(np.eye(3), [0.5, 0.0, 0.0])
+    v = _second_start()
+    assert not confirm_second_start(v, _refined(), _agreeing(), 1.0, far, np.eye(4), True, [])
+    assert v.verdict == "WARN" and "far from the prior" in v.reasons[-1]
+
+
+def test_a_second_start_stays_a_warn_without_independent_evidence():
+    def stays(why, *args, check=_agreeing(), refine=_refined(), cov=None):
+        v = _second_start(cov)
+        assert not confirm_second_start(v, refine, check, *args, [])
+        assert v.verdict == "WARN" and why in v.reasons[-1], v.reasons
+
+    stays("no LiDAR intensity check", 1.0, None, np.eye(4), True, check=None)
+    stays("direction of travel could not be measured", float("nan"), None, np.eye(4), True)
+    stays("found no matches", 1.0, None, np.eye(4), False)
+    stays("NID together", 1.0, None, np.eye(4), True, refine=dataclasses.replace(_refined(), objective="edges+nid"))
+    v = _second_start()  # the check's own offset widened the 1-sigma beyond the advised spread
+    v.sigma_trans_m = np.array([0.0, 0.0, 0.08])
+    assert not confirm_second_start(v, _refined(), _agreeing(), 1.0, None, np.eye(4), True, [])
+    assert "1-sigma" in v.reasons[-1]
+    # anything said against the answer since (a spread, a disagreeing check, a joint answer): no change at all
+    for v in (_second_start(np.diag([np.radians(0.5) ** 2] * 3 + [1e-5] * 3)), _second_start(frames=3)):
+        before = list(v.reasons)
+        assert not confirm_second_start(v, _refined(), _agreeing(), 1.0, None, np.eye(4), True, [])
+        assert v.verdict == "WARN" and v.reasons == before and not v.single_source
+    v = _second_start()
+    v.reasons.append("LiDAR intensity against image grey (NID) puts the optimum 0.46 deg, 0.043 m from the answer")
+    assert not confirm_second_start(v, _refined(), _agreeing(0.46, 0.043), 1.0, None, np.eye(4), True, [])
+    assert v.verdict == "WARN" and len(v.reasons) == 3
 
 
 def test_a_lever_arm_no_rig_has_fails():

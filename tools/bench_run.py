@@ -7,7 +7,8 @@ For each log and each start (--priors: by default no prior, a rough prior 10 deg
 and a CAD-grade prior 1 deg / 5 cm off) it prints the error of the network's median single frame, the
 fused answer and the final answer, which start the kept refinement came from (a key of
 calib.pipeline.START_LABELS: fused, prior, colocated), the verdict, seconds per frame and the peak RSS. Logs it needs are made on first use (synthetic via calib.sim, real via
-tools/make_real_logs.py from ../shared/data/real).
+tools/make_real_logs.py from ../shared/data/real). A second table sets each verdict against the final
+errors of its runs: how many PASS runs miss the 0.2 deg / 3 cm target (the tool confident and wrong).
 """
 
 from __future__ import annotations
@@ -118,6 +119,27 @@ def bench_one(log: Path, topic: str | None, T_gt: np.ndarray, prior, label: str,
     return row
 
 
+TARGET = (0.2, 0.03)  # deg, m: the issue's target for the final answer on synthetic logs, no prior
+
+
+def verdict_table(rows: list[dict]) -> str:
+    """How well the verdict tracks the error: per verdict, the runs, their final error (median, worst) and how
+    many miss TARGET. A PASS that misses it is the tool being confident and wrong."""
+    out = ["| verdict | runs | final error median (deg / m) | worst (deg / m) | beyond 0.2 deg or 3 cm |",
+           "|---|---|---|---|---|"]
+    for verdict in ("PASS", "WARN", "FAIL"):
+        got = [r for r in rows if r.get("verdict") == verdict]
+        if not got:
+            continue
+        rot, tr = np.array([r["final_rot"] for r in got]), np.array([r["final_tr"] for r in got])
+        beyond = int(np.sum((rot > TARGET[0]) | (tr > TARGET[1])))
+        out.append(f"| {verdict} | {len(got)} | {np.median(rot):.3f} / {np.median(tr):.3f} | "
+                   f"{rot.max():.3f} / {tr.max():.3f} | {beyond} |")
+    errors = sum("error" in r for r in rows)
+    out.append(f"| no calibration (an error line) | {errors} | | | |")
+    return "\n".join(out)
+
+
 class TreeMemory:
     """Peak proportional set size (PSS) of this process and its workers together, sampled every 0.25 s:
     the forked workers share the parent's pages, so adding their RSS would count those pages twice."""
@@ -188,6 +210,8 @@ def main() -> None:
     print("|---|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:
         print(_fmt(r))
+    print()
+    print(verdict_table(rows))
     print(f"\npeak RSS {peak_mb:.0f} MB (this process); peak PSS with its workers {tree_mb:.0f} MB; machine: {sys.platform}, {len(__import__('os').sched_getaffinity(0))} cores")
     if not args.no_end_to_end:
         print()
