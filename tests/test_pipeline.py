@@ -8,6 +8,7 @@ RANSAC PnP, fusion, refinement, judging and the outputs. tests/model checks the 
 from __future__ import annotations
 
 import csv
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -172,6 +173,15 @@ def test_network_failing_everywhere_falls_back_to_the_prior_refined(small_log, t
     assert back.method["stages"][0] == "network (not used)" and back.verdict == "WARN"
     assert (tmp_path / "run.rrd").stat().st_size > 1000
     assert "not part of this answer" in (tmp_path / "report.md").read_text()
+    # a second start's answer confirmed by independent evidence (quality.confirm_second_start): a PASS with
+    # no reasons in calibration.yaml, and the report's verdict block says what agreed
+    confirmed = replace(run.verdict, verdict="PASS", reasons=[], confirmation="NID and the direction of travel agree")
+    passed = replace(run, verdict=confirmed)
+    cal = build_calibration(passed, log.name, {"weights": "blind", "sha256": "", "stages": ["network", "fuse", "refine"]})
+    write_outputs(tmp_path / "pass", passed, cal, config, False, "camera", log.name)
+    back = read_calibration(tmp_path / "pass" / "calibration.yaml")
+    assert back.verdict == "PASS" and back.reasons == []
+    assert "- every check passed: NID and the direction of travel agree" in (tmp_path / "pass" / "report.md").read_text()
 
 
 def test_a_prior_too_far_to_refine_is_one_clear_error_when_the_network_fails(small_log):

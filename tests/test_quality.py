@@ -138,8 +138,11 @@ def test_a_second_start_is_a_pass_where_nid_and_the_direction_of_travel_agree():
     assert v.verdict == "WARN" and "far from the prior" in v.reasons[-1]
 
 
+_AGREEING, _EDGES_ALONE = _agreeing(), _refined()
+
+
 def test_a_second_start_stays_a_warn_without_independent_evidence():
-    def stays(why, *args, check=_agreeing(), refine=_refined(), cov=None):
+    def stays(why, *args, check=_AGREEING, refine=_EDGES_ALONE, cov=None):
         v = _second_start(cov)
         assert not confirm_second_start(v, refine, check, *args, [])
         assert v.verdict == "WARN" and why in v.reasons[-1], v.reasons
