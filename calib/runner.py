@@ -202,8 +202,8 @@ def run_from_cli(log: str, camera, lidar, intrinsics, init, max_frames, weights,
         calibration = build_calibration(run, log_name, method)
         write_outputs(cam_out, run, calibration, config, write_rerun, name, log_name)
         # the summary needs the answer only: the run's frames (images, clouds) go now, not after every camera
-        results.append((SimpleNamespace(camera_topic=run.camera_topic, T_final=run.T_final), calibration, cam_out,
-                        prior_T))
+        results.append((SimpleNamespace(camera_topic=run.camera_topic, T_final=run.T_final,
+                                        confirmation=run.verdict.confirmation), calibration, cam_out, prior_T))
         del run  # (the next run_camera hands the freed memory back to the OS)
 
     table = Table(title=f"calib run {log_name} ({time.perf_counter() - t0:.1f} s)")
@@ -223,8 +223,8 @@ def run_from_cli(log: str, camera, lidar, intrinsics, init, max_frames, weights,
             console.print(f"{run.camera_topic}: {dr:.2f} deg and {dt:.3f} m from the --init prior")
         for reason in cal.reasons:
             console.print(f"  - {reason}")
-        if run.verdict.confirmation:  # a PASS of an answer the network did not give: why
-            console.print(f"  - PASS: {run.verdict.confirmation}")
+        if run.confirmation:  # a PASS of an answer the network did not give: why
+            console.print(f"  - PASS: {run.confirmation}")
         worst = max(worst, {"PASS": 0, "WARN": 0, "FAIL": EXIT_FAIL_VERDICT}[cal.verdict])
     if not results:
         raise PipelineError("no camera could be calibrated: " + "; ".join(failed))

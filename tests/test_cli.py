@@ -51,3 +51,32 @@ def test_unwritable_output_folder(tmp_path):
 def test_debug_shows_the_traceback():
     res = calib("--debug", "run", "missing.mcap")
     assert res.returncode == 1 and "Traceback" in res.stderr
+
+
+def test_run_writes_its_outputs_and_prints_the_summary(tmp_path):
+    """`calib run` itself, from launch to exit, with the shipped weights (6 of the sample log's frames)."""
+    out = tmp_path / "out"
+    res = calib("run", str(SAMPLE), "--max-frames", "6", "--no-rerun", "--out", str(out))
+    assert res.returncode in (0, 2), res.stderr
+    assert "internal error" not in res.stderr and "calib run synthetic_drive.mcap" in res.stderr, res.stderr
+    for name in ("calibration.yaml", "frames.csv", "report.md", "config.yaml"):
+        assert (out / name).stat().st_size > 0, name
+
+
+def test_the_summary_says_why_a_second_start_passed(tmp_path, monkeypatch, capsys):
+    """A PASS whose answer the network did not give prints what confirmed it (quality.confirm_second_start);
+    the run is real, its verdict set to such a PASS on the way out of run_camera."""
+    import calib.runner as runner
+    from calib.pipeline import run_camera
+
+    def confirmed(*args, **kwargs):
+        run = run_camera(*args, **kwargs)
+        run.verdict.verdict, run.verdict.reasons = "PASS", []
+        run.verdict.confirmation = "NID and the direction of travel agree"
+        return run
+
+    monkeypatch.setattr(runner, "run_camera", confirmed)
+    code = runner.run_from_cli(str(SAMPLE), None, None, None, None, 4, None, "cpu", str(tmp_path / "o"), False,
+                               False, None, False)
+    err = capsys.readouterr().err
+    assert code == 0 and "PASS: NID and the direction of travel agree" in err, err
