@@ -80,3 +80,54 @@ def test_the_summary_says_why_a_second_start_passed(tmp_path, monkeypatch, capsy
                                False, None, False)
     err = capsys.readouterr().err
     assert code == 0 and "PASS: NID and the direction of travel agree" in err, err
+
+
+@pytest.fixture(scope="module")
+def two_camera_log(tmp_path_factory):
+    """A small synthetic drive written again with a second camera beside the first: the same camera model
+    and stamps (+1 ms), but every image one flat grey, which no frame passes the texture gate with."""
+    from dataclasses import replace
+
+    import numpy as np
+
+    from calib.io import iter_frames
+    from calib.io.write import write_log
+    from calib.sim.writers import make_log
+
+    folder = tmp_path_factory.mktemp("two_cameras")
+    one = make_log(folder / "one.mcap", seed=1, frames=8, camera="small", image_encoding="jpeg")["log"]
+    frames = []
+    for f in iter_frames(str(one)):
+        frames.append(replace(f, camera_topic="/cam_a/image", lidar_topic="/lidar/points"))
+        flat = replace(f.image, pixels=np.full_like(f.image.pixels, 128), stamp_ns=f.image.stamp_ns + 1_000_000,
+                       frame_id="cam_b_optical")
+        frames.append(replace(f, image=flat, camera_topic="/cam_b/image", lidar_topic="/lidar/points"))
+    return write_log(folder / "two.mcap", frames, "mcap-ros2", image_encoding="jpeg")
+
+
+def test_camera_all_calibrates_each_camera_and_names_one_that_cannot_be(two_camera_log, tmp_path):
+    out = tmp_path / "out"
+    res = calib("run", str(two_camera_log), "--camera", "all", "--max-frames", "6", "--no-rerun", "--out", str(out))
+    # one camera calibrated (its folder, its row in the summary), the other named with why: exit 1
+    assert res.returncode == 1, res.stderr
+    assert (out / "cam_a" / "calibration.yaml").exists() and not (out / "cam_b").exists()
+    assert "/cam_b/image: no calibration: no frames left after selection" in res.stderr, res.stderr
+    assert "no calibration for /cam_b/image" in res.stderr and "/cam_a/image" in res.stderr
+
+
+def test_init_from_the_logs_tf_static_and_a_config_file(tmp_path):
+    """--init tf takes the prior from the log's /tf_static (here the true mount), --config a YAML of pipeline
+    settings; the summary says how far the answer is from the prior and the resolved config records both."""
+    import yaml
+
+    from calib.sim.writers import make_log
+
+    log = make_log(tmp_path / "tf.mcap", seed=2, frames=6, camera="small", image_encoding="jpeg", write_tf=True)["log"]
+    (tmp_path / "settings.yaml").write_text("bootstrap: 5\nrefine_max_rot_deg: 2.0\n")
+    out = tmp_path / "out"
+    res = calib("run", str(log), "--init", "tf", "--config", str(tmp_path / "settings.yaml"), "--no-rerun",
+                "--out", str(out))
+    assert res.returncode in (0, 2), res.stderr
+    assert "from the --init prior" in res.stderr, res.stderr
+    resolved = yaml.safe_load((out / "config.yaml").read_text())["pipeline"]
+    assert resolved["bootstrap"] == 5 and resolved["refine_max_rot_deg"] == 2.0
