@@ -115,14 +115,16 @@ def test_camera_all_calibrates_each_camera_and_names_one_that_cannot_be(two_came
     assert "no calibration for /cam_b/image" in res.stderr and "/cam_a/image" in res.stderr
 
 
-def test_init_from_the_logs_tf_static_and_a_config_file(tmp_path):
-    """--init tf takes the prior from the log's /tf_static (here the true mount), --config a YAML of pipeline
-    settings; the summary says how far the answer is from the prior and the resolved config records both."""
+def test_sim_then_run_from_tf_static_with_a_config_then_export(tmp_path):
+    """The commands one after another, as a user would: `calib sim --tf` writes a drive whose /tf_static holds
+    the true mounts; `calib run --init tf --config` takes its prior from there and its settings from a YAML
+    (the summary says how far the answer is from the prior; config.yaml records the settings); `calib export`
+    writes the answer for a vehicle stack."""
     import yaml
 
-    from calib.sim.writers import make_log
-
-    log = make_log(tmp_path / "tf.mcap", seed=2, frames=6, camera="small", image_encoding="jpeg", write_tf=True)["log"]
+    log = tmp_path / "tf.mcap"
+    res = calib("sim", str(log), "--seed", "2", "--frames", "6", "--rig", "small", "--tf")
+    assert res.returncode == 0 and log.exists() and log.with_suffix("").with_suffix(".gt.yaml").exists(), res.stderr
     (tmp_path / "settings.yaml").write_text("bootstrap: 5\nrefine_max_rot_deg: 2.0\n")
     out = tmp_path / "out"
     res = calib("run", str(log), "--init", "tf", "--config", str(tmp_path / "settings.yaml"), "--no-rerun",
@@ -131,3 +133,7 @@ def test_init_from_the_logs_tf_static_and_a_config_file(tmp_path):
     assert "from the --init prior" in res.stderr, res.stderr
     resolved = yaml.safe_load((out / "config.yaml").read_text())["pipeline"]
     assert resolved["bootstrap"] == 5 and resolved["refine_max_rot_deg"] == 2.0
+    urdf = calib("export", str(out / "calibration.yaml"), "--format", "urdf")
+    assert urdf.returncode == 0 and "<joint" in urdf.stdout, urdf.stderr
+    res = calib("export", str(out / "calibration.yaml"), "--format", "kitti", "-o", str(tmp_path / "calib.txt"))
+    assert res.returncode == 0 and "Tr_velo_to_cam" in (tmp_path / "calib.txt").read_text(), res.stderr
