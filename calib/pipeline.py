@@ -362,18 +362,9 @@ def _deskew(frame: Frame, config: RunConfig):
     return deskew_frame(frame)
 
 
-def run_camera(
-    log_path: str,
-    camera_topic: str | None,
-    lidar_topic: str | None,
-    intrinsics,
-    prior_T: np.ndarray | None,
-    estimator,
-    config: RunConfig,
-    progress,
-    use_receive_time: bool = False,
-    tolerance_ns: int | None = None,
-) -> CameraRun:
+def run_camera(log_path: str, camera_topic: str | None, lidar_topic: str | None, intrinsics,
+               prior_T: np.ndarray | None, estimator, config: RunConfig, progress, use_receive_time: bool = False,
+               tolerance_ns: int | None = None) -> CameraRun:
     """Calibrate one camera against the LiDAR. ``progress(done, total, note)`` is called per frame."""
     from calib._memory import return_freed_memory
     from calib._threads import one_thread_libraries
@@ -413,6 +404,8 @@ def run_camera(
     # 4. Refine over all selected frames, bounded, kept only if held-out frames agree better; with a prior
     #    the prior is a second start, kept when image edges prefer it to the network's answer.
     scene = got.scene  # one stack of edge maps for every start, score and the bias check
+    n = len(got.frames)  # the frames are done; the bar's note says what runs now (no per-frame progress)
+    progress(n, n, f"refining on image edges over {n} frames" if config.refine else "judging")
     refine, T_final, start, why = refine_stage(scene, fusion, prior_T, config, got.notes)
     t_refine = time.perf_counter()
 
@@ -430,6 +423,8 @@ def run_camera(
         verdict = judge(fusion, refine, covariance, prior_T=prior_T, heldout_rmse=heldout,
                         frames_total=len(got.frames))
         _edge_check(verdict, refine)
+    if config.refine and config.intensity_check:
+        progress(n, n, "checking the answer against LiDAR intensity (NID)")
     T_final, covariance, verdict, check, joint = bias_stage(scene, refine, T_final, covariance, verdict, config,
                                                             got.notes, rejudge)
     heading_err = judge_heading(verdict, T_final, got.heading, got.notes)

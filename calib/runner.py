@@ -193,7 +193,7 @@ def run_from_cli(log: str, camera, lidar, intrinsics, init, max_frames, weights,
                 failed.append(f"{topic}: {err}")  # one camera failing must not lose the others
                 console.print(f"{topic}: no calibration: {err}")
                 continue
-            bar.update(task, total=len(run.all_frames), completed=len(run.all_frames))
+            bar.update(task, total=len(run.all_frames), completed=len(run.all_frames), note=f"done: {run.verdict.verdict}")
         name = name or _camera_name(run.camera_topic)
         cam_out = base_out / name if len(topics) > 1 else base_out
         if prior_T is not None:
