@@ -163,7 +163,9 @@ def bias_stage(scene, refine, T_final: np.ndarray, covariance: np.ndarray, verdi
     NID is refined from the answer; where it disagrees and the answer is an accepted edge refinement (not a
     start kept as it was), the answer becomes the joint optimum and the move to it is counted in the
     covariance (the edge answer may be the right one), then the check runs again from there. The
-    remaining disagreement widens the covariance and sets the verdict's 1-sigma (apply_check).
+    remaining disagreement widens the covariance and sets the verdict's 1-sigma (apply_check). Where NID's
+    optimum lies at or beyond the bounds and the joint objective ran to them from every start, the two
+    have no common optimum within reach: FAIL (the one case where this check fails a run).
 
     rejudge(covariance, what): the verdict again from a covariance of refinement folds (a second start's
     answer, judged on its folds' spread; None where the covariance is the network's bootstrap). With it, a
@@ -173,8 +175,8 @@ def bias_stage(scene, refine, T_final: np.ndarray, covariance: np.ndarray, verdi
 
     check = intensity_check(scene, T_final, config, notes) if config.refine and scene else None
     edge_answer = refine is not None and refine.accepted
-    joint = joint_answer(scene, T_final, config, notes, folds=rejudge is not None) \
-        if config.joint_refine and edge_answer and disagrees(check) else None
+    tried = config.joint_refine and edge_answer and disagrees(check)
+    joint = joint_answer(scene, T_final, config, notes, folds=rejudge is not None) if tried else None
     if joint is not None:
         move = delta_between(T_final, joint.T)
         dr, dt = delta_size(move)
@@ -191,13 +193,20 @@ def bias_stage(scene, refine, T_final: np.ndarray, covariance: np.ndarray, verdi
         check = intensity_check(scene, T_final, config, notes)  # what disagreement remains
     covariance = widen(covariance, None if check is None else check.delta)
     apply_check(verdict, covariance, check, notes)
+    if tried and joint is None and check.at_bound:  # no compromise inside the bounds either
+        verdict.reasons.insert(0, "image edges and LiDAR intensity cannot be reconciled within the refinement's "
+                                  f"bounds: NID's optimum lies at or beyond them ({check.rot_deg:.2f} deg, "
+                                  f"{check.trans_m:.3f} m) and their joint optimum ran to the bounds from every "
+                                  "start, so the answer is not determined; compare the two overlays in run.rrd")
+        verdict.verdict = "FAIL"
     return T_final, covariance, verdict, check, joint is not None
 
 
 def apply_check(verdict: Verdict, covariance: np.ndarray, check: IntensityCheck | None, notes: list[str]) -> None:
     """The verdict's 1-sigma from the widened ``covariance``; a WARN reason when the two objectives
-    disagree beyond the advised spread (0.3 deg / 5 cm), a note when they agree. Never FAIL on its own:
-    which of the two is off cannot be told from here."""
+    disagree beyond the advised spread (0.3 deg / 5 cm), a note when they agree. Never FAIL here:
+    which of the two is off cannot be told from one check (bias_stage fails a run only where no joint
+    optimum exists within the bounds either)."""
     if check is None:
         return
     verdict.sigma_rot_deg, verdict.sigma_trans_m = sigmas(covariance)

@@ -337,6 +337,19 @@ def test_a_joint_answer_is_judged_on_its_own_folds(drive):
     assert np.all(np.isfinite(cov)) and cov[0, 0] < edge_folds[0, 0]  # the edge folds' spread is gone
 
 
+def test_edges_and_nid_that_cannot_be_reconciled_within_the_bounds_fail(drive):
+    """NID's optimum at or beyond the bounds and no joint optimum inside them from any start: the two
+    independent objectives leave the answer undetermined (a held-out drive wrote 2.7 deg / 64 cm as a WARN)."""
+    frames, T_gt, _ = drive
+    far = perturb(T_gt, _offset(np.random.default_rng(1), 2.0, 0.15))  # an edge answer well off the truth
+    refine = RefineResult(far, True, "held-out score 0.5 -> 0.4 (3/3 folds better)", 0.5, 0.4, 0.5, 0.4)
+    config = RunConfig(refine_max_rot_deg=0.5, refine_max_trans_m=0.02)  # bounds it cannot cross
+    warned = Verdict("WARN", ["the answer is a second start refined on image edges alone"])
+    _, _, verdict, check, joint = bias_stage(frames, refine, far, np.diag(np.full(6, 1e-8)), warned, config, [])
+    assert check.at_bound and not joint
+    assert verdict.verdict == "FAIL" and "cannot be reconciled" in verdict.reasons[0], verdict.reasons
+
+
 def test_a_scene_stacked_as_frames_come_equals_one_stacked_at_once(drive):
     """Scene(capacity=...) copies each frame's maps into its camera's stack as it is appended (the
     pipeline's way, past its capacity too); the stacks, the frames' own views and the objective are those
