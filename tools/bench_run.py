@@ -128,7 +128,8 @@ TARGET = (0.2, 0.03)  # deg, m: the issue's target for the final answer on synth
 def verdict_table(rows: list[dict]) -> str:
     """How well the verdict tracks the error: per verdict, the runs, their final error (median, worst) and how
     many miss TARGET. A PASS that misses it is the tool being confident and wrong."""
-    out = ["| verdict | runs | final error median (deg / m) | worst (deg / m) | beyond 0.2 deg or 3 cm |",
+    out = ["| verdict | runs | final error median (deg / m) | worst (deg / m) | "
+           f"beyond {TARGET[0]:g} deg or {100 * TARGET[1]:g} cm |",
            "|---|---|---|---|---|"]
     for verdict in ("PASS", "WARN", "FAIL"):
         got = [r for r in rows if r.get("verdict") == verdict]
