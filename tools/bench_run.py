@@ -82,8 +82,10 @@ SEED_SWEEP = [(11, "vlp32c", 50), (11, "hdl64", 16), (3, "vlp32c", 16), (5, "vlp
               (13, "vlp32c", 16), (13, "hdl64", 16), (21, "vlp32c", 16), (21, "hdl64", 16),  # added in session 8,
               # first run after that session's changes were made: held out from them (docs/results.md, session 8)
               (31, "vlp32c", 16), (31, "hdl64", 16), (37, "vlp32c", 16), (37, "hdl64", 16),  # added in session 12,
-              (41, "vlp32c", 16), (41, "hdl64", 16), (43, "vlp32c", 16), (43, "hdl64", 16)]  # held out from every
-# change before them; with no prior 3 of the 8 are within 0.2 deg / 3 cm (docs/results.md, session 12)
+              (41, "vlp32c", 16), (41, "hdl64", 16), (43, "vlp32c", 16), (43, "hdl64", 16),  # held out from every
+              # change before them; with no prior 3 of the 8 are within 0.2 deg / 3 cm (docs/results.md, session 12)
+              (47, "vlp16", 16), (47, "pandar40", 16), (47, "livox", 16)]  # other LiDARs (session 12): the 16-beam
+# one FAILs from every start, the others reach 0.04-0.09 deg / 1.1-2.2 cm
 
 
 def seed_sweep_logs() -> list[tuple[Path, Path]]:
