@@ -155,6 +155,14 @@ def sigmas(covariance: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return sig_r, sig_t
 
 
+def from_prior(prior_T: np.ndarray, T: np.ndarray, rot_warn_deg: float = PRIOR_ROT_WARN_DEG,
+               trans_warn_m: float = PRIOR_TRANS_WARN_M) -> tuple[float, float, bool]:
+    """(degrees, metres, far): how far T lies from the user's prior, and whether beyond the distance a
+    CAD / URDF prior is good to (judge's "far from the prior", confirm_second_start's check of it)."""
+    dr, dt = deviation(np.asarray(prior_T, dtype=np.float64), T)
+    return dr, dt, dr > rot_warn_deg or dt > trans_warn_m
+
+
 def judge(
     fusion: FusionResult,
     refine: object | None,
@@ -225,8 +233,8 @@ def judge(
                      f"{MAX_LEVER_ARM_M:g} m): the network's answer is degenerate; give an --init prior")
 
     if prior_T is not None:
-        dr, dt = deviation(np.asarray(prior_T, dtype=np.float64), T_final)
-        if dr > prior_rot_warn_deg or dt > prior_trans_warn_m:
+        dr, dt, far = from_prior(prior_T, T_final, prior_rot_warn_deg, prior_trans_warn_m)
+        if far:
             warns.append(f"far from the prior: {dr:.1f} deg, {dt:.2f} m (check the prior or the result)")
 
     verdict = "FAIL" if fails else ("WARN" if warns else "PASS")
@@ -328,8 +336,8 @@ def confirm_second_start(verdict: Verdict, refine, check, heading_err_deg: float
         missing.append(f"the 1-sigma with the NID check's offset is {r_max:.2f} deg, {t_max:.3f} m "
                        f"(advised < {SIGMA_ROT_WARN_DEG:g} deg, {SIGMA_TRANS_WARN_M:g} m)")
     if prior_T is not None:
-        dr, dt = deviation(np.asarray(prior_T, dtype=np.float64), T_final)
-        if dr > PRIOR_ROT_WARN_DEG or dt > PRIOR_TRANS_WARN_M:
+        dr, dt, far = from_prior(prior_T, T_final)
+        if far:
             missing.append(f"the answer is far from the prior ({dr:.1f} deg, {dt:.2f} m)")
     elif not np.isfinite(heading_err_deg):
         missing.append("the direction of travel could not be measured (no consecutive scans), so nothing "
