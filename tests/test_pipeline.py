@@ -189,8 +189,17 @@ def test_network_failing_everywhere_falls_back_to_the_prior_refined(small_log, t
 def test_a_prior_too_far_to_refine_is_one_clear_error_when_the_network_fails(small_log):
     log, T_gt = small_log
     far = _prior(T_gt, deg=12.0, m=0.5)
-    with pytest.raises(PipelineError, match="did not converge"):
-        run_camera(str(log), None, None, None, far, _Blind(), RunConfig(max_frames=4), lambda *a: None)
+    # Whether edges alone reach an optimum inside the 3 deg bound from 12 deg off is decided by the last bits of
+    # the floating point: on one CPU they ran to the bound (no answer: the error), on another (AMD EPYC, session
+    # 13) they stopped 2.05 deg out with 2/2 folds better. Either outcome is honest; a verdict short of FAIL is not.
+    try:
+        run = run_camera(str(log), None, None, None, far, _Blind(), RunConfig(max_frames=4), lambda *a: None)
+    except PipelineError as e:
+        assert "did not converge" in str(e), e
+        return
+    assert run.verdict.verdict == "FAIL", run.verdict
+    assert any("PnP failed on every one of 4 frames" in r for r in run.verdict.reasons), run.verdict.reasons
+    assert pose_errors(run.T_final, T_gt)["rot_deg"] > 5  # it is wrong, and the verdict says so
 
 
 def test_a_prior_the_refinement_cannot_reach_fails_rather_than_passing_the_network_answer(small_log):

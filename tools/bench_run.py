@@ -187,6 +187,8 @@ def main() -> None:
     ap.add_argument("--end-to-end", nargs="*", default=None,
                     help="logs to time as `calib run` in a fresh process (default: the first log)")
     ap.add_argument("--no-end-to-end", action="store_true")
+    ap.add_argument("--set", nargs="*", default=[], metavar="FIELD=VALUE",
+                    help="RunConfig overrides (as --config would set them), e.g. --set heading_starts=true joint_refine=false")
     ap.add_argument("--seed-sweep", action="store_true",
                     help="also the drives of SEED_SWEEP (other streets and LiDARs; `calib sim` logs, made on first use)")
     args = ap.parse_args()
@@ -196,7 +198,10 @@ def main() -> None:
     logs = [tuple(Path(x) for x in s.split(":")) for s in args.logs] if args.logs else default_logs()
     if args.seed_sweep:
         logs += seed_sweep_logs()
-    config = RunConfig(max_frames=args.max_frames)
+    overrides = {k: yaml.safe_load(v) for k, v in (kv.split("=", 1) for kv in args.set)}
+    config = RunConfig.from_dict({"max_frames": args.max_frames, **overrides})
+    if overrides:
+        print(f"RunConfig overrides: {overrides}", flush=True)
     rows = []
     memory = TreeMemory()
     for log, gt_path in logs:
