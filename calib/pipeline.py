@@ -67,6 +67,8 @@ class RunConfig:
     refine_from_prior: bool = True  # with --init: also refine from the prior (and, when the fused rotation is
     # beyond its reach, from the fused rotation with the prior's translation); keep one if edges prefer it
     refine_colocated: bool = True  # no prior: also refine from the fused rotation with the sensors co-located
+    heading_starts: bool = False  # ... and from those rotations turned to the direction of travel (2 of 3 DOF);
+    # off: on 38 synthetic drives it rescued one FAIL and cost ~1 s, PASS count unchanged (results.md, session 13)
     colocated_max_trans_m: float = 0.5  # ... bounded this far from the LiDAR's origin (lever arms up to ~0.45 m)
     fold_jitter_deg: float = 0.5  # second starts: each refinement fold starts this far off the start, so the
     fold_jitter_m: float = 0.1  # ... jackknife spread (their covariance) shows an answer the frames do not hold
@@ -406,7 +408,7 @@ def run_camera(log_path: str, camera_topic: str | None, lidar_topic: str | None,
     scene = got.scene  # one stack of edge maps for every start, score and the bias check
     n = len(got.frames)  # the frames are done; the bar's note says what runs now (no per-frame progress)
     progress(n, n, f"refining on image edges over {n} frames" if config.refine else "judging")
-    refine, T_final, start, why = refine_stage(scene, fusion, prior_T, config, got.notes)
+    refine, T_final, start, why = refine_stage(scene, fusion, prior_T, config, got.notes, got.heading)
     t_refine = time.perf_counter()
 
     # 5. Judge: spread over frames, held-out reprojection, verdict with reasons.

@@ -17,6 +17,7 @@ from calib.errors import GeometryError, PipelineError
 from calib.frame_workers import run_tasks
 from calib.fuse import FusionResult
 from calib.geometry.metrics import rotation_error_deg
+from calib.geometry.motion_heading import turn_to_heading
 from calib.geometry.se3 import delta_size, deviation, make_T, perturb
 from calib.quality import MAX_LEVER_ARM_M, lever_arm_m, plausible_mount
 
@@ -30,11 +31,15 @@ START_LABELS = {
     "prior": "the --init prior",
     "colocated": "the network's rotation with the camera at the LiDAR's origin",
     "colocated_median": "the median of the frames' rotations with the camera at the LiDAR's origin",
+    "colocated_heading": "the network's rotation turned to the direction of travel, with the camera at the LiDAR's origin",
+    "colocated_median_heading": "the median of the frames' rotations turned to the direction of travel, with the "
+                                "camera at the LiDAR's origin",
     "prior_translation": "the network's rotation with the --init prior's translation",
     "prior_translation_median": "the median of the frames' rotations with the --init prior's translation",
 }
 START_NAMES = {"fused": "fused answer", "prior": "prior", "colocated": "co-located start",
-               "colocated_median": "co-located median start",
+               "colocated_median": "co-located median start", "colocated_heading": "co-located heading start",
+               "colocated_median_heading": "co-located median heading start",
                "prior_translation": "prior-translation start", "prior_translation_median": "prior-translation median start"}  # short, for notes and plot legends
 
 
@@ -44,7 +49,7 @@ MEDIAN_START_MIN_DEG = 0.25  # the median rotation is a start of its own when th
 
 
 def refine_stage(frames: list, fusion: FusionResult | None, prior_T: np.ndarray | None, config: RunConfig,
-                 notes: list[str]) -> tuple:
+                 notes: list[str], heading: list = ()) -> tuple:
     """Stage 4: (RefineResult or None, T_final, start (a key of START_LABELS), why the network lost or "").
 
     The network's fused answer is refined first. Second starts are refined too when they lie outside that
@@ -85,6 +90,8 @@ def refine_stage(frames: list, fusion: FusionResult | None, prior_T: np.ndarray 
             if deviation(prior_T, make_T(R, prior_T[:3, 3]))[0] > config.refine_max_rot_deg:
                 alts.append(("prior_translation" + suffix, make_T(R, prior_T[:3, 3]), *rotation_start))
     elif prior_T is None and config.refine_colocated:
+        if heading and config.heading_starts:
+            rotations += [(suffix + "_heading", turn_to_heading(R, heading)[0]) for suffix, R in rotations]
         alts += [("colocated" + suffix, make_T(R, np.zeros(3)), *rotation_start) for suffix, R in rotations]
     if fusion is not None:  # a start inside the fused answer's box adds nothing
         alts = [a for a in alts if not _inside(a[1], fusion.T_cam_lidar, config)]

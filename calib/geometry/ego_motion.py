@@ -101,24 +101,23 @@ def register(source_xyz: np.ndarray, target_xyz: np.ndarray, T_init: np.ndarray 
         return np.eye(4), 0.0, 0.0
     T = np.eye(4) if T_init is None else np.asarray(T_init, np.float64)
     reg = o3d.pipelines.registration
-    fitness = 0.0
+    res = None
     for dist in ICP_STAGES_M:
         res = reg.registration_icp(src, tgt, dist, T, reg.TransformationEstimationPointToPlane(reg.TukeyLoss(k=dist)),
                                    reg.ICPConvergenceCriteria(max_iteration=30))
-        T, fitness = np.asarray(res.transformation), float(res.fitness)
-    return T, fitness, _translation_condition(src, tgt, T)
+        T = np.asarray(res.transformation)
+    return T, float(res.fitness), _translation_condition(np.asarray(tgt.normals), np.asarray(res.correspondence_set))
 
 
-def _translation_condition(src, tgt, T: np.ndarray) -> float:
-    """Smallest / largest eigenvalue of sum(n n^T) over the point-to-plane pairs at T: how evenly the
-    matched surfaces pin translation (near 0 along a tunnel or over an open field)."""
-    from scipy.spatial import cKDTree
+def _translation_condition(target_normals: np.ndarray, correspondences: np.ndarray) -> float:
+    """Smallest / largest eigenvalue of sum(n n^T) over the point-to-plane pairs of the last ICP stage: how
+    evenly the matched surfaces pin translation (near 0 along a tunnel or over an open field).
 
-    p = np.asarray(src.points) @ T[:3, :3].T + T[:3, 3]
-    dist, j = cKDTree(np.asarray(tgt.points)).query(p, distance_upper_bound=ICP_STAGES_M[-1])
-    n = np.asarray(tgt.normals)[j[np.isfinite(dist)]]
-    if len(n) < 10:
+    The pairs are ICP's own (its last iteration's, within the finest stage's distance); a k-d tree query at
+    the final pose gave the same value to 5 digits at 150x the cost (40 ms a registration, session 13)."""
+    if len(correspondences) < 10:
         return 0.0
+    n = target_normals[correspondences[:, 1]]
     eig = np.linalg.eigvalsh(n.T @ n)
     return float(eig[0] / eig[-1]) if eig[-1] > 0 else 0.0
 

@@ -142,6 +142,26 @@ def heading_yaw_start(pairs: list[HeadingPair], step_deg: float = 0.25) -> tuple
     return starts[k], float(errors[k])
 
 
+def turn_to_heading(R_cam_lidar: np.ndarray, pairs: list[HeadingPair]) -> tuple[np.ndarray, float]:
+    """(R turned by the least rotation that sends the pairs' mean LiDAR move where the images say the camera
+    went, that rotation in degrees), for a camera at the LiDAR's origin.
+
+    It changes only the two degrees of freedom the direction of travel pins; the turn about that direction
+    is left as it was. On the synthetic drives the network's rotation is 1-7 deg off, mostly across the
+    direction of travel, which the pairs measure to ~0.5 deg. Used for extra refinement starts
+    (RunConfig.heading_starts, off by default: docs/results.md, session 13)."""
+    R = np.asarray(R_cam_lidar, np.float64)
+    predicted = np.mean([R @ (p.T_lidar[:3, 3] / np.linalg.norm(p.T_lidar[:3, 3])) for p in pairs], axis=0)
+    observed = np.mean([p.camera_dir for p in pairs], axis=0)
+    a, b = predicted / np.linalg.norm(predicted), observed / np.linalg.norm(observed)
+    axis = np.cross(a, b)
+    sin = float(np.linalg.norm(axis))
+    if sin < 1e-12:
+        return R, 0.0
+    angle = float(np.arctan2(sin, float(a @ b)))
+    return so3_exp(axis / sin * angle) @ R, float(np.degrees(angle))
+
+
 def heading_frame_indices(num_pairs: int, count: int) -> list[tuple[int, int]]:
     """``count`` consecutive (i, i + 1) frame-index pairs spread over a log of ``num_pairs`` synced pairs."""
     if num_pairs < 2 or count < 1:
@@ -153,4 +173,4 @@ def heading_frame_indices(num_pairs: int, count: int) -> list[tuple[int, int]]:
 
 
 __all__ = ["HeadingPair", "camera_direction", "heading_error_deg", "heading_frame_indices", "heading_pair",
-           "heading_yaw_start", "usable_pairs"]
+           "heading_yaw_start", "turn_to_heading", "usable_pairs"]

@@ -14,9 +14,10 @@ from calib.geometry.motion_heading import (
     heading_frame_indices,
     heading_pair,
     heading_yaw_start,
+    turn_to_heading,
     usable_pairs,
 )
-from calib.geometry.se3 import T_CAM_LIDAR_FORWARD, invert, make_T, so3_exp
+from calib.geometry.se3 import T_CAM_LIDAR_FORWARD, invert, make_T, so3_exp, so3_log
 from calib.quality import Verdict, judge_heading
 from calib.start_sweep import start_candidates
 
@@ -49,6 +50,22 @@ def test_planted_moves_give_zero_at_the_truth_and_180_for_a_camera_facing_back()
     back = [_planted_pair(_turned(T, 180.0), np.array([0.8, 0.0, 0.0]))]
     assert any("180.0" in label for label, _ in start_candidates(None, 16, back))
     assert len(start_candidates(None, 16, [])) == 16  # nothing measured: every hypothesis is swept
+
+
+def test_turning_to_the_heading_undoes_a_tilt_across_the_travel_and_leaves_a_roll_about_it():
+    T = make_T(T_CAM_LIDAR_FORWARD[:3, :3] @ so3_exp([0.01, -0.02, 0.3])[:3, :3], [0.0, 0.0, 0.0])
+    R = T[:3, :3]
+    pairs = [_planted_pair(T, np.array([0.8, 0.05 * k, 0.01]), turn_deg=0.0) for k in range(3)]
+    travel = np.mean([p.camera_dir for p in pairs], axis=0)
+    travel /= np.linalg.norm(travel)
+    across = np.cross(travel, [0.0, 1.0, 0.0])
+    across /= np.linalg.norm(across)
+    tilted = so3_exp(across * np.radians(3.0))[:3, :3] @ R
+    turned, deg = turn_to_heading(tilted, pairs)
+    assert abs(deg - 3.0) < 1e-6 and np.degrees(np.linalg.norm(so3_log(turned.T @ R))) < 1e-6
+    rolled = so3_exp(travel * np.radians(3.0))[:3, :3] @ R  # about the travel: the pairs cannot see it
+    same, deg = turn_to_heading(rolled, pairs)
+    assert deg < 1e-6 and np.allclose(same, rolled)
 
 
 def test_the_verdict_fails_an_answer_that_contradicts_the_drive():
