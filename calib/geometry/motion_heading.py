@@ -22,7 +22,7 @@ import numpy as np
 
 from calib.geometry.camera import undistort_pixels
 from calib.geometry.ego_motion import register
-from calib.geometry.se3 import T_CAM_LIDAR_FORWARD, make_T, so3_exp, so3_log
+from calib.geometry.se3 import T_CAM_LIDAR_FORWARD, make_T, se3_exp, se3_log, so3_exp, so3_log
 from calib.types import CameraModel
 
 MIN_BASELINE_M = 0.3  # the LiDAR moved at least this between the pair: shorter baselines give no direction
@@ -33,6 +33,7 @@ MIN_INLIERS = 60  # essential-matrix inliers; fewer and the direction is noise
 MIN_INLIER_RATIO = 0.3
 RANSAC_PX = 1.0  # essential-matrix RANSAC threshold in pixels (tracked corners are sub-pixel when right)
 MIN_FITNESS = 0.5  # scan registration overlap (as calib.geometry.ego_motion)
+MOVE_DECIMALS = 7  # the registered move is rounded to this (rad, m): see heading_pair
 
 
 @dataclass
@@ -79,6 +80,9 @@ def heading_pair(frame_a, frame_b) -> tuple[HeadingPair | None, str]:
     if not 1e-3 < gap <= MAX_PAIR_GAP_S:
         return None, f"frames {gap * 1e3:.0f} ms apart (needs consecutive frames, at most {MAX_PAIR_GAP_S * 1e3:.0f} ms)"
     T, fitness, _ = register(frame_b.cloud.xyz, frame_a.cloud.xyz)
+    # open3d's ICP is not bit-reproducible (calib.geometry.ego_motion.estimate_ego_motion): rounded (1e-7 rad
+    # and m), the same scans give the same move, so a refinement started from it the same answer
+    T = se3_exp(np.round(se3_log(T), MOVE_DECIMALS))
     if fitness < MIN_FITNESS:
         return None, f"consecutive scans did not register (overlap {fitness:.0%})"
     if np.linalg.norm(T[:3, 3]) < MIN_BASELINE_M:
