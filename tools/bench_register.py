@@ -51,25 +51,25 @@ def main() -> None:
     steps: dict[str, float] = {}
     points, conditions = [], []
 
-    def timed(name: str, fn):
+    def timed(name: str, fn, *fn_args):
         t = time.process_time()
-        out = fn()
+        out = fn(*fn_args)
         steps[name] = steps.get(name, 0.0) + time.process_time() - t
         return out
 
     for _ in range(args.repeats):
         for f in frames:
-            src = timed("source cloud", lambda: em._o3d_cloud(np.asarray(f.meta["neighbour_cloud"].xyz, np.float64), False))
-            tgt = timed("target cloud + normals", lambda: em._o3d_cloud(np.asarray(f.cloud.xyz, np.float64), True))
+            src = timed("source cloud", em._o3d_cloud, np.asarray(f.meta["neighbour_cloud"].xyz, np.float64), False)
+            tgt = timed("target cloud + normals", em._o3d_cloud, np.asarray(f.cloud.xyz, np.float64), True)
             T, res = np.eye(4), None
             for dist in em.ICP_STAGES_M:
-                res = timed(f"ICP stage {dist} m", lambda: reg.registration_icp(
-                    src, tgt, dist, T, reg.TransformationEstimationPointToPlane(reg.TukeyLoss(k=dist)),
-                    reg.ICPConvergenceCriteria(max_iteration=30)))
+                res = timed(f"ICP stage {dist} m", reg.registration_icp, src, tgt, dist, T,
+                            reg.TransformationEstimationPointToPlane(reg.TukeyLoss(k=dist)),
+                            reg.ICPConvergenceCriteria(max_iteration=30))
                 T = np.asarray(res.transformation)
-            new = timed("condition (ICP's pairs)", lambda: em._translation_condition(
-                np.asarray(tgt.normals), np.asarray(res.correspondence_set)))
-            old = timed("condition (k-d tree, before)", lambda: _kd_tree_condition(src, tgt, T))
+            new = timed("condition (ICP's pairs)", em._translation_condition, np.asarray(tgt.normals),
+                        np.asarray(res.correspondence_set))
+            old = timed("condition (k-d tree, before)", _kd_tree_condition, src, tgt, T)
             points.append(len(src.points))
             conditions.append((new, old))
     n = args.repeats * len(frames)
