@@ -16,7 +16,7 @@ import numpy as np
 
 from calib.errors import InputError, PipelineError
 from calib.frame_workers import frame_rng
-from calib.fuse import FrameEstimate, FusionResult, fuse_estimates
+from calib.fuse import MIN_FRAME_INLIERS, FrameEstimate, FusionResult, fuse_estimates
 from calib.geometry.motion_heading import heading_frame_indices, heading_pair, usable_pairs
 from calib.geometry.pnp import solve_pnp_ransac
 from calib.geometry.se3 import T_CAM_LIDAR_FORWARD, delta_size, invert, transform_points
@@ -397,7 +397,7 @@ def run_camera(log_path: str, camera_topic: str | None, lidar_topic: str | None,
     t_net = time.perf_counter()
 
     # 3. Fuse: consensus over frames, then one joint PnP over the pooled inliers.
-    fusion = fuse_estimates(got.estimates, seed=config.seed) if got.estimates else None
+    fusion = _fuse_or_fall_back(got, prior_T, config)
     for rec in got.records:
         if fusion is not None and rec.index in fusion.rejected:
             rec.status, rec.reason = "rejected", fusion.rejected[rec.index]
@@ -456,6 +456,24 @@ def run_camera(log_path: str, camera_topic: str | None, lidar_topic: str | None,
         timings={"network_s": t_net - t0, "fuse_s": t_fuse - t_net, "refine_s": t_refine - t_fuse,
                  "judge_s": t_judge - t_refine, "total_s": t_judge - t0, "frames": len(got.frames)},
     )
+
+
+def _fuse_or_fall_back(got: _Collected, prior_T: np.ndarray | None, config: RunConfig) -> FusionResult | None:
+    """Stage 3, or None where there is nothing to fuse but a prior to refine: no frame gave a pose, or every
+    pose rests on too few inliers (then each such frame is recorded as rejected, and stage 4 refines the
+    prior alone, as when PnP failed everywhere)."""
+    if not got.estimates:
+        return None
+    try:
+        return fuse_estimates(got.estimates, seed=config.seed)
+    except PipelineError:
+        if prior_T is None or not (config.refine and config.refine_from_prior):
+            raise
+    for rec in got.records:
+        if rec.status == "used":
+            rec.status, rec.reason = "rejected", f"only {rec.num_inliers} PnP inliers (need {MIN_FRAME_INLIERS})"
+    got.estimates.clear()
+    return None
 
 
 def _edge_check(verdict: Verdict, refine) -> None:

@@ -186,6 +186,27 @@ def test_network_failing_everywhere_falls_back_to_the_prior_refined(small_log, t
     assert "- every check passed: NID and the direction of travel agree" in (tmp_path / "pass" / "report.md").read_text()
 
 
+class _Sparse(GroundTruthMatcher):
+    """True matches, but too few on every frame for a pose to be trusted (fuse.MIN_FRAME_INLIERS)."""
+
+    def correspondences(self, image, camera, xyz, intensity):
+        c = super().correspondences(image, camera, xyz, intensity)
+        return Correspondences(c.xyz[:9], c.uv[:9], c.weight[:9])
+
+
+def test_too_few_inliers_on_every_frame_falls_back_to_the_prior_as_pnp_failing_does(small_log):
+    log, T_gt = small_log
+    sparse = _Sparse(T_gt, _near(T_gt), outliers=0.0)
+    with pytest.raises(PipelineError, match="fewer than 12 PnP inliers"):  # no prior: nothing to refine
+        run_camera(str(log), None, None, None, None, sparse, RunConfig(max_frames=4), lambda *a: None)
+    run = run_camera(str(log), None, None, None, _near(T_gt), sparse, RunConfig(max_frames=8, sweep_with_prior=False),
+                     lambda *a: None)
+    assert run.refine_start == "prior" and run.fusion is None and not run.estimates
+    assert all(r.status == "rejected" and "PnP inliers (need 12)" in r.reason for r in run.records), run.records
+    e, e0 = pose_errors(T_gt, run.T_final), pose_errors(T_gt, _near(T_gt))
+    assert e["rot_deg"] < e0["rot_deg"] + 0.12 and e["trans_m"] < e0["trans_m"], (e, e0)
+
+
 def test_a_prior_too_far_to_refine_is_one_clear_error_when_the_network_fails(small_log):
     log, T_gt = small_log
     far = _prior(T_gt, deg=12.0, m=0.5)
