@@ -28,13 +28,14 @@ from calib.quality import (
     heldout_rmse_px,
     jackknife_covariance,
     judge,
+    judge_direction,
     judge_heading,
     judge_prior_refinement,
 )
 from calib.refine_scene import Scene
 from calib.refine_starts import START_LABELS, deviation, every_frame, refine_stage
 from calib.select import frame_quality, is_near_duplicate, replacements, select_from_stamps
-from calib.start_sweep import choose_start
+from calib.start_sweep import SweepOutcome, choose_start
 from calib.types import Frame
 
 
@@ -237,6 +238,7 @@ class _Collected:
     notes: list[str]
     scene: Scene = field(default_factory=Scene)  # refine_scene.SceneFrame per frame (stage 4 on), stacked as they come
     heading: list = field(default_factory=list)  # motion_heading.HeadingPair of the pairs that gave one
+    sweep: SweepOutcome | None = None  # what picked the start, with no prior
 
 
 def collect_estimates(frames, prior_T, estimator, config: RunConfig, progress, skipped: list[int] | None = None,
@@ -282,7 +284,7 @@ def collect_estimates(frames, prior_T, estimator, config: RunConfig, progress, s
         pool.submit("frame", frame, out.T_init)
 
     def start_from(batch: list[Frame]) -> None:
-        out.T_init, notes = choose_start(batch, pool, config, prior_T, out.heading)
+        out.T_init, notes, out.sweep = choose_start(batch, pool, config, prior_T, out.heading)
         out.notes += notes
         for fr in batch:
             submit(fr)
@@ -397,7 +399,7 @@ def run_camera(log_path: str, camera_topic: str | None, lidar_topic: str | None,
     t_net = time.perf_counter()
 
     # 3. Fuse: consensus over frames, then one joint PnP over the pooled inliers.
-    fusion = _fuse_or_fall_back(got, prior_T, config)
+    fusion, no_pose = _fuse_or_fall_back(got, prior_T, config)
     for rec in got.records:
         if fusion is not None and rec.index in fusion.rejected:
             rec.status, rec.reason = "rejected", fusion.rejected[rec.index]
@@ -408,7 +410,7 @@ def run_camera(log_path: str, camera_topic: str | None, lidar_topic: str | None,
     scene = got.scene  # one stack of edge maps for every start, score and the bias check
     n = len(got.frames)  # the frames are done; the bar's note says what runs now (no per-frame progress)
     progress(n, n, f"refining on image edges over {n} frames" if config.refine else "judging")
-    refine, T_final, start, why = refine_stage(scene, fusion, prior_T, config, got.notes, got.heading)
+    refine, T_final, start, why = refine_stage(scene, fusion, prior_T, config, got.notes, got.heading, no_pose)
     t_refine = time.perf_counter()
 
     # 5. Judge: spread over frames, held-out reprojection, verdict with reasons.
@@ -430,6 +432,7 @@ def run_camera(log_path: str, camera_topic: str | None, lidar_topic: str | None,
     T_final, covariance, verdict, check, joint = bias_stage(scene, refine, T_final, covariance, verdict, config,
                                                             got.notes, rejudge)
     heading_err = judge_heading(verdict, T_final, got.heading, got.notes)
+    judge_direction(verdict, got.sweep, heading_err, prior_T is not None)
     if start != "fused":  # WARN at best so far: lifted where evidence independent of image edges agrees
         confirm_second_start(verdict, refine, check, heading_err, prior_T, T_final, fusion is not None, got.notes)
     t_judge = time.perf_counter()
@@ -458,22 +461,25 @@ def run_camera(log_path: str, camera_topic: str | None, lidar_topic: str | None,
     )
 
 
-def _fuse_or_fall_back(got: _Collected, prior_T: np.ndarray | None, config: RunConfig) -> FusionResult | None:
-    """Stage 3, or None where there is nothing to fuse but a prior to refine: no frame gave a pose, or every
-    pose rests on too few inliers (then each such frame is recorded as rejected, and stage 4 refines the
-    prior alone, as when PnP failed everywhere)."""
+def _fuse_or_fall_back(got: _Collected, prior_T: np.ndarray | None, config: RunConfig
+                       ) -> tuple[FusionResult | None, str]:
+    """Stage 3: (fusion, ""), or (None, why) where there is nothing to fuse but a prior to refine: no frame
+    gave a pose, or every pose rests on too few inliers (then each such frame is recorded as rejected, and
+    stage 4 refines the prior alone, as when PnP failed everywhere)."""
     if not got.estimates:
-        return None
+        return None, ""  # refine_stage says it: PnP failed on every frame
     try:
-        return fuse_estimates(got.estimates, seed=config.seed)
+        return fuse_estimates(got.estimates, seed=config.seed), ""
     except PipelineError:
         if prior_T is None or not (config.refine and config.refine_from_prior):
             raise
     for rec in got.records:
         if rec.status == "used":
             rec.status, rec.reason = "rejected", f"only {rec.num_inliers} PnP inliers (need {MIN_FRAME_INLIERS})"
+    solved, n = len(got.estimates), len(got.frames)
     got.estimates.clear()
-    return None
+    return None, f"PnP kept fewer than {MIN_FRAME_INLIERS} inliers on " + (
+        every_frame(n) if solved == n else f"{solved} of {n} frames and failed on the rest")
 
 
 def _edge_check(verdict: Verdict, refine) -> None:

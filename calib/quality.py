@@ -16,6 +16,7 @@ import numpy as np
 from calib.errors import PipelineError
 from calib.fuse import (
     JOINT_INLIER_PX,
+    MIN_FRAME_INLIERS,
     FrameEstimate,
     FusionResult,
     joint_pnp,
@@ -42,6 +43,9 @@ PRIOR_TRANS_WARN_M = 0.3  # same for translation: mounts are measured to ~ten ce
 HEADING_FAIL_DEG = 15.0  # the answer's rotation sends the camera this far from where its images say it went
 # (calib/geometry/motion_heading.py): at the truth of synthetic drives 0.8-1.9 deg with a 1242 px camera, but
 # 0.5-6 deg per pair (median 5) with the test rig's 320 x 240 one (1 px = 0.36 deg); facing back: 180
+SWEEP_LEAD_SIGMAS = 2.0  # no prior, no direction of travel: the start sweep alone decides which way the camera
+# faces; its winner must lead the best start pointing elsewhere by this many times the counts' noise,
+# sqrt(winner + rival) inliers (counting statistics), or the direction is a coin toss
 MAX_LEVER_ARM_M = 5.0  # no vehicle mounts a camera this far from its LiDAR (a bus or truck: ~3 m). Beyond it
 # the answer is degenerate: seen from 50 m away the scan shrinks into a patch of image texture, and on the
 # real KITTI frames such a network answer scored better on image edges than a prior 10 deg off
@@ -356,6 +360,40 @@ def confirm_second_start(verdict: Verdict, refine, check, heading_err_deg: float
                             "independent of them agrees: " + "; ".join(checked) +
                             f"; the 1-sigma is {r_max:.2f} deg, {t_max:.3f} m")
     verdict.verdict, verdict.reasons, verdict.single_source = "PASS", [], []
+    return True
+
+
+def judge_direction(verdict: Verdict, sweep, heading_err_deg: float, prior_given: bool,
+                    min_inliers: int = MIN_FRAME_INLIERS, lead_sigmas: float = SWEEP_LEAD_SIGMAS) -> bool:
+    """FAIL where nothing but an undecided start sweep says which way the camera faces. Returns whether it did.
+
+    With a prior, or with the direction of travel measured (``heading_err_deg`` finite: judge_heading checks
+    it), the camera's direction is checked by evidence of its own. Without either it rests on the start
+    sweep alone (``sweep``, a start_sweep.SweepOutcome): the yaw hypothesis whose PnP gathered most inliers.
+    Every later stage starts from it, and image edges fit a camera turned the wrong way too (its folds
+    agree, its 1-sigma is small: the real KITTI frames, 157 deg off). The sweep decided nothing where its
+    winner has fewer than ``min_inliers`` PnP inliers a frame (fuse.MIN_FRAME_INLIERS: fewer do not fix a
+    frame's pose), or leads the best start more than one hypothesis step away by no more than
+    ``lead_sigmas`` x sqrt(both counts): KITTI 37 against 36, the sample log without its consecutive scans
+    81 against 68 for the camera turned around (its answer right, by luck)."""
+    if prior_given or sweep is None or np.isfinite(heading_err_deg):
+        return False
+    why = []
+    if sweep.inliers < min_inliers * sweep.frames:
+        why.append(f"its best start, the {sweep.label}, gathered {sweep.inliers} PnP inliers over {sweep.frames} "
+                   f"frames (fewer than {min_inliers} a frame)")
+    lead, noise = sweep.inliers - sweep.runner_up, np.sqrt(sweep.inliers + sweep.runner_up)
+    if sweep.runner_up_label and lead <= lead_sigmas * noise:
+        why.append(f"its best start, the {sweep.label}, gathered {sweep.inliers} PnP inliers and the "
+                   f"{sweep.runner_up_label}, a different direction, {sweep.runner_up}: a lead within "
+                   f"{lead_sigmas:g} x the counts' noise ({noise:.0f})")
+    if not why:
+        return False
+    verdict.reasons.insert(0, "the camera's direction is not determined: with no prior and no consecutive scans "
+                              "to measure the direction of travel, only the start sweep says which way the camera "
+                              "faces, and " + "; ".join(why) + ". Give --init a prior (a drawing or tape measure "
+                              "within ~10 deg) or record a log whose scans follow each other")
+    verdict.verdict, verdict.single_source = "FAIL", []
     return True
 
 

@@ -49,8 +49,9 @@ MEDIAN_START_MIN_DEG = 0.25  # the median rotation is a start of its own when th
 
 
 def refine_stage(frames: list, fusion: FusionResult | None, prior_T: np.ndarray | None, config: RunConfig,
-                 notes: list[str], heading: list = ()) -> tuple:
+                 notes: list[str], heading: list = (), no_pose: str = "") -> tuple:
     """Stage 4: (RefineResult or None, T_final, start (a key of START_LABELS), why the network lost or "").
+    ``no_pose``: where ``fusion`` is None, why no frame gave a pose (default: PnP failed on every frame).
 
     The network's fused answer is refined first. Second starts are refined too when they lie outside that
     refinement's bounds (or there is no fused answer): with a --init prior, the prior, and (when the fused
@@ -155,14 +156,15 @@ def refine_stage(frames: list, fusion: FusionResult | None, prior_T: np.ndarray 
                      f"image edges and NID together (edges + {JOINT_NID_WEIGHT:g} x NID): " +
                      (f"kept ({retry.reason})" if retry_kept else f"not kept either ({retry.reason}); kept the start"))
     usable = {kind: alt is not None and alt.accepted and not alt.at_bound for kind, _, alt in refined}
-    if fusion is None:  # PnP failed everywhere: only the prior is there
+    if fusion is None:  # no frame gave a pose: only the prior is there
         kind, _, alt = refined[0]
+        no_pose = no_pose or f"PnP failed on {every_frame(len(frames))}"
         if not usable[kind]:
             raise PipelineError(
-                f"PnP failed on {every_frame(len(frames))}, and edge refinement from the --init prior did "
-                f"not converge ({alt.reason if alt else 'no depth edges in view'}); check the camera topic, "
-                "the intrinsics and the prior")
-        return alt, alt.T_cam_lidar, "prior", f"PnP failed on {every_frame(len(frames))}"
+                f"{no_pose}, and edge refinement from the --init prior did not converge "
+                f"({alt.reason if alt else 'no depth edges in view'}); check the camera topic, the intrinsics "
+                "and the prior")
+        return alt, alt.T_cam_lidar, "prior", no_pose
     s_net = score(T_net) if refined else 1.0
     eligible = []
     for kind, T_alt, alt in refined:

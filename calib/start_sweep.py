@@ -8,18 +8,31 @@ the stage's workers (pipeline.sweep_task).
 
 from __future__ import annotations
 
-from dataclasses import replace
+from dataclasses import dataclass, replace
 
 import numpy as np
 
 from calib.frame_workers import frame_rng
 from calib.geometry.motion_heading import heading_error_deg, heading_yaw_start
-from calib.geometry.se3 import T_CAM_LIDAR_FORWARD, make_T, so3_exp
+from calib.geometry.se3 import T_CAM_LIDAR_FORWARD, deviation, make_T, so3_exp
 from calib.types import Frame
 
 FITTED_START = "yaw fitted to the direction of travel"  # start_candidates' label of that start
 HEADING_KEEP_DEG = 30.0  # no prior: hypotheses whose camera would travel further than this from where the
 # images say it went are not swept (the hypotheses are 22.5 deg apart: the two beside the truth stay)
+
+
+@dataclass
+class SweepOutcome:
+    """What picked a run's start with no prior: the evidence for the camera's direction where nothing else
+    (a prior, the direction of travel) gives it (quality.judge_direction)."""
+
+    label: str  # the winning start
+    inliers: int  # its PnP inliers summed over the sweep's frames
+    frames: int  # how many frames the sweep ran on
+    runner_up: int  # most inliers of a start more than one hypothesis step (22.5 deg) from the winner; 0 if none
+    runner_up_label: str = ""
+    candidates: int = 0  # how many starts competed
 
 
 def yaw_hypotheses(count: int) -> list[np.ndarray]:
@@ -51,8 +64,9 @@ def start_candidates(prior_T: np.ndarray | None, count: int, heading: list = ())
 
 
 def choose_start(frames: list[Frame], pool, config, prior_T: np.ndarray | None = None, heading: list = ()
-                 ) -> tuple[np.ndarray, list[str]]:
-    """The network's start, chosen on a few frames among start_candidates (every pair on ``pool``).
+                 ) -> tuple[np.ndarray, list[str], SweepOutcome | None]:
+    """The network's start, chosen on a few frames among start_candidates (every pair on ``pool``): (start,
+    notes, the sweep's SweepOutcome with no prior, else None).
 
     No prior: the start whose PnP gathers most inliers, among the yaw hypotheses the direction of travel
     allows (``heading``, motion_heading.HeadingPair list) and the yaw fitted to it; all 16 without one. With a prior, the prior competes with the
@@ -82,7 +96,13 @@ def choose_start(frames: list[Frame], pool, config, prior_T: np.ndarray | None =
         among = (f"among {len(candidates)} starts the direction of travel allows (of {config.yaw_hypotheses} yaw "
                  "hypotheses and the yaw fitted to it)" if candidates[0][0] == FITTED_START else
                  f"among {config.yaw_hypotheses} yaw hypotheses")
-        return best[3], [f"no prior: picked the {best[2]}, with {best[0]} PnP inliers over {len(frames)} frames, {among}"]
+        step = 360.0 / config.yaw_hypotheses
+        rivals = [x for x in scored if deviation(best[3], x[3])[0] > 1.5 * step]  # not the winner's neighbours
+        rival = max(rivals, key=lambda x: x[0], default=(0, np.inf, "", None))
+        outcome = SweepOutcome(best[2], int(best[0]), len(frames), int(rival[0]), rival[2], len(candidates))
+        second = f"; the best start more than {step:g} deg from it, the {rival[2]}, {rival[0]}" if rivals else ""
+        return best[3], [f"no prior: picked the {best[2]}, with {best[0]} PnP inliers over {len(frames)} frames, "
+                         f"{among}{second}"], outcome
     prior_moves = scored[0][1]
     # moves decide whether to leave the prior; among the hypotheses that beat it, PnP inliers pick (as with
     # no prior): answers that echo a start beyond the network's reach move little too (77-frame drive: a
@@ -91,10 +111,10 @@ def choose_start(frames: list[Frame], pool, config, prior_T: np.ndarray | None =
     eligible = [x for x in scored[1:] if x[1] < prior_moves - config.sweep_prior_margin_deg]
     best = max(eligible, key=lambda x: x[0], default=None)
     if best is None:
-        return prior_T, []
+        return prior_T, [], None
     return best[3], [f"the network started from the {best[2]}, not the --init prior: from the prior its answers "
                      f"moved {prior_moves:.1f} deg (median over {len(frames)} frames), from the hypothesis "
-                     f"{best[1]:.1f} deg; the prior's rotation is further off than the network corrects"]
+                     f"{best[1]:.1f} deg; the prior's rotation is further off than the network corrects"], None
 
 
 def sweep_frame(frame: Frame, config) -> Frame:
@@ -107,4 +127,4 @@ def sweep_frame(frame: Frame, config) -> Frame:
     return replace(frame, cloud=cloud, meta={})
 
 
-__all__ = ["choose_start", "start_candidates", "sweep_frame", "yaw_hypotheses"]
+__all__ = ["SweepOutcome", "choose_start", "start_candidates", "sweep_frame", "yaw_hypotheses"]

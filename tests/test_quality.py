@@ -16,9 +16,11 @@ from calib.quality import (
     hessian_covariance,
     jackknife_covariance,
     judge,
+    judge_direction,
     judge_prior_refinement,
 )
 from calib.refine import RefineResult
+from calib.start_sweep import SweepOutcome
 from tests.test_fuse import T_GT, make_frame, planted_set
 
 
@@ -174,3 +176,25 @@ def test_a_lever_arm_no_rig_has_fails():
     far = dataclasses.replace(fus, T_cam_lidar=make_T(fus.T_cam_lidar[:3, :3], [14.6, -3.3, 48.9]))  # KITTI's
     v = judge(far, None, cov)
     assert v.verdict == "FAIL" and any("51.1 m from the LiDAR" in r for r in v.reasons), v.reasons
+
+
+def test_an_undecided_start_sweep_fails_where_nothing_else_gives_the_camera_direction():
+    nan = float("nan")
+    tie = SweepOutcome("yaw hypothesis 180.0 deg", 37, 3, 36, "yaw hypothesis 0.0 deg", 16)  # the real KITTI log's
+    v = _second_start()
+    assert judge_direction(v, tie, nan, prior_given=False)
+    assert v.verdict == "FAIL" and "direction is not determined" in v.reasons[0] and "36" in v.reasons[0], v.reasons
+    assert "--init" in v.reasons[0] and not v.single_source
+    assert not confirm_second_start(v, _refined(), _agreeing(), nan, None, np.eye(4), True, [])  # stays a FAIL
+    few = SweepOutcome("yaw hypothesis 0.0 deg", 30, 3, 0, "", 16)  # no rival, but 10 inliers a frame fix nothing
+    v = _second_start()
+    assert judge_direction(v, few, nan, False) and "fewer than 12 a frame" in v.reasons[0]
+    # a clear lead (400 against 60: 340 > 2 x sqrt(460)), a measured direction of travel or a prior: no say
+    clear = SweepOutcome("yaw hypothesis 0.0 deg", 400, 3, 60, "yaw hypothesis 180.0 deg", 16)
+    for args in ((clear, nan, False), (tie, 3.0, False), (tie, nan, True), (None, nan, False)):
+        v = _second_start()
+        before = list(v.reasons)
+        assert not judge_direction(v, *args) and v.verdict == "WARN" and v.reasons == before
+    # the lead's bar scales with the counts' noise: 130 against 100 leads by 30 < 2 x sqrt(230) ~ 30.3
+    assert judge_direction(_second_start(), SweepOutcome("a", 130, 3, 100, "b", 16), nan, False)
+    assert not judge_direction(_second_start(), SweepOutcome("a", 132, 3, 100, "b", 16), nan, False)
