@@ -134,6 +134,7 @@ class CameraRun:
     refine_start: str = "fused"  # what the refinement that gave T_final started from: a key of START_LABELS
     intensity_check: object = None  # intensity_check.IntensityCheck of T_final, or None where it did not run
     joint: bool = False  # T_final is the joint optimum of edges and NID (they disagreed; intensity_check.py)
+    sweep: SweepOutcome | None = None  # what picked the network's start, with no prior (start_sweep.py)
 
 
 # ------------------------------------------------------------------------------------------ stage 2
@@ -456,6 +457,7 @@ def run_camera(log_path: str, camera_topic: str | None, lidar_topic: str | None,
         refine_start=start,
         intensity_check=check,
         joint=joint,
+        sweep=got.sweep,
         timings={"network_s": t_net - t0, "fuse_s": t_fuse - t_net, "refine_s": t_refine - t_fuse,
                  "judge_s": t_judge - t_refine, "total_s": t_judge - t0, "frames": len(got.frames)},
     )

@@ -389,8 +389,8 @@ def judge_direction(verdict: Verdict, sweep, heading_err_deg: float, prior_given
                    f"{lead_sigmas:g} x the counts' noise ({noise:.0f})")
     if not why:
         return False
-    verdict.reasons.insert(0, "the camera's direction is not determined: with no prior and no consecutive scans "
-                              "to measure the direction of travel, only the start sweep says which way the camera "
+    verdict.reasons.insert(0, "the camera's direction is not determined: with no prior, and no direction of travel "
+                              "measured from consecutive scans, only the start sweep says which way the camera "
                               "faces, and " + "; ".join(why) + ". Give --init a prior (a drawing or tape measure "
                               "within ~10 deg) or record a log whose scans follow each other")
     verdict.verdict, verdict.single_source = "FAIL", []

@@ -393,6 +393,31 @@ def test_a_hypothesis_whose_answers_echo_it_does_not_win_the_start(small_log):
     assert pose_errors(T_gt, run.T_final)["rot_deg"] < 0.3
 
 
+class EchoEverywhereMatcher(StartAwareMatcher):
+    """A network that cannot tell directions apart: from every start it answers that start, as well."""
+
+    echo_beyond_deg = -1.0
+
+
+@pytest.mark.parametrize("matcher_class, decided", [(StartAwareMatcher, True), (EchoEverywhereMatcher, False)])
+def test_with_no_prior_and_no_direction_of_travel_an_undecided_sweep_fails(small_log, matcher_class, decided):
+    """No prior and motion_heading off: only the start sweep says which way the camera faces. A network whose
+    matches degrade away from the truth decides it; one that echoes every start leaves 16 equal counts."""
+    from calib.io import iter_frames
+
+    log, T_gt = small_log
+    matcher = matcher_class(T_gt, [np.asarray(f.cloud.xyz, np.float64) for f in iter_frames(str(log))])
+    config = RunConfig(max_frames=6, refine=False, bootstrap=5, deskew=False, max_points=10**7, motion_heading=False)
+    run = run_camera(str(log), None, None, None, None, matcher, config, lambda *a: None)
+    assert run.sweep is not None and run.sweep.candidates == 16 and run.sweep.frames == 3
+    undecided = [r for r in run.verdict.reasons if "direction is not determined" in r]
+    assert bool(undecided) != decided, (run.sweep, run.verdict.reasons)
+    if decided:
+        assert run.sweep.inliers > 3 * run.sweep.runner_up and pose_errors(T_gt, run.T_final)["rot_deg"] < 0.3
+    else:
+        assert run.verdict.verdict == "FAIL" and "--init" in undecided[0]
+
+
 def test_a_rough_prior_lends_its_translation_to_the_network_rotation(small_frames):
     """Prior 10 deg off (beyond the refinement's 3 deg reach) with a fair translation, network rotation
     1 deg off with its translation metres off: the fused rotation with the prior's translation, refined,

@@ -120,6 +120,7 @@ def bench_one(log: Path, topic: str | None, T_gt: np.ndarray, prior, label: str,
         "verdict": run.verdict.verdict,
         **dict(zip(("sigma_rot", "sigma_tr"), (float(np.max(sig)) for sig in sigmas(run.covariance)))),
         "s_per_frame": dt / max(len(run.all_frames), 1),
+        "sweep": run.sweep,
     }
     return row
 
@@ -189,6 +190,9 @@ def main() -> None:
     ap.add_argument("--no-end-to-end", action="store_true")
     ap.add_argument("--set", nargs="*", default=[], metavar="FIELD=VALUE",
                     help="RunConfig overrides (as --config would set them), e.g. --set heading_starts=true joint_refine=false")
+    ap.add_argument("--sweep-table", action="store_true",
+                    help="also a table of the no-prior start sweeps: the winner's PnP inliers against the best start "
+                         "pointing elsewhere (with --set motion_heading=false: the only evidence of the direction)")
     ap.add_argument("--seed-sweep", action="store_true",
                     help="also the drives of SEED_SWEEP (other streets and LiDARs; `calib sim` logs, made on first use)")
     args = ap.parse_args()
@@ -223,6 +227,9 @@ def main() -> None:
         print(_fmt(r))
     print()
     print(verdict_table(rows))
+    if args.sweep_table:
+        print()
+        print(sweep_table(rows))
     print(f"\npeak RSS {peak_mb:.0f} MB (this process); peak PSS with its workers {tree_mb:.0f} MB; machine: {sys.platform}, {len(__import__('os').sched_getaffinity(0))} cores")
     if not args.no_end_to_end:
         print()
@@ -247,6 +254,21 @@ def end_to_end(log: Path, max_frames: int, weights: str | None) -> str:
         n = yaml.safe_load((Path(tmp) / "calibration.yaml").read_text())["quality"]["frames_total"]
     return (f"end to end (`calib run {log.name}`, a fresh process, launch to exit): {dt:.1f} s for {n} frames, "
             f"{dt / max(n, 1):.2f} s per frame, {log.stat().st_size / 1e6:.0f} MB log")
+
+
+def sweep_table(rows: list[dict]) -> str:
+    """Per no-prior run: the start sweep's winner, its inliers, the best start more than one step from it, the
+    lead in units of the counts' noise sqrt(winner + rival), and where the answer ended."""
+    out = ["| log | winner | inliers | best elsewhere | inliers | lead / sqrt(sum) | final (deg / m) | verdict |",
+           "|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        sw = r.get("sweep")
+        if sw is None:
+            continue
+        lead = (sw.inliers - sw.runner_up) / max(np.sqrt(sw.inliers + sw.runner_up), 1e-9)
+        out.append(f"| {r['log']} | {sw.label} | {sw.inliers} | {sw.runner_up_label or '-'} | {sw.runner_up} | "
+                   f"{lead:.1f} | {r['final_rot']:.3f} / {r['final_tr']:.3f} | {r['verdict']} |")
+    return "\n".join(out)
 
 
 def _fmt(r: dict) -> str:
