@@ -375,7 +375,8 @@ def judge_direction(verdict: Verdict, sweep, heading_err_deg: float, prior_given
     winner has fewer than ``min_inliers`` PnP inliers a frame (fuse.MIN_FRAME_INLIERS: fewer do not fix a
     frame's pose), or leads the best start more than one hypothesis step away by no more than
     ``lead_sigmas`` x sqrt(both counts): KITTI 37 against 36, the sample log without its consecutive scans
-    81 against 68 for the camera turned around (its answer right, by luck)."""
+    81 against 68 for the camera turned around (its answer right, by luck). On a FAIL the verdict's 1-sigma
+    is infinite (the caller sets the covariance so too): the spread over frames is that of one basin."""
     if prior_given or sweep is None or np.isfinite(heading_err_deg):
         return False
     why = []
@@ -392,8 +393,10 @@ def judge_direction(verdict: Verdict, sweep, heading_err_deg: float, prior_given
     verdict.reasons.insert(0, "the camera's direction is not determined: with no prior, and no direction of travel "
                               "measured from consecutive scans, only the start sweep says which way the camera "
                               "faces, and " + "; ".join(why) + ". Give --init a prior (a drawing or tape measure "
-                              "within ~10 deg) or record a log whose scans follow each other")
+                              "within ~10 deg) or record a log whose scans follow each other; the 1-sigma is "
+                              "unbounded (the camera may be turned about, whatever the frames' spread)")
     verdict.verdict, verdict.single_source = "FAIL", []
+    verdict.sigma_rot_deg, verdict.sigma_trans_m = np.full(3, np.inf), np.full(3, np.inf)
     return True
 
 

@@ -415,7 +415,7 @@ def test_with_no_prior_and_no_direction_of_travel_an_undecided_sweep_fails(small
     if decided:
         assert run.sweep.inliers > 3 * run.sweep.runner_up and pose_errors(T_gt, run.T_final)["rot_deg"] < 0.3
     else:
-        assert run.verdict.verdict == "FAIL" and "--init" in undecided[0]
+        assert run.verdict.verdict == "FAIL" and "--init" in undecided[0] and np.isinf(run.covariance).all()
 
 
 def test_a_rough_prior_lends_its_translation_to_the_network_rotation(small_frames):

@@ -184,7 +184,7 @@ def test_an_undecided_start_sweep_fails_where_nothing_else_gives_the_camera_dire
     v = _second_start()
     assert judge_direction(v, tie, nan, prior_given=False)
     assert v.verdict == "FAIL" and "direction is not determined" in v.reasons[0] and "36" in v.reasons[0], v.reasons
-    assert "--init" in v.reasons[0] and not v.single_source
+    assert "--init" in v.reasons[0] and not v.single_source and np.isinf(v.sigma_rot_deg).all()
     assert not confirm_second_start(v, _refined(), _agreeing(), nan, None, np.eye(4), True, [])  # stays a FAIL
     few = SweepOutcome("yaw hypothesis 0.0 deg", 30, 3, 0, "", 16)  # no rival, but 10 inliers a frame fix nothing
     v = _second_start()
