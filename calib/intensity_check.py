@@ -60,10 +60,11 @@ class IntensityCheck:
     points: int
     warned: bool = False  # the disagreement is beyond the advised spread (a verdict reason; run.rrd shows it)
 
-    def describe(self) -> str:
+    def describe(self, of: str = "the answer") -> str:
+        """One line for reasons and notes; ``of``: what the check ran from."""
         where = " (at the bound: further apart still)" if self.at_bound else ""
         return (f"LiDAR intensity against image grey (NID) puts the optimum {self.rot_deg:.2f} deg, "
-                f"{self.trans_m:.3f} m from the answer{where}")
+                f"{self.trans_m:.3f} m from {of}{where}")
 
 
 def intensity_check(frames: list, T_final: np.ndarray, config: RunConfig, notes: list[str]) -> IntensityCheck | None:
@@ -185,7 +186,7 @@ def bias_stage(scene, refine, T_final: np.ndarray, covariance: np.ndarray, verdi
             verdict = rejudge(covariance, "joint refinement folds (and the move to them)")
         else:
             covariance = widen(covariance, move)
-        verdict.reasons.append(f"{check.describe()}: the answer is the joint optimum of both (edges + "
+        verdict.reasons.append(f"{check.describe('the edge answer')}: the answer is the joint optimum of both (edges + "
                                f"{JOINT_NID_WEIGHT:g} x NID), {dr:.2f} deg, {dt:.3f} m from the edge answer; "
                                "the 1-sigma includes that move")
         verdict.verdict = "WARN" if verdict.verdict == "PASS" else verdict.verdict
