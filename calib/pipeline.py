@@ -34,7 +34,7 @@ from calib.quality import (
 )
 from calib.refine_scene import Scene
 from calib.refine_starts import START_LABELS, deviation, every_frame, refine_stage
-from calib.select import frame_quality, is_near_duplicate, replacements, select_from_stamps
+from calib.select import frame_quality, is_near_duplicate, pick_review_frames, spread_frames, thin_frame
 from calib.start_sweep import SweepOutcome, choose_start
 from calib.types import Frame
 
@@ -212,7 +212,7 @@ def process_frame(frame: Frame, T_init: np.ndarray, estimator, config: RunConfig
     rec.speed_mps = motion.speed_mps if motion is not None and motion.ok else float("nan")
     if est is not None:
         rec.T_cam_lidar, rec.num_inliers, rec.rmse_px = est.T_cam_lidar, est.num_inliers, est.rmse_px
-    thin = _thin_frame(fr, config.refine_points, rng)
+    thin = thin_frame(fr, config.refine_points, rng)
     scene = None
     if config.refine:  # the pose-independent side of stage 4, here on the worker rather than later in series
         from calib.refine_scene import prepare_frames
@@ -328,25 +328,6 @@ def collect_estimates(frames, prior_T, estimator, config: RunConfig, progress, s
     return out
 
 
-def _spread_frames(log, plan, config: RunConfig, skipped: list[int]):
-    """Stage 1's frames, decoded: ``max_frames`` spread evenly over the drive's time span; then, for each
-    one the content gates skipped (``skipped``, filled while the first pass streams), a frame in its part
-    of the drive (select.replacements; ``candidate_factor`` x max_frames decoded at most). Each pass
-    streams in log order. Taking the first max_frames of candidate_factor x max_frames spread candidates
-    (as before) left the end of a drive unused: its last 38 %, when no frame was skipped."""
-    from calib.io import iter_frames
-
-    stamps = [p.scan_stamp_ns for p in plan.pairs]
-    if not stamps:
-        return
-    primary = [int(i) for i in select_from_stamps(stamps, config.max_frames)]
-    yield from iter_frames(log, plan=plan, frame_indices=primary, neighbour_scans=config.deskew)
-    spare = int(np.ceil(config.max_frames * config.candidate_factor)) - len(primary)
-    more = replacements(stamps, primary, skipped, spare)
-    if more:
-        yield from iter_frames(log, plan=plan, frame_indices=more, neighbour_scans=config.deskew)
-
-
 def _heading_frames(log, plan, config: RunConfig) -> list[tuple[Frame, Frame]]:
     """Stage 1c: ``heading_pairs`` consecutive frame pairs spread over the drive, decoded (raw scans)."""
     from calib.io import iter_frames
@@ -384,7 +365,8 @@ def run_camera(log_path: str, camera_topic: str | None, lidar_topic: str | None,
                          use_receive_time=use_receive_time, tolerance_ns=tolerance_ns)
         skipped: list[int] = []  # filled by the content gates as the frames stream past
         # 2. Per frame: network -> correspondences -> RANSAC PnP (first, the direction of travel).
-        got = collect_estimates(_spread_frames(log, plan, config, skipped), prior_T, estimator, config, progress,
+        got = collect_estimates(spread_frames(log, plan, config.max_frames, config.candidate_factor, config.deskew,
+                                              skipped), prior_T, estimator, config, progress,
                                 skipped, _heading_frames(log, plan, config), len(plan.pairs))
     if not got.frames:
         reasons = sorted({r.reason for r in got.records if r.reason})
@@ -452,7 +434,7 @@ def run_camera(log_path: str, camera_topic: str | None, lidar_topic: str | None,
         verdict=verdict,
         sync_stats={"summary": plan.describe(), "gap_ms": plan.gap_stats_ms, "dropped": plan.dropped,
                     "pairs": len(plan.pairs), "intrinsics": plan.intrinsics_source},
-        review_frames=_pick_review_frames(got.frames, 3),
+        review_frames=pick_review_frames(got.frames, 3),
         all_frames=got.frames,
         notes=got.notes,
         refine_start=start,
@@ -500,23 +482,6 @@ def _edge_check(verdict: Verdict, refine) -> None:
         "is off by at least that much, whatever its spread over frames says; check the overlays"
     )
     verdict.verdict = "FAIL"
-
-
-def _thin_frame(frame: Frame, max_points: int, rng) -> Frame:
-    """A copy of the frame with at most max_points points (what refinement and review need)."""
-    cloud = frame.cloud
-    if len(cloud) > max_points:
-        keep = np.sort(rng.choice(len(cloud), max_points, replace=False))
-        cloud = replace(cloud, xyz=cloud.xyz[keep], **{name: None if getattr(cloud, name) is None else
-                                                       getattr(cloud, name)[keep] for name in ("intensity", "time_s", "ring")})
-    return replace(frame, cloud=cloud)
-
-
-def _pick_review_frames(frames: list[Frame], count: int) -> list[Frame]:
-    if len(frames) <= count:
-        return list(frames)
-    idx = np.linspace(0, len(frames) - 1, count).round().astype(int)
-    return [frames[i] for i in idx]
 
 
 __all__ = ["START_LABELS", "RunConfig", "CameraRun", "FrameRecord", "run_camera", "estimate_frame", "refine_stage", "deviation"]

@@ -10,14 +10,14 @@ same view many times (which would make the frame spread, and so the covariance, 
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import cv2
 import numpy as np
 
 from calib.errors import InputError
 from calib.geometry.camera import project_points
-from calib.types import CameraModel
+from calib.types import CameraModel, Frame
 
 MAX_FRAMES = 50  # enough frames for a stable median and bootstrap; the network costs ~1 s a frame on CPU
 MIN_POINTS_IN_VIEW = 2000  # CrossI2P samples 20k points; under ~2k in the camera's view matches are too sparse
@@ -180,3 +180,40 @@ def is_near_duplicate(prev_score: FrameScore | None, score: FrameScore, mad: flo
     if prev_score is None:
         return False
     return float(np.mean(np.abs(prev_score.thumbnail - score.thumbnail))) < mad
+
+
+def spread_frames(log, plan, max_frames: int, candidate_factor: float, neighbour_scans: bool, skipped: list[int]):
+    """Stage 1's frames, decoded: ``max_frames`` spread evenly over the drive's time span; then, for each
+    one the content gates skipped (``skipped``, filled by the caller while the first pass streams), a frame
+    in its part of the drive (``replacements``; ``candidate_factor`` x max_frames decoded at most). Each
+    pass streams in log order. Taking the first max_frames of candidate_factor x max_frames spread
+    candidates (as before) left the end of a drive unused: its last 38 %, when no frame was skipped."""
+    from calib.io import iter_frames
+
+    stamps = [p.scan_stamp_ns for p in plan.pairs]
+    if not stamps:
+        return
+    primary = [int(i) for i in select_from_stamps(stamps, max_frames)]
+    yield from iter_frames(log, plan=plan, frame_indices=primary, neighbour_scans=neighbour_scans)
+    spare = int(np.ceil(max_frames * candidate_factor)) - len(primary)
+    more = replacements(stamps, primary, skipped, spare)
+    if more:
+        yield from iter_frames(log, plan=plan, frame_indices=more, neighbour_scans=neighbour_scans)
+
+
+def thin_frame(frame: Frame, max_points: int, rng) -> Frame:
+    """A copy of the frame with at most max_points points (what refinement and review need)."""
+    cloud = frame.cloud
+    if len(cloud) > max_points:
+        keep = np.sort(rng.choice(len(cloud), max_points, replace=False))
+        cloud = replace(cloud, xyz=cloud.xyz[keep], **{name: None if getattr(cloud, name) is None else
+                                                       getattr(cloud, name)[keep] for name in ("intensity", "time_s", "ring")})
+    return replace(frame, cloud=cloud)
+
+
+def pick_review_frames(frames: list[Frame], count: int) -> list[Frame]:
+    """``count`` frames evenly spread over ``frames`` (all of them where there are no more): the overlays."""
+    if len(frames) <= count:
+        return list(frames)
+    idx = np.linspace(0, len(frames) - 1, count).round().astype(int)
+    return [frames[i] for i in idx]

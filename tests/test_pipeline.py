@@ -502,7 +502,7 @@ def test_frames_spread_over_the_whole_drive_and_skipped_ones_are_replaced_nearby
     """max_frames of 8: the first pass spreads over all of it (not the first max_frames of the 1.6x
     candidates, which left the drive's end unused); a frame the gates skip gets the spare nearest it."""
     from calib.io import open_log, plan_sync
-    from calib.pipeline import _spread_frames
+    from calib.select import spread_frames
 
     path, _ = small_log
     config = RunConfig(max_frames=4, deskew=False)
@@ -510,7 +510,7 @@ def test_frames_spread_over_the_whole_drive_and_skipped_ones_are_replaced_nearby
         plan = plan_sync(log)
         skipped: list[int] = []
         seen = []
-        for frame in _spread_frames(log, plan, config, skipped):
+        for frame in spread_frames(log, plan, config.max_frames, config.candidate_factor, config.deskew, skipped):
             seen.append(frame.index)
             if len(seen) == 2:
                 skipped.append(frame.index)  # as collect_estimates records a gate's skip

@@ -78,7 +78,8 @@ def load_log(log: Path, max_frames: int = 50) -> tuple[list, np.ndarray]:
     carry point times, thinned), and the truth from its <log>.gt.yaml (first camera)."""
     from calib.frame_workers import frame_rng
     from calib.io import open_log, plan_sync
-    from calib.pipeline import RunConfig, _deskew, _spread_frames, _thin_frame
+    from calib.pipeline import RunConfig, _deskew
+    from calib.select import spread_frames, thin_frame
     from tools.bench_run import ground_truth
 
     config = RunConfig(max_frames=max_frames)
@@ -86,8 +87,8 @@ def load_log(log: Path, max_frames: int = 50) -> tuple[list, np.ndarray]:
     frames = []
     with open_log(str(log)) as opened:
         plan = plan_sync(opened, camera_topic=topic, lidar_topic=None, intrinsics=None)
-        for f in _spread_frames(opened, plan, config, []):
-            thin = _thin_frame(_deskew(f, config)[0], config.refine_points, frame_rng(config.seed, f.index))
+        for f in spread_frames(opened, plan, config.max_frames, config.candidate_factor, config.deskew, []):
+            thin = thin_frame(_deskew(f, config)[0], config.refine_points, frame_rng(config.seed, f.index))
             c = thin.cloud
             frames.append((thin.image.pixels, thin.camera, c.xyz, c.intensity, c.ring,
                            thin.meta.get("depth_edges"), thin.meta.get("depth_edge_kinds")))
