@@ -84,8 +84,11 @@ SEED_SWEEP = [(11, "vlp32c", 50), (11, "hdl64", 16), (3, "vlp32c", 16), (5, "vlp
               (31, "vlp32c", 16), (31, "hdl64", 16), (37, "vlp32c", 16), (37, "hdl64", 16),  # added in session 12,
               (41, "vlp32c", 16), (41, "hdl64", 16), (43, "vlp32c", 16), (43, "hdl64", 16),  # held out from every
               # change before them; with no prior 3 of the 8 are within 0.2 deg / 3 cm (docs/results.md, session 12)
-              (47, "vlp16", 16), (47, "pandar40", 16), (47, "livox", 16)]  # other LiDARs (session 12): the 16-beam
-# one FAILs from every start, the others reach 0.04-0.09 deg / 1.1-2.2 cm
+              (47, "vlp16", 16), (47, "pandar40", 16), (47, "livox", 16),  # other LiDARs (session 12): the 16-beam
+              # one FAILs from every start, the others reach 0.04-0.09 deg / 1.1-2.2 cm
+              (61, "vlp32c", 16, "side"), (61, "vlp32c", 16, "rear"), (67, "hdl64", 16, "side"),  # other mounts
+              (67, "hdl64", 16, "rear"), (61, "vlp32c", 16, "rear_far")]  # (session 15; calib.sim.rig): every PASS
+# right, 4 of 6 WARN beyond 0.2 deg / 3 cm (a side camera on a 32-beam LiDAR), the 1.1 m lever arm FAILs
 
 
 def seed_sweep_logs() -> list[tuple[Path, Path]]:
@@ -94,10 +97,11 @@ def seed_sweep_logs() -> list[tuple[Path, Path]]:
 
     CACHE.mkdir(parents=True, exist_ok=True)
     logs = []
-    for seed, lidar, frames in SEED_SWEEP:
-        log = CACHE / f"seed{seed}_{lidar}_{frames}.mcap"
+    for seed, lidar, frames, *mount in SEED_SWEEP:
+        rig = mount[0] if mount else "kitti_like"
+        log = CACHE / f"{'' if rig == 'kitti_like' else rig + '_'}seed{seed}_{lidar}_{frames}.mcap"
         if not log.exists():
-            make_log(log, seed=seed, frames=frames, lidar_model=lidar, camera="kitti_like", image_encoding="jpeg",
+            make_log(log, seed=seed, frames=frames, lidar_model=lidar, camera=rig, image_encoding="jpeg",
                      write_tf=True)
         logs.append((log, log.with_suffix("").with_suffix(".gt.yaml")))
     return logs

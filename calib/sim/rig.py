@@ -67,7 +67,32 @@ def oblique() -> Rig:
                camera_pose((0.27, 0.06, 1.65), 0.2, 4.0, 20.0), name="oblique")
 
 
-RIG_PRESETS = {"kitti_like": kitti_like, "small": small, "oblique": oblique}
+def side() -> Rig:
+    """kitti_like's sensors, the camera looking out of the left side (yaw 90 deg), pitched 5 deg down, 0.36 m
+    from the LiDAR: a camera of a surround rig, whose image moves across the view as the car drives."""
+    k = kitti_like()
+    return Rig("hdl64", lidar_pose((0.0, 0.0, 1.73)), k.camera, camera_pose((0.02, 0.35, 1.64), -0.4, 5.0, 90.0),
+               name="side")
+
+
+def rear() -> Rig:
+    """kitti_like's sensors, the camera looking back (yaw 180 deg), pitched 8 deg down, 0.38 m behind the
+    LiDAR: the view recedes as the car drives, as the front camera's would in reverse."""
+    k = kitti_like()
+    return Rig("hdl64", lidar_pose((0.0, 0.0, 1.73)), k.camera, camera_pose((-0.36, -0.03, 1.61), 0.3, 8.0, 179.2),
+               name="rear")
+
+
+def rear_far() -> Rig:
+    """rear's camera on the tailgate, 1.1 m behind and 0.5 m below the LiDAR: a lever arm beyond what a
+    no-prior run searches (RunConfig.colocated_max_trans_m), so only a prior can solve it."""
+    k = kitti_like()
+    return Rig("hdl64", lidar_pose((0.0, 0.0, 1.73)), k.camera, camera_pose((-1.05, 0.02, 1.25), 0.3, 8.0, 179.2),
+               name="rear_far")
+
+
+RIG_PRESETS = {"kitti_like": kitti_like, "small": small, "oblique": oblique, "side": side, "rear": rear,
+               "rear_far": rear_far}
 
 
 def get_rig(name: str) -> Rig:

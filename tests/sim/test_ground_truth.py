@@ -105,3 +105,22 @@ def test_motion_distortion_bends_only_the_sweep_ends() -> None:
     assert near.size > 200 and near.mean() > 0.85
     if ends.size > 200:  # the camera may not see the sweep's ends at all (they face backwards)
         assert ends.mean() < near.mean()
+
+
+@pytest.mark.parametrize("name, looks_along, lever_m", [
+    ("kitti_like", (1, 0, 0), (0.2, 0.45)), ("side", (0, 1, 0), (0.2, 0.45)),
+    ("rear", (-1, 0, 0), (0.2, 0.45)), ("rear_far", (-1, 0, 0), (0.9, 1.5))])
+def test_rig_presets_point_the_camera_where_their_names_say(name: str, looks_along, lever_m) -> None:
+    """The held-out mounts of docs/results.md (session 15): the optical axis (camera z) in the vehicle frame
+    within 10 deg of the named direction, looking a little down, and the lever arm to the LiDAR: within the
+    co-located start's reach (RunConfig.colocated_max_trans_m) except rear_far's, beyond it on purpose."""
+    from calib.pipeline import RunConfig
+    from calib.sim.rig import get_rig
+
+    rig = get_rig(name)
+    axis = rig.T_vehicle_cam[:3, 2]
+    assert np.degrees(np.arccos(np.clip(axis @ np.array(looks_along, float), -1, 1))) < 10.0
+    assert axis[2] <= 0.0  # level or pitched down, never up into the sky
+    lever = np.linalg.norm(rig.T_cam_lidar[:3, 3])
+    assert lever_m[0] < lever < lever_m[1]
+    assert (lever < RunConfig().colocated_max_trans_m) == (name != "rear_far")
