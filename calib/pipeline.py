@@ -31,6 +31,7 @@ from calib.quality import (
     judge_direction,
     judge_heading,
     judge_prior_refinement,
+    judge_stated_sigma,
 )
 from calib.refine_scene import Scene
 from calib.refine_starts import START_LABELS, deviation, every_frame, refine_stage
@@ -414,6 +415,7 @@ def run_camera(log_path: str, camera_topic: str | None, lidar_topic: str | None,
         progress(n, n, "checking the answer against LiDAR intensity (NID)")
     T_final, covariance, verdict, check, joint = bias_stage(scene, refine, T_final, covariance, verdict, config,
                                                             got.notes, rejudge)
+    judge_stated_sigma(verdict)  # the bias check widened the 1-sigma without judging it again
     heading_err = judge_heading(verdict, T_final, got.heading, got.notes)
     if judge_direction(verdict, got.sweep, heading_err, prior_T is not None):
         covariance = np.full((6, 6), np.inf)  # the camera may be turned about: no spread over frames bounds that

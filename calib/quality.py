@@ -415,3 +415,24 @@ def judge_heading(verdict: Verdict, T_cam_lidar: np.ndarray, pairs: list, notes:
                                   "rotation is wrong, whatever the other checks say")
         verdict.verdict = "FAIL"
     return err
+
+
+def judge_stated_sigma(verdict: Verdict, rot_fail_deg: float = SIGMA_ROT_FAIL_DEG,
+                       trans_fail_m: float = SIGMA_TRANS_FAIL_M) -> bool:
+    """FAIL where the 1-sigma the run states exceeds judge()'s spread limits. Returns whether it did.
+
+    judge() and judge_prior_refinement() hold the spread over frames or folds to those limits; the bias
+    check (calib.intensity_check) then widens the 1-sigma by what LiDAR intensity (NID) says against image
+    edges, and by the move to their joint answer, without judging again. A run could so state 2 deg and
+    say WARN: on held-out side cameras such WARNs were 4.8-14.3 deg off (docs/results.md, session 15).
+    A 1-sigma beyond the limit where frames "disagree by degrees" means the answer is not determined,
+    whichever part of the evidence made it so; the limits are judge()'s own, none set anew."""
+    r_max, t_max = float(np.max(verdict.sigma_rot_deg)), float(np.max(verdict.sigma_trans_m))
+    if verdict.verdict == "FAIL" or (r_max <= rot_fail_deg and t_max <= trans_fail_m):
+        return False
+    verdict.reasons.insert(0, f"the stated 1-sigma, {r_max:.2f} deg / {t_max:.3f} m with the disagreement of image "
+                              f"edges and LiDAR intensity counted, exceeds the limits of {rot_fail_deg:g} deg / "
+                              f"{trans_fail_m:g} m: the answer is not determined; compare the overlays in run.rrd, "
+                              "and give a closer --init prior or a drive with more structure in view")
+    verdict.verdict, verdict.single_source = "FAIL", []
+    return True

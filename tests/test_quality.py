@@ -8,7 +8,7 @@ import numpy as np
 
 from calib.fuse import fuse_estimates
 from calib.geometry.se3 import make_T, perturb
-from calib.intensity_check import IntensityCheck
+from calib.intensity_check import IntensityCheck, apply_check, widen
 from calib.quality import (
     bootstrap_covariance,
     confirm_second_start,
@@ -18,6 +18,7 @@ from calib.quality import (
     judge,
     judge_direction,
     judge_prior_refinement,
+    judge_stated_sigma,
 )
 from calib.refine import RefineResult
 from calib.start_sweep import SweepOutcome
@@ -198,3 +199,28 @@ def test_an_undecided_start_sweep_fails_where_nothing_else_gives_the_camera_dire
     # the lead's bar scales with the counts' noise: 130 against 100 leads by 30 < 2 x sqrt(230) ~ 30.3
     assert judge_direction(_second_start(), SweepOutcome("a", 130, 3, 100, "b", 16), nan, False)
     assert not judge_direction(_second_start(), SweepOutcome("a", 132, 3, 100, "b", 16), nan, False)
+
+
+def test_a_stated_one_sigma_beyond_the_spread_limits_fails_whatever_widened_it():
+    """The bias check widens the 1-sigma by NID's disagreement without judging it again: a second start's
+    WARN with a tight fold spread and NID 1.5 deg away states ~1.5 deg, which judge() calls undetermined."""
+    def checked(rot_deg: float, trans_m: float):
+        v, folds = _second_start(), np.diag([1e-6] * 3 + [1e-5] * 3)
+        delta = np.r_[np.radians(rot_deg), 0.0, 0.0, trans_m, 0.0, 0.0]
+        apply_check(v, widen(folds, delta), IntensityCheck(delta, rot_deg, trans_m, False, 5000), [])
+        return v
+
+    far = checked(1.5, 0.02)
+    assert far.verdict == "WARN" and np.max(far.sigma_rot_deg) > 1.0  # what a run wrote before
+    assert judge_stated_sigma(far)
+    assert far.verdict == "FAIL" and "not determined" in far.reasons[0] and "1.50 deg" in far.reasons[0], far.reasons
+    assert not far.single_source  # confirm_second_start cannot lift it
+    assert not confirm_second_start(far, _refined(), _agreeing(), 1.0, None, np.eye(4), True, [])
+    wide = checked(0.2, 0.25)  # translation alone
+    assert judge_stated_sigma(wide) and wide.verdict == "FAIL" and "0.250 m" in wide.reasons[0], wide.reasons
+    near = checked(0.6, 0.04)  # beyond the advised spread, within the limits: the WARN stands
+    before = list(near.reasons)
+    assert not judge_stated_sigma(near) and near.verdict == "WARN" and near.reasons == before
+    failed = judge_prior_refinement(_refined(at_bound=True), np.diag([np.radians(2.0) ** 2] * 3 + [1e-5] * 3), 8, "x")
+    before = list(failed.reasons)
+    assert not judge_stated_sigma(failed) and failed.reasons == before  # a FAIL already says why

@@ -86,9 +86,9 @@ SEED_SWEEP = [(11, "vlp32c", 50), (11, "hdl64", 16), (3, "vlp32c", 16), (5, "vlp
               # change before them; with no prior 3 of the 8 are within 0.2 deg / 3 cm (docs/results.md, session 12)
               (47, "vlp16", 16), (47, "pandar40", 16), (47, "livox", 16),  # other LiDARs (session 12): the 16-beam
               # one FAILs from every start, the others reach 0.04-0.09 deg / 1.1-2.2 cm
-              (61, "vlp32c", 16, "side"), (61, "vlp32c", 16, "rear"), (67, "hdl64", 16, "side"),  # other mounts
-              (67, "hdl64", 16, "rear"), (61, "vlp32c", 16, "rear_far")]  # (session 15; calib.sim.rig): every PASS
-# right, 4 of 6 WARN beyond 0.2 deg / 3 cm (a side camera on a 32-beam LiDAR), the 1.1 m lever arm FAILs
+              *[(seed, lidar, 16, rig) for seed in (61, 67) for lidar in ("vlp32c", "hdl64") for rig in ("side", "rear")],
+              (61, "vlp32c", 16, "rear_far"), (67, "hdl64", 16, "rear_far")]  # other mounts (session 15; calib.sim.rig):
+# made and first run before judge_stated_sigma, where WARNs up to 14.3 deg off had stated 1-sigma of 1.6-2.7 deg
 
 
 def seed_sweep_logs() -> list[tuple[Path, Path]]:
