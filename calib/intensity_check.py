@@ -207,7 +207,8 @@ def apply_check(verdict: Verdict, covariance: np.ndarray, check: IntensityCheck 
     """The verdict's 1-sigma from the widened ``covariance``; a WARN reason when the two objectives
     disagree beyond the advised spread (0.3 deg / 5 cm), a note when they agree. Never FAIL here:
     which of the two is off cannot be told from one check (bias_stage fails a run only where no joint
-    optimum exists within the bounds either)."""
+    optimum exists within the bounds either; run_camera then holds the widened 1-sigma to judge()'s
+    spread limits, quality.judge_stated_sigma)."""
     if check is None:
         return
     verdict.sigma_rot_deg, verdict.sigma_trans_m = sigmas(covariance)

@@ -424,9 +424,11 @@ def judge_stated_sigma(verdict: Verdict, rot_fail_deg: float = SIGMA_ROT_FAIL_DE
     judge() and judge_prior_refinement() hold the spread over frames or folds to those limits; the bias
     check (calib.intensity_check) then widens the 1-sigma by what LiDAR intensity (NID) says against image
     edges, and by the move to their joint answer, without judging again. A run could so state 2 deg and
-    say WARN: on held-out side cameras such WARNs were 4.8-14.3 deg off (docs/results.md, session 15).
-    A 1-sigma beyond the limit where frames "disagree by degrees" means the answer is not determined,
-    whichever part of the evidence made it so; the limits are judge()'s own, none set anew."""
+    say WARN: held-out side cameras wrote WARNs 4.8-14.3 deg off that way. A 1-sigma beyond the limit where
+    frames "disagree by degrees" means the answer is not determined, whichever part of the evidence made
+    it so; the limits are judge()'s own, none set anew. Over the bench it failed 10 WARNs, 8 of them
+    0.07-14.3 deg / 3.8-68 cm off, and the real KITTI log's from the 1 deg prior (0.16 deg / 2.9 cm, stated
+    1.5 deg / 15 cm): docs/results.md, session 15."""
     r_max, t_max = float(np.max(verdict.sigma_rot_deg)), float(np.max(verdict.sigma_trans_m))
     if verdict.verdict == "FAIL" or (r_max <= rot_fail_deg and t_max <= trans_fail_m):
         return False

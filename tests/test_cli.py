@@ -108,9 +108,13 @@ def two_camera_log(tmp_path_factory):
 def test_camera_all_calibrates_each_camera_and_names_one_that_cannot_be(two_camera_log, tmp_path):
     out = tmp_path / "out"
     res = calib("run", str(two_camera_log), "--camera", "all", "--max-frames", "6", "--no-rerun", "--out", str(out))
-    # one camera calibrated (its folder, its row in the summary), the other named with why: exit 1
-    assert res.returncode == 1, res.stderr
+    # one camera calibrated (its folder, its row in the summary), the other named with why: exit 1, or 2 where
+    # the calibrated one's verdict is a FAIL (on this 6-frame, 320 x 240 drive it is: 1-sigma 0.53 deg / 26 cm)
+    import yaml
+
     assert (out / "cam_a" / "calibration.yaml").exists() and not (out / "cam_b").exists()
+    verdict = yaml.safe_load((out / "cam_a" / "calibration.yaml").read_text())["quality"]["verdict"]
+    assert res.returncode == (2 if verdict == "FAIL" else 1), res.stderr
     assert "/cam_b/image: no calibration: no frames left after selection" in res.stderr, res.stderr
     assert "no calibration for /cam_b/image" in res.stderr and "/cam_a/image" in res.stderr
 

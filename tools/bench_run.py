@@ -88,7 +88,7 @@ SEED_SWEEP = [(11, "vlp32c", 50), (11, "hdl64", 16), (3, "vlp32c", 16), (5, "vlp
               # one FAILs from every start, the others reach 0.04-0.09 deg / 1.1-2.2 cm
               *[(seed, lidar, 16, rig) for seed in (61, 67) for lidar in ("vlp32c", "hdl64") for rig in ("side", "rear")],
               (61, "vlp32c", 16, "rear_far"), (67, "hdl64", 16, "rear_far")]  # other mounts (session 15; calib.sim.rig):
-# made and first run before judge_stated_sigma, where WARNs up to 14.3 deg off had stated 1-sigma of 1.6-2.7 deg
+# made and first run before judge_stated_sigma, whose WARNs 4.8-14.3 deg off had stated 1-sigma of 1.7-2.7 deg
 
 
 def seed_sweep_logs() -> list[tuple[Path, Path]]:
@@ -125,6 +125,7 @@ def bench_one(log: Path, topic: str | None, T_gt: np.ndarray, prior, label: str,
         **dict(zip(("sigma_rot", "sigma_tr"), (float(np.max(sig)) for sig in sigmas(run.covariance)))),
         "s_per_frame": dt / max(len(run.all_frames), 1),
         "sweep": run.sweep,
+        "stated_sigma_fail": any(r.startswith("the stated 1-sigma") for r in run.verdict.reasons),
     }
     return row
 
@@ -138,16 +139,21 @@ def verdict_table(rows: list[dict]) -> str:
     out = ["| verdict | runs | final error median (deg / m) | worst (deg / m) | "
            f"beyond {TARGET[0]:g} deg or {100 * TARGET[1]:g} cm |",
            "|---|---|---|---|---|"]
-    for verdict in ("PASS", "WARN", "FAIL"):
-        got = [r for r in rows if r.get("verdict") == verdict]
+    classes = [(v, [r for r in rows if r.get("verdict") == v]) for v in ("PASS", "WARN", "FAIL")]
+    classes.append(("of which FAIL by the stated 1-sigma alone (a WARN before quality.judge_stated_sigma)",
+                    [r for r in rows if r.get("stated_sigma_fail")]))
+    for verdict, got in classes:
         if not got:
             continue
         rot, tr = np.array([r["final_rot"] for r in got]), np.array([r["final_tr"] for r in got])
         beyond = int(np.sum((rot > TARGET[0]) | (tr > TARGET[1])))
         out.append(f"| {verdict} | {len(got)} | {np.median(rot):.3f} / {np.median(tr):.3f} | "
                    f"{rot.max():.3f} / {tr.max():.3f} | {beyond} |")
+    by_sigma = [f"{r['log']} ({r['prior']})" for r in rows if r.get("stated_sigma_fail")]
     errors = sum("error" in r for r in rows)
     out.append(f"| no calibration (an error line) | {errors} | | | |")
+    if by_sigma:
+        out.append("\nFAIL by the stated 1-sigma alone: " + ", ".join(by_sigma))
     return "\n".join(out)
 
 
