@@ -415,10 +415,11 @@ def run_camera(log_path: str, camera_topic: str | None, lidar_topic: str | None,
         progress(n, n, "checking the answer against LiDAR intensity (NID)")
     T_final, covariance, verdict, check, joint = bias_stage(scene, refine, T_final, covariance, verdict, config,
                                                             got.notes, rejudge)
-    judge_stated_sigma(verdict)  # the bias check widened the 1-sigma without judging it again
     heading_err = judge_heading(verdict, T_final, got.heading, got.notes)
     if judge_direction(verdict, got.sweep, heading_err, prior_T is not None):
         covariance = np.full((6, 6), np.inf)  # the camera may be turned about: no spread over frames bounds that
+    judge_stated_sigma(verdict)  # the bias check widened the 1-sigma without judging it again (after the FAILs
+    # that say more: a FAIL keeps its reasons)
     if start != "fused":  # WARN at best so far: lifted where evidence independent of image edges agrees
         confirm_second_start(verdict, refine, check, heading_err, prior_T, T_final, fusion is not None, got.notes)
     t_judge = time.perf_counter()
