@@ -417,6 +417,9 @@ def judge_heading(verdict: Verdict, T_cam_lidar: np.ndarray, pairs: list, notes:
     return err
 
 
+STATED_SIGMA_REASON = "the stated 1-sigma"  # how judge_stated_sigma's reason begins (tools/bench_run.py counts them)
+
+
 def judge_stated_sigma(verdict: Verdict, rot_fail_deg: float = SIGMA_ROT_FAIL_DEG,
                        trans_fail_m: float = SIGMA_TRANS_FAIL_M) -> bool:
     """FAIL where the 1-sigma the run states exceeds judge()'s spread limits. Returns whether it did.
@@ -432,7 +435,7 @@ def judge_stated_sigma(verdict: Verdict, rot_fail_deg: float = SIGMA_ROT_FAIL_DE
     r_max, t_max = float(np.max(verdict.sigma_rot_deg)), float(np.max(verdict.sigma_trans_m))
     if verdict.verdict == "FAIL" or (r_max <= rot_fail_deg and t_max <= trans_fail_m):
         return False
-    verdict.reasons.insert(0, f"the stated 1-sigma, {r_max:.2f} deg / {t_max:.3f} m with the disagreement of image "
+    verdict.reasons.insert(0, f"{STATED_SIGMA_REASON}, {r_max:.2f} deg / {t_max:.3f} m with the disagreement of image "
                               f"edges and LiDAR intensity counted, exceeds the limits of {rot_fail_deg:g} deg / "
                               f"{trans_fail_m:g} m: the answer is not determined; compare the overlays in run.rrd, "
                               "and give a closer --init prior or a drive with more structure in view")

@@ -28,7 +28,7 @@ sys.path.insert(0, str(ROOT))
 from calib.geometry.metrics import pose_errors  # noqa: E402
 from calib.geometry.se3 import make_T, so3_exp  # noqa: E402
 from calib.pipeline import RunConfig, run_camera  # noqa: E402
-from calib.quality import sigmas  # noqa: E402
+from calib.quality import STATED_SIGMA_REASON, sigmas  # noqa: E402
 
 CACHE = ROOT / "calib_out" / "bench_logs"
 
@@ -125,7 +125,7 @@ def bench_one(log: Path, topic: str | None, T_gt: np.ndarray, prior, label: str,
         **dict(zip(("sigma_rot", "sigma_tr"), (float(np.max(sig)) for sig in sigmas(run.covariance)))),
         "s_per_frame": dt / max(len(run.all_frames), 1),
         "sweep": run.sweep,
-        "stated_sigma_fail": any(r.startswith("the stated 1-sigma") for r in run.verdict.reasons),
+        "stated_sigma_fail": any(r.startswith(STATED_SIGMA_REASON) for r in run.verdict.reasons),
     }
     return row
 
@@ -149,7 +149,7 @@ def verdict_table(rows: list[dict]) -> str:
         beyond = int(np.sum((rot > TARGET[0]) | (tr > TARGET[1])))
         out.append(f"| {verdict} | {len(got)} | {np.median(rot):.3f} / {np.median(tr):.3f} | "
                    f"{rot.max():.3f} / {tr.max():.3f} | {beyond} |")
-    by_sigma = [f"{r['log']} ({r['prior']})" for r in rows if r.get("stated_sigma_fail")]
+    by_sigma = [f"{r['log']} ({r['prior']})" for r in classes[-1][1]]
     errors = sum("error" in r for r in rows)
     out.append(f"| no calibration (an error line) | {errors} | | | |")
     if by_sigma:

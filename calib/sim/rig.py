@@ -59,36 +59,35 @@ def small() -> Rig:
     return Rig("vlp16", lidar_pose((0.0, 0.0, 1.8)), cam, camera_pose((0.3, 0.0, 1.6), 0.0, 2.0, 0.0), name="small")
 
 
+def _kitti_mount(name: str, cam_xyz, cam_rpy_deg, lidar_roll_deg: float = 0.0) -> Rig:
+    """kitti_like's LiDAR (roof, 1.73 m; rolled ``lidar_roll_deg``) and camera model, the camera mounted
+    at ``cam_xyz`` with URDF roll/pitch/yaw ``cam_rpy_deg``: the bench's other mounts."""
+    return Rig("hdl64", lidar_pose((0.0, 0.0, 1.73), lidar_roll_deg, 0.0, 0.0), kitti_like().camera,
+               camera_pose(cam_xyz, *cam_rpy_deg), name=name)
+
+
 def oblique() -> Rig:
     """kitti_like's sensors and lever arm, the camera turned 20 deg left and pitched 4 deg down, the LiDAR
     rolled 1 deg: a mount no yaw hypothesis of a no-prior run starts near (tools/bench_run.py)."""
-    k = kitti_like()
-    return Rig("hdl64", lidar_pose((0.0, 0.0, 1.73), 1.0, 0.0, 0.0), k.camera,
-               camera_pose((0.27, 0.06, 1.65), 0.2, 4.0, 20.0), name="oblique")
+    return _kitti_mount("oblique", (0.27, 0.06, 1.65), (0.2, 4.0, 20.0), lidar_roll_deg=1.0)
 
 
 def side() -> Rig:
     """kitti_like's sensors, the camera looking out of the left side (yaw 90 deg), pitched 5 deg down, 0.36 m
     from the LiDAR: a camera of a surround rig, whose image moves across the view as the car drives."""
-    k = kitti_like()
-    return Rig("hdl64", lidar_pose((0.0, 0.0, 1.73)), k.camera, camera_pose((0.02, 0.35, 1.64), -0.4, 5.0, 90.0),
-               name="side")
+    return _kitti_mount("side", (0.02, 0.35, 1.64), (-0.4, 5.0, 90.0))
 
 
 def rear() -> Rig:
     """kitti_like's sensors, the camera looking back (yaw 180 deg), pitched 8 deg down, 0.38 m behind the
     LiDAR: the view recedes as the car drives, as the front camera's would in reverse."""
-    k = kitti_like()
-    return Rig("hdl64", lidar_pose((0.0, 0.0, 1.73)), k.camera, camera_pose((-0.36, -0.03, 1.61), 0.3, 8.0, 179.2),
-               name="rear")
+    return _kitti_mount("rear", (-0.36, -0.03, 1.61), (0.3, 8.0, 179.2))
 
 
 def rear_far() -> Rig:
     """rear's camera on the tailgate, 1.1 m behind and 0.5 m below the LiDAR: a lever arm beyond what a
     no-prior run searches (RunConfig.colocated_max_trans_m), so only a prior can solve it."""
-    k = kitti_like()
-    return Rig("hdl64", lidar_pose((0.0, 0.0, 1.73)), k.camera, camera_pose((-1.05, 0.02, 1.25), 0.3, 8.0, 179.2),
-               name="rear_far")
+    return _kitti_mount("rear_far", (-1.05, 0.02, 1.25), (0.3, 8.0, 179.2))
 
 
 RIG_PRESETS = {"kitti_like": kitti_like, "small": small, "oblique": oblique, "side": side, "rear": rear,
