@@ -14,6 +14,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from calib.basin_check import apply_basin, basin_check
 from calib.errors import InputError, PipelineError
 from calib.frame_workers import frame_rng
 from calib.fuse import MIN_FRAME_INLIERS, FrameEstimate, FusionResult, fuse_estimates
@@ -84,6 +85,11 @@ class RunConfig:
     # disagreement with image edges widens the covariance and, beyond 0.3 deg / 5 cm, warns (calib/intensity_check.py)
     joint_refine: bool = True  # ... and then the answer is the joint optimum of edges + 4 x NID (the move counted
     # in the covariance): sample log 1.02 deg / 25 cm -> 0.4 deg / 8-10 cm (calib/intensity_check.py)
+    basin_starts: int = 4  # stage 5: restart image edges from this many starts around the edge answer; an optimum
+    basin_jitter_deg: float = 1.0  # ... the frames fit as well widens the 1-sigma and warns (calib/basin_check.py);
+    basin_jitter_m: float = 0.05  # ... the starts lie a good prior's error off (the bench's 1 deg / 5 cm prior)
+    basin_move: bool = True  # ... and an optimum among them the frames clearly prefer becomes the answer (108 bench
+    # runs: 72 within 0.2 deg / 3 cm against 69 without, 3 PASS beyond it against 4; docs/results.md, session 16)
     seed: int = 0
 
     @classmethod
@@ -135,6 +141,7 @@ class CameraRun:
     refine_start: str = "fused"  # what the refinement that gave T_final started from: a key of START_LABELS
     intensity_check: object = None  # intensity_check.IntensityCheck of T_final, or None where it did not run
     joint: bool = False  # T_final is the joint optimum of edges and NID (they disagreed; intensity_check.py)
+    basin: object = None  # basin_check.BasinCheck of the edge answer, or None where it did not run
     sweep: SweepOutcome | None = None  # what picked the network's start, with no prior (start_sweep.py)
 
 
@@ -395,6 +402,9 @@ def run_camera(log_path: str, camera_topic: str | None, lidar_topic: str | None,
     n = len(got.frames)  # the frames are done; the bar's note says what runs now (no per-frame progress)
     progress(n, n, f"refining on image edges over {n} frames" if config.refine else "judging")
     refine, T_final, start, why = refine_stage(scene, fusion, prior_T, config, got.notes, got.heading, no_pose)
+    if config.refine and config.basin_starts:
+        progress(n, n, "looking for other optima of image edges around the answer")
+    refine, T_final, basin = basin_check(scene, refine, T_final, config, got.notes)
     t_refine = time.perf_counter()
 
     # 5. Judge: spread over frames, held-out reprojection, verdict with reasons.
@@ -415,6 +425,7 @@ def run_camera(log_path: str, camera_topic: str | None, lidar_topic: str | None,
         progress(n, n, "checking the answer against LiDAR intensity (NID)")
     T_final, covariance, verdict, check, joint = bias_stage(scene, refine, T_final, covariance, verdict, config,
                                                             got.notes, rejudge)
+    covariance = apply_basin(verdict, covariance, basin)
     heading_err = judge_heading(verdict, T_final, got.heading, got.notes)
     if judge_direction(verdict, got.sweep, heading_err, prior_T is not None):
         covariance = np.full((6, 6), np.inf)  # the camera may be turned about: no spread over frames bounds that
@@ -442,6 +453,7 @@ def run_camera(log_path: str, camera_topic: str | None, lidar_topic: str | None,
         notes=got.notes,
         refine_start=start,
         intensity_check=check,
+        basin=basin,
         joint=joint,
         sweep=got.sweep,
         timings={"network_s": t_net - t0, "fuse_s": t_fuse - t_net, "refine_s": t_refine - t_fuse,

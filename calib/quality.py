@@ -426,7 +426,8 @@ def judge_stated_sigma(verdict: Verdict, rot_fail_deg: float = SIGMA_ROT_FAIL_DE
 
     judge() and judge_prior_refinement() hold the spread over frames or folds to those limits; the bias
     check (calib.intensity_check) then widens the 1-sigma by what LiDAR intensity (NID) says against image
-    edges, and by the move to their joint answer, without judging again. A run could so state 2 deg and
+    edges, and by the move to their joint answer, and the basin check (calib.basin_check) by another optimum
+    of image edges the frames fit as well, without judging again. A run could so state 2 deg and
     say WARN: held-out side cameras wrote WARNs 4.8-14.3 deg off that way. A 1-sigma beyond the limit where
     frames "disagree by degrees" means the answer is not determined, whichever part of the evidence made
     it so; the limits are judge()'s own, none set anew. Over the bench it failed 10 WARNs, 8 of them

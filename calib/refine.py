@@ -99,6 +99,8 @@ class RefineResult:
     fold_deltas: np.ndarray = field(default_factory=lambda: np.zeros((0, 6)))  # (k, 6) each fold's optimum
     at_bound: bool = False  # the optimum sits at the bounds: the objective's minimum lies beyond them
     objective: str = "edges"  # what was optimised: "edges", "nid" or "edges+nid"
+    T_start: np.ndarray | None = None  # (4, 4) where it started, and the bounds (deg, m) it kept to around it
+    bounds: tuple[float, float] | None = None
 
 
 # ---------------------------------------------------------------- objective
@@ -225,26 +227,35 @@ def _objective(T: np.ndarray, groups: list[_Group], scale: int, nid_weight: floa
 
     Points that leave the image score the truncation value 1, so moving points out is never a gain.
     """
-    sums, counts = [], []
     hist = None  # the joint intensity/grey histogram pooled over every group
     for g in groups:
         c = g.camera
-        if len(g.edge_xyz):
-            s, n = edge_cost_sums(T, g.edge_xyz, g.edge_fid, g.edge_ch, g.maps[scale], c.K, c.width, c.height,
-                                  *g.camera_code, g.n_frames, ORIENTED_WEIGHT)
-            sums.append(s)
-            counts.append(n)
         if nid_weight > 0 and len(g.nid_xyz):
             h = nid_histogram(T, g.nid_xyz, g.nid_fid, g.nid_int, g.grey, c.K, c.width, c.height, *g.camera_code,
                               NID_BINS)
             hist = h if hist is None else hist + h
     score = 1.0
-    if sums:
-        s, n = np.concatenate(sums), np.concatenate(counts)
+    edge_groups = [g for g in groups if len(g.edge_xyz)]
+    if edge_groups:
+        s, n, _ = _edge_sums(T, edge_groups, scale)
         score = float(np.mean(s[n > 0] / n[n > 0])) if np.any(n > 0) else 1.0
     if hist is not None:
         score += nid_weight * nid_of_histogram(hist.reshape(NID_BINS, NID_BINS))
     return score
+
+
+def _edge_sums(T: np.ndarray, groups: list[_Group], scale: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per frame of ``groups`` (each with edge points): the summed edge cost, the points it sums over, and the
+    frame's global index; concatenated over groups."""
+    sums, counts, ids = [], [], []
+    for g in groups:
+        c = g.camera
+        s, n = edge_cost_sums(T, g.edge_xyz, g.edge_fid, g.edge_ch, g.maps[scale], c.K, c.width, c.height,
+                              *g.camera_code, g.n_frames, ORIENTED_WEIGHT)
+        sums.append(s)
+        counts.append(n)
+        ids.append(np.asarray(g.frame_ids, dtype=np.int64))
+    return np.concatenate(sums), np.concatenate(counts), np.concatenate(ids)
 
 
 def _optimise(frames: list[_Group], T0: np.ndarray, max_rot: float, max_trans: float, nid_weight: float
@@ -442,7 +453,8 @@ class Refinement:
         improved = ho_after < ho_before * (1 - MIN_IMPROVEMENT) and wins > k // 2
         dr, dt = delta_size(d_all)
         at_bound = self.optimum_at_bound
-        extra = dict(fold_deltas=np.asarray(fold_deltas), at_bound=at_bound, objective=self.objective)
+        extra = dict(fold_deltas=np.asarray(fold_deltas), at_bound=at_bound, objective=self.objective, T_start=T_init,
+                     bounds=(self.max_rot_deg, self.max_trans_m))
         if improved and at_bound:
             reason = (f"ran to its bounds ({dr:.2f} deg, {dt:.3f} m; held-out score {ho_before:.4f} -> {ho_after:.4f}): "
                       "the optimum lies beyond them, so the point on the bound means nothing; kept the start")
@@ -489,12 +501,22 @@ def edge_score(frames: list, T_cam_lidar: np.ndarray, seed: int = 0, scale: int 
     1.0 (the truncation value) when no depth edge is in view. scale: index into SCALES (-1: the sharpest;
     0: the widest, which ranks poses degrees apart).
     """
+    per_frame = frame_edge_scores(frames, T_cam_lidar, seed, scale)
+    return float(np.mean(per_frame[np.isfinite(per_frame)])) if np.isfinite(per_frame).any() else 1.0
+
+
+def frame_edge_scores(frames: list, T_cam_lidar: np.ndarray, seed: int = 0, scale: int = -1) -> np.ndarray:
+    """(len(frames),) each frame's mean edge cost at ``T_cam_lidar`` (edge_score is their mean), nan where
+    none of its depth edges is in view: per frame, so that two poses can be compared paired (basin_check)."""
     T = check_rigid(np.asarray(T_cam_lidar, dtype=np.float64), "T_cam_lidar")
     if not frames:
         raise InputError("edge_score got no frames")
     rng = np.random.default_rng(seed)
     per_edge = min(MAX_EDGE_POINTS, MAX_EDGE_TOTAL // len(frames))
     scene = prepare_frames(frames)
-    groups = _groups([_prepare(f, T, rng, False, per_edge, 0) for f in scene], scene)
-    return _objective(T, groups, scale % len(SCALES), 0.0)
-
+    groups = [g for g in _groups([_prepare(f, T, rng, False, per_edge, 0) for f in scene], scene) if len(g.edge_xyz)]
+    out = np.full(len(scene), np.nan)
+    if groups:
+        s, n, ids = _edge_sums(T, groups, scale % len(SCALES))
+        out[ids[n > 0]] = s[n > 0] / n[n > 0]
+    return out

@@ -172,6 +172,9 @@ def write_report(out_dir, run, calibration, log_name: str, extra_notes: list[str
            "answer" if run.joint else "jackknife spread of the refinement's held-out folds")
         + (" plus the bias check's disagreement" if run.intensity_check is not None else ""),
     ]
+    if getattr(run, "basin", None) is not None and run.basin.delta is not None:
+        lines[-1] += ("; the 1-sigma includes the distance to another optimum image edges fit as well "
+                      f"({run.basin.rot_deg:.2f} deg, {run.basin.trans_m:.3f} m: the basin check)")
     if run.refine is not None:
         r = run.refine
         from calib.refine_starts import START_LABELS

@@ -26,7 +26,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from calib.geometry.metrics import pose_errors  # noqa: E402
-from calib.geometry.se3 import make_T, so3_exp  # noqa: E402
+from calib.geometry.se3 import delta_size, make_T, so3_exp  # noqa: E402
 from calib.pipeline import RunConfig, run_camera  # noqa: E402
 from calib.quality import STATED_SIGMA_REASON, sigmas  # noqa: E402
 
@@ -125,6 +125,7 @@ def bench_one(log: Path, topic: str | None, T_gt: np.ndarray, prior, label: str,
         **dict(zip(("sigma_rot", "sigma_tr"), (float(np.max(sig)) for sig in sigmas(run.covariance)))),
         "s_per_frame": dt / max(len(run.all_frames), 1),
         "sweep": run.sweep,
+        "basin": run.basin,
         "stated_sigma_fail": any(r.startswith(STATED_SIGMA_REASON) for r in run.verdict.reasons),
     }
     return row
@@ -203,6 +204,8 @@ def main() -> None:
     ap.add_argument("--sweep-table", action="store_true",
                     help="also a table of the no-prior start sweeps: the winner's PnP inliers against the best start "
                          "pointing elsewhere (with --set motion_heading=false: the only evidence of the direction)")
+    ap.add_argument("--basin-table", action="store_true",
+                    help="also a table of each run's basin check (restarts around the edge answer)")
     ap.add_argument("--seed-sweep", action="store_true",
                     help="also the drives of SEED_SWEEP (other streets and LiDARs; `calib sim` logs, made on first use)")
     args = ap.parse_args()
@@ -240,6 +243,9 @@ def main() -> None:
     if args.sweep_table:
         print()
         print(sweep_table(rows))
+    if args.basin_table:
+        print()
+        print(basin_table(rows))
     print(f"\npeak RSS {peak_mb:.0f} MB (this process); peak PSS with its workers {tree_mb:.0f} MB; machine: {sys.platform}, {len(__import__('os').sched_getaffinity(0))} cores")
     if not args.no_end_to_end:
         print()
@@ -278,6 +284,23 @@ def sweep_table(rows: list[dict]) -> str:
         lead = (sw.inliers - sw.runner_up) / max(np.sqrt(sw.inliers + sw.runner_up), 1e-9)
         out.append(f"| {r['log']} | {sw.label} | {sw.inliers} | {sw.runner_up_label or '-'} | {sw.runner_up} | "
                    f"{lead:.1f} | {r['final_rot']:.3f} / {r['final_tr']:.3f} | {r['verdict']} |")
+    return "\n".join(out)
+
+
+def basin_table(rows: list[dict]) -> str:
+    """Per run whose edge answer was restarted (calib/basin_check.py): what the restarts found, the move to an
+    optimum the frames clearly prefer (basin_move), the farthest optimum they cannot tell from the answer."""
+    out = ["| log | prior | optima inside | moved (deg / m, lead) | tied optimum (deg / m, lead) | ties | "
+           "final (deg / m) | stated 1-sigma (deg / m) | verdict |", "|---|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        b = r.get("basin")
+        if b is None:
+            continue
+        moved = "-" if b.moved is None else "{:.2f} / {:.3f}, {:.1f}".format(*delta_size(b.moved), b.moved_lead)
+        tied = "-" if b.delta is None else f"{b.rot_deg:.2f} / {b.trans_m:.3f}, {b.lead_sigmas:.1f}"
+        out.append(f"| {r['log']} | {r['prior']} | {b.compared} | {moved} | {tied} | {b.ties} | "
+                   f"{r['final_rot']:.3f} / {r['final_tr']:.3f} | {r['sigma_rot']:.3f} / {r['sigma_tr']:.3f} | "
+                   f"{r['verdict']} |")
     return "\n".join(out)
 
 

@@ -39,7 +39,7 @@ from calib.types import CameraModel
 
 log = logging.getLogger(__name__)
 SCALARS = ("rotation_deviation_deg", "translation_deviation_m", "inliers", "rmse_px")
-OVERLAY_ORDER = ("initial", "estimate", "fused", "refined", "intensity_check")
+OVERLAY_ORDER = ("initial", "estimate", "fused", "refined", "intensity_check", "basin_check")
 
 
 def entity_name(name: str) -> str:
@@ -259,7 +259,8 @@ def log_run(path: str | os.PathLike, run: Any, camera_name: str, spawn: bool = F
 
     Logs the first frame's scan, the camera at the final answer (T_final: refined when accepted, else
     fused), and per frame the image with the initial / estimate / fused / refined overlays (and, where the
-    bias check warned, its NID optimum: ``intensity_check``), the inlier
+    bias check warned, its NID optimum: ``intensity_check``; where the basin check found an optimum image
+    edges fit as well as the answer, that optimum: ``basin_check``), the inlier
     correspondences with their weights, and the frame's deviation from the final answer, inliers and RMSE.
     """
     frames = list(run.all_frames)
@@ -275,6 +276,9 @@ def log_run(path: str | os.PathLike, run: Any, camera_name: str, spawn: bool = F
     check = getattr(run, "intensity_check", None)
     if check is not None and getattr(check, "warned", False):  # NID's optimum, to compare by eye
         shared["intensity_check"] = se3.perturb(T_final, np.asarray(check.delta, dtype=np.float64))
+    basin = getattr(run, "basin", None)
+    if basin is not None and getattr(basin, "T_other", None) is not None:  # an optimum edges fit as well
+        shared["basin_check"] = np.asarray(basin.T_other, dtype=np.float64)
     with RerunRecorder(path, spawn=spawn, **kwargs) as rec:
         if frames:
             rec.log_lidar(frames[0].cloud.xyz, frames[0].cloud.intensity)

@@ -255,6 +255,33 @@ def test_log_run_shows_the_bias_check_optimum_where_it_warned(tmp_path):
     assert nearest.max() < 1e-3, nearest  # each logged point is one of that projection's (float32)
 
 
+def test_log_run_shows_the_optimum_image_edges_fit_as_well_as_the_answer(tmp_path):
+    """Where the basin check found another optimum the frames cannot tell from the answer, run.rrd draws it."""
+    from calib.basin_check import BasinCheck
+    from calib.pipeline import CameraRun
+    from calib.quality import Verdict
+    from calib.types import Frame, Image, PointCloud
+    from calib.viz.rerun import log_run, visible_projection
+
+    xyz, intensity, _ = _scene()
+    frames = [Frame(i, PointCloud(xyz.astype(np.float32), intensity.astype(np.float32), frame_id="velo"),
+                    Image(np.full((480, 640, 3), 40, np.uint8), frame_id="cam"), CAMERA) for i in (1, 2)]
+    T_other = se3.perturb(T_CAM_LIDAR, [np.deg2rad(0.6), 0.0, 0.0, 0.0, 0.17, 0.0])  # tilted, 17 cm lower
+    basin = BasinCheck(4, se3.delta_between(T_CAM_LIDAR, T_other), 0.6, 0.17, lead_sigmas=0.5, ties=2, compared=4,
+                       frames=16, T_other=T_other)
+    run = CameraRun(camera_topic="/cam/image_raw", lidar_topic="/velo", T_init=None, prior_given=False, records=[],
+                    estimates=[], fusion=None, refine=None, T_final=T_CAM_LIDAR, covariance=np.eye(6) * 1e-6,
+                    verdict=Verdict("WARN", []), sync_stats={}, all_frames=frames, basin=basin)
+    ents = _read(log_run(tmp_path / "run.rrd", run, "cam"))
+    shown = {f: _points(rb) for f, rb in ents["/frames/cam/image/basin_check"]}
+    assert sorted(shown) == [1, 2] and len(shown[1]) > 100
+    uv, _ = visible_projection(T_other, xyz, CAMERA)
+    nearest = np.linalg.norm(shown[1][:5, None, :] - uv[None, :, :], axis=2).min(axis=1)
+    assert nearest.max() < 1e-3, nearest
+    run.basin = BasinCheck(4)  # the check ran and found none: nothing to draw
+    assert "/frames/cam/image/basin_check" not in _read(log_run(tmp_path / "none.rrd", run, "cam"))
+
+
 @pytest.mark.parametrize("model", ["none", "equidistant", "plumb_bob"])
 def test_overlay_projection_is_project_lidar_with_its_occlusion(model):
     """The overlays' compiled projection (undistorted and fisheye cameras) keeps the points project_lidar

@@ -1,0 +1,168 @@
+"""Stage 5's basin check: is the edge answer the only optimum of image edges near it?
+
+The refinement's folds (the stated 1-sigma of a second start) start 0.5 deg / 10 cm off the answer and fall
+back into its basin; the bootstrap of the network's answer never leaves it. Neither sees a second optimum a
+little further away that the frames fit as well. Image edges have such optima where the structure in view
+constrains a pose poorly: a side camera sees mostly road (on purpose not an edge) and facades whose edges
+run up and down, so a tilt about the direction of travel traded for a move up or down fits about as well
+(side_seed61_vlp32c_16: started 1 deg / 5 cm off the truth, three of four refinements ended 0.6-2.0 deg /
+15-18 cm away, one of them scoring better than the truth itself; tools/bench_refine.py). The run then stated
+a 1-sigma of 0.36 deg / 10.7 cm for an answer 1.47 deg / 43 cm off (docs/results.md, session 15).
+
+So the edge refinement is started again from ``basin_starts`` poses ``basin_jitter_deg`` / ``basin_jitter_m``
+off the answer (the size of a good prior's error, the bench's 1 deg prior), and each optimum it reaches is
+compared with the answer frame by frame (refine.frame_edge_scores: the same points, culled at each pose).
+An optimum beyond the advised spread (0.3 deg / 5 cm) that the answer does not beat by more than
+BASIN_LEAD_SIGMAS standard errors of the paired per-frame differences is one the frames cannot tell from
+the answer: the answer may be either. The farthest such one widens the covariance (its outer product, as
+the NID check's disagreement does) and is named in the verdict, which is WARN at best then. The answer
+itself is not moved: which of the two is right, edges cannot say.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from calib.geometry.se3 import delta_between, delta_size, deviation, perturb
+from calib.quality import SIGMA_ROT_WARN_DEG, SIGMA_TRANS_WARN_M, Verdict, sigmas
+
+if TYPE_CHECKING:
+    from calib.pipeline import RunConfig
+
+BASIN_LEAD_SIGMAS = 2.0  # the answer must beat another optimum by this many standard errors of the per-frame
+# score differences (their spread over frames / sqrt(frames)), or the frames do not tell the two apart; the
+# same two-sigma convention as the start sweep's lead (quality.SWEEP_LEAD_SIGMAS)
+
+
+@dataclass
+class BasinCheck:
+    """What the restarts found. ``delta`` (6,) perturb() tangent from the answer to the farthest optimum the
+    frames cannot tell from it (None where there is none), its size, the answer's paired lead over it in
+    standard errors (negative: it scores better), and how many optima tied so. ``moved``: the tangent from the
+    edge answer to a restart's optimum the frames prefer by more than BASIN_LEAD_SIGMAS, which became the
+    answer (RunConfig.basin_move; None where the answer stayed)."""
+
+    starts: int
+    delta: np.ndarray | None = None
+    rot_deg: float = 0.0
+    trans_m: float = 0.0
+    lead_sigmas: float = float("nan")
+    ties: int = 0
+    compared: int = 0  # optima beside the answer inside the bounds (the answer's own basin included)
+    frames: int = 0
+    moved: np.ndarray | None = None
+    moved_lead: float = float("nan")
+    T_other: np.ndarray | None = None  # (4, 4) that farthest tied optimum (run.rrd draws it beside the answer)
+
+    def describe(self) -> str:
+        """One line for the verdict's reasons."""
+        how = ("scores better than the answer" if self.lead_sigmas < 0 else
+               f"the answer leads it by only {self.lead_sigmas:.1f} standard errors (at least "
+               f"{BASIN_LEAD_SIGMAS:g} needed)")
+        return (f"image edges fit another optimum {self.rot_deg:.2f} deg, {self.trans_m:.3f} m from the answer as "
+                f"well as the answer over {self.frames} frames ({how}; {self.ties} of the {self.compared} other optima "
+                f"the {self.starts} restarts found tie with it): the answer may be either, and the 1-sigma includes that distance; compare the "
+                "overlays in run.rrd")
+
+
+def basin_check(scene, refine, T_answer: np.ndarray, config: RunConfig, notes: list[str]
+                ) -> tuple[object, np.ndarray, BasinCheck | None]:
+    """(refine, T_answer, BasinCheck): restart the edge refinement around the edge answer ``T_answer``
+    (``refine``, an accepted RefineResult; ``scene``: prepare_frames' Scene). With config.basin_move, a
+    restart's optimum that the frames prefer by more than BASIN_LEAD_SIGMAS and that lies inside the
+    refinement's bounds around its own start becomes the answer (``refine`` updated to it, noted); ties are
+    then judged against the answer that stands. The check is None where it does not apply (no accepted edge
+    refinement, fewer than 3 frames to compare) or is switched off (basin_starts 0)."""
+    from calib.refine import Refinement, frame_edge_scores, solve_all
+
+    if (config.basin_starts < 1 or not config.refine or refine is None or not refine.accepted
+            or refine.objective != "edges" or len(scene) < 3):
+        return refine, T_answer, None
+    run = Refinement(scene, T_answer, max_rot_deg=config.refine_max_rot_deg, max_trans_m=config.refine_max_trans_m,
+                     seed=config.seed, restarts=config.basin_starts,
+                     restart_jitter=(config.basin_jitter_deg, config.basin_jitter_m))
+    found = solve_all(run.optimum_jobs()[1:], config.workers)  # the restarts only: the answer is the optimum
+    optima = [T_answer] + [T for T in (perturb(T_s, d) for T_s, d in zip(run.starts, found))
+                           if _inside(T, T_answer, refine, config)]
+    scores = [frame_edge_scores(scene, T, seed=config.seed) for T in optima]
+    out = BasinCheck(starts=len(run.starts), compared=len(optima) - 1)
+    best = 0
+    if config.basin_move:  # the restart the frames prefer most, where they prefer it clearly
+        leads = [paired_lead(scores[k], scores[0])[0] for k in range(len(optima))]  # how far k beats the answer
+        k = int(np.nanargmax(leads)) if len(optima) > 1 and np.any(np.isfinite(leads[1:])) else 0
+        if k and leads[k] > BASIN_LEAD_SIGMAS:
+            best, out.moved, out.moved_lead = k, delta_between(T_answer, optima[k]), float(leads[k])
+    farthest = 0.0
+    for k, (T_c, s_c) in enumerate(zip(optima, scores)):
+        dr, dt = deviation(optima[best], T_c)
+        if k == best or (dr <= SIGMA_ROT_WARN_DEG and dt <= SIGMA_TRANS_WARN_M):
+            continue  # the answer's own basin
+        lead, m = paired_lead(scores[best], s_c)
+        if m < 3 or lead > BASIN_LEAD_SIGMAS:
+            continue
+        out.ties += 1
+        size = max(dr / SIGMA_ROT_WARN_DEG, dt / SIGMA_TRANS_WARN_M)
+        if size > farthest:
+            farthest = size
+            out.delta, out.rot_deg, out.trans_m, out.lead_sigmas, out.frames, out.T_other = (
+                delta_between(optima[best], T_c), dr, dt, lead, m, T_c)
+    if out.moved is not None:
+        dr, dt = delta_size(out.moved)
+        notes.append(f"basin check: image edges restarted {out.starts} times {config.basin_jitter_deg:g} deg / "
+                     f"{config.basin_jitter_m:g} m off the refined answer found an optimum {dr:.2f} deg, {dt:.3f} m "
+                     f"from it that the frames prefer by {out.moved_lead:.1f} standard errors: it is the answer")
+        T_new = optima[best]
+        refine = replace(refine, T_cam_lidar=T_new, delta=delta_between(refine.T_start, T_new),
+                         reason=refine.reason + f"; then {dr:.2f} deg, {dt:.3f} m to a better optimum nearby")
+        T_answer = T_new
+    elif out.delta is None:
+        notes.append(f"basin check: image edges restarted {out.starts} times {config.basin_jitter_deg:g} deg / "
+                     f"{config.basin_jitter_m:g} m off the answer found no other optimum the frames fit as well")
+    return refine, T_answer, out
+
+
+def _inside(T: np.ndarray, T_answer: np.ndarray, refine, config: RunConfig) -> bool:
+    """A restart's optimum counts where it lies inside the bounds around the answer it restarted from and, where
+    known, inside the refinement's own bounds around its start (an optimum at a bound only says the minimum
+    lies beyond it)."""
+    from calib.refine import at_bound
+
+    if at_bound(*deviation(T_answer, T), config.refine_max_rot_deg, config.refine_max_trans_m):
+        return False
+    return refine.T_start is None or not at_bound(*deviation(refine.T_start, T), *refine.bounds)
+
+
+def paired_lead(base: np.ndarray, other: np.ndarray) -> tuple[float, int]:
+    """(how many standard errors ``other``'s per-frame scores exceed ``base``'s on average, frames compared):
+    the mean of the paired differences over its standard error (inf where they are all equal and positive)."""
+    ok = np.isfinite(base) & np.isfinite(other)
+    diff = other[ok] - base[ok]
+    m = int(ok.sum())
+    if m < 2:
+        return float("nan"), m
+    se = float(diff.std(ddof=1)) / np.sqrt(m)
+    mean = float(diff.mean())
+    if se == 0.0:
+        return (np.inf if mean > 0 else -np.inf if mean < 0 else 0.0), m
+    return mean / se, m
+
+
+def apply_basin(verdict: Verdict, covariance: np.ndarray, basin: BasinCheck | None) -> np.ndarray:
+    """The covariance widened by the farthest optimum the frames cannot tell from the answer, the verdict's
+    1-sigma from it, and a WARN reason naming it (PASS becomes WARN). Unchanged where there is none."""
+    if basin is None or basin.delta is None:
+        return covariance
+    from calib.intensity_check import widen
+
+    covariance = widen(covariance, basin.delta)
+    verdict.sigma_rot_deg, verdict.sigma_trans_m = sigmas(covariance)
+    verdict.reasons.append(basin.describe())
+    if verdict.verdict == "PASS":
+        verdict.verdict = "WARN"
+    return covariance
+
+
+__all__ = ["BASIN_LEAD_SIGMAS", "BasinCheck", "apply_basin", "basin_check", "paired_lead"]
