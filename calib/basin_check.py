@@ -15,8 +15,13 @@ compared with the answer frame by frame (refine.frame_edge_scores: the same poin
 An optimum beyond the advised spread (0.3 deg / 5 cm) that the answer does not beat by more than
 BASIN_LEAD_SIGMAS standard errors of the paired per-frame differences is one the frames cannot tell from
 the answer: the answer may be either. The farthest such one widens the covariance (its outer product, as
-the NID check's disagreement does) and is named in the verdict, which is WARN at best then. The answer
-itself is not moved: which of the two is right, edges cannot say.
+the NID check's disagreement does) and is named in the verdict, which is WARN at best then: which of the
+two is right, edges cannot say. An optimum the frames prefer by more than BASIN_LEAD_SIGMAS is another
+matter: the refinement stopped short of it, and it becomes the answer (RunConfig.basin_move; on the rear
+VLP-32C drive of seed 61 with no prior the edge answer was 0.49 deg / 25 cm off and the restarts' optima,
+preferred by 4-10 standard errors, 0.11-0.19 deg / 3.6-8.5 cm). Over the bench that brought four answers
+within 0.2 deg / 3 cm and lost one, and one wrong answer's 1-sigma fell below the limit it had FAILed at:
+the move follows image edges where they are biased too (docs/results.md, session 16).
 """
 
 from __future__ import annotations
@@ -62,10 +67,10 @@ class BasinCheck:
         how = ("scores better than the answer" if self.lead_sigmas < 0 else
                f"the answer leads it by only {self.lead_sigmas:.1f} standard errors (at least "
                f"{BASIN_LEAD_SIGMAS:g} needed)")
-        return (f"image edges fit another optimum {self.rot_deg:.2f} deg, {self.trans_m:.3f} m from the answer as "
-                f"well as the answer over {self.frames} frames ({how}; {self.ties} of the {self.compared} other optima "
-                f"the {self.starts} restarts found tie with it): the answer may be either, and the 1-sigma includes that distance; compare the "
-                "overlays in run.rrd")
+        return (f"image edges fit another optimum {self.rot_deg:.2f} deg, {self.trans_m:.3f} m from the answer "
+                f"as well as the answer over {self.frames} frames ({how}; {self.ties} of the {self.compared} "
+                f"other optima the {self.starts} restarts found tie with it): the answer may be either, and the "
+                "1-sigma includes that distance; compare the overlays in run.rrd")
 
 
 def basin_check(scene, refine, T_answer: np.ndarray, config: RunConfig, notes: list[str]
@@ -115,7 +120,8 @@ def basin_check(scene, refine, T_answer: np.ndarray, config: RunConfig, notes: l
                      f"{config.basin_jitter_m:g} m off the refined answer found an optimum {dr:.2f} deg, {dt:.3f} m "
                      f"from it that the frames prefer by {out.moved_lead:.1f} standard errors: it is the answer")
         T_new = optima[best]
-        refine = replace(refine, T_cam_lidar=T_new, delta=delta_between(refine.T_start, T_new),
+        refine = replace(refine, T_cam_lidar=T_new, delta=refine.delta if refine.T_start is None else
+                         delta_between(refine.T_start, T_new),
                          reason=refine.reason + f"; then {dr:.2f} deg, {dt:.3f} m to a better optimum nearby")
         T_answer = T_new
     elif out.delta is None:
