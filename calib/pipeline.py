@@ -85,7 +85,7 @@ class RunConfig:
     # disagreement with image edges widens the covariance and, beyond 0.3 deg / 5 cm, warns (calib/intensity_check.py)
     joint_refine: bool = True  # ... and then the answer is the joint optimum of edges + 4 x NID (the move counted
     # in the covariance): sample log 1.02 deg / 25 cm -> 0.4 deg / 8-10 cm (calib/intensity_check.py)
-    basin_starts: int = 4  # stage 5: restart image edges from this many starts around the edge answer; an optimum
+    basin_starts: int = 4  # stage 4, after refine_stage: image edges restarted this many times around the answer; an optimum
     basin_jitter_deg: float = 1.0  # ... the frames fit as well widens the 1-sigma and warns (calib/basin_check.py);
     basin_jitter_m: float = 0.05  # ... the starts lie a good prior's error off (the bench's 1 deg / 5 cm prior)
     basin_move: bool = True  # ... and an optimum among them the frames clearly prefer becomes the answer (108 bench
