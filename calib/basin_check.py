@@ -52,8 +52,6 @@ class BasinCheck:
 
     starts: int
     delta: np.ndarray | None = None
-    rot_deg: float = 0.0
-    trans_m: float = 0.0
     lead_sigmas: float = float("nan")
     ties: int = 0
     compared: int = 0  # optima beside the answer inside the bounds (the answer's own basin included)
@@ -61,6 +59,16 @@ class BasinCheck:
     moved: np.ndarray | None = None
     moved_lead: float = float("nan")
     T_other: np.ndarray | None = None  # (4, 4) that farthest tied optimum (run.rrd draws it beside the answer)
+
+    @property
+    def rot_deg(self) -> float:
+        """The tied optimum's distance from the answer: degrees (0 where there is none)."""
+        return 0.0 if self.delta is None else delta_size(self.delta)[0]
+
+    @property
+    def trans_m(self) -> float:
+        """... and metres."""
+        return 0.0 if self.delta is None else delta_size(self.delta)[1]
 
     def describe(self) -> str:
         """One line for the verdict's reasons."""
@@ -96,8 +104,8 @@ def basin_check(scene, refine, T_answer: np.ndarray, config: RunConfig, notes: l
     out = BasinCheck(starts=len(run.starts), compared=len(optima) - 1)
     best = 0
     if config.basin_move:  # the restart the frames prefer most, where they prefer it clearly
-        leads = [paired_lead(scores[k], scores[0])[0] for k in range(len(optima))]  # how far k beats the answer
-        k = int(np.nanargmax(leads)) if len(optima) > 1 and np.any(np.isfinite(leads[1:])) else 0
+        leads = {k: paired_lead(scores[k], scores[0])[0] for k in range(1, len(optima))}  # how far k beats the answer
+        k = max(leads, key=lambda k: np.nan_to_num(leads[k], nan=-np.inf), default=0)
         if k and leads[k] > BASIN_LEAD_SIGMAS:
             best, out.moved, out.moved_lead = k, delta_between(T_answer, optima[k]), float(leads[k])
     farthest = 0.0
@@ -112,8 +120,7 @@ def basin_check(scene, refine, T_answer: np.ndarray, config: RunConfig, notes: l
         size = max(dr / SIGMA_ROT_WARN_DEG, dt / SIGMA_TRANS_WARN_M)
         if size > farthest:
             farthest = size
-            out.delta, out.rot_deg, out.trans_m, out.lead_sigmas, out.frames, out.T_other = (
-                delta_between(optima[best], T_c), dr, dt, lead, m, T_c)
+            out.delta, out.lead_sigmas, out.frames, out.T_other = delta_between(optima[best], T_c), lead, m, T_c
     if out.moved is not None:
         dr, dt = delta_size(out.moved)
         notes.append(f"basin check: image edges restarted {out.starts} times {config.basin_jitter_deg:g} deg / "

@@ -231,22 +231,29 @@ def test_log_run_writes_a_whole_camera_run(tmp_path):
     assert f"{base}/intensity_check" not in ents  # no bias check ran
 
 
-def test_log_run_shows_the_bias_check_optimum_where_it_warned(tmp_path):
-    """Where NID disagreed with the answer, run.rrd carries its optimum as an overlay to compare by eye."""
-    from calib.intensity_check import IntensityCheck
+def _checked_run(**checks):
+    """(scan xyz, a WARN CameraRun of two frames at T_CAM_LIDAR with no network answer) carrying ``checks``
+    (intensity_check=..., basin=...): what log_run draws beside the answer."""
     from calib.pipeline import CameraRun
     from calib.quality import Verdict
     from calib.types import Frame, Image, PointCloud
-    from calib.viz.rerun import log_run, visible_projection
 
     xyz, intensity, _ = _scene()
     frames = [Frame(i, PointCloud(xyz.astype(np.float32), intensity.astype(np.float32), frame_id="velo"),
                     Image(np.full((480, 640, 3), 40, np.uint8), frame_id="cam"), CAMERA) for i in (1, 2)]
+    return xyz, CameraRun(camera_topic="/cam/image_raw", lidar_topic="/velo", T_init=None, prior_given=False,
+                          records=[], estimates=[], fusion=None, refine=None, T_final=T_CAM_LIDAR,
+                          covariance=np.eye(6) * 1e-6, verdict=Verdict("WARN", []), sync_stats={}, all_frames=frames,
+                          **checks)
+
+
+def test_log_run_shows_the_bias_check_optimum_where_it_warned(tmp_path):
+    """Where NID disagreed with the answer, run.rrd carries its optimum as an overlay to compare by eye."""
+    from calib.intensity_check import IntensityCheck
+    from calib.viz.rerun import log_run, visible_projection
+
     delta = np.array([0.0, 0.0, np.deg2rad(0.8), 0.0, 0.15, 0.0])  # 0.8 deg about the optical axis, 15 cm down
-    check = IntensityCheck(delta, 0.8, 0.15, False, 5000, warned=True)
-    run = CameraRun(camera_topic="/cam/image_raw", lidar_topic="/velo", T_init=None, prior_given=False, records=[],
-                    estimates=[], fusion=None, refine=None, T_final=T_CAM_LIDAR, covariance=np.eye(6) * 1e-6,
-                    verdict=Verdict("WARN", []), sync_stats={}, all_frames=frames, intensity_check=check)
+    xyz, run = _checked_run(intensity_check=IntensityCheck(delta, 0.8, 0.15, False, 5000, warned=True))
     ents = _read(log_run(tmp_path / "run.rrd", run, "cam"))
     shown = {f: _points(rb) for f, rb in ents["/frames/cam/image/intensity_check"]}
     assert sorted(shown) == [1, 2] and len(shown[1]) > 100
@@ -258,20 +265,11 @@ def test_log_run_shows_the_bias_check_optimum_where_it_warned(tmp_path):
 def test_log_run_shows_the_optimum_image_edges_fit_as_well_as_the_answer(tmp_path):
     """Where the basin check found another optimum the frames cannot tell from the answer, run.rrd draws it."""
     from calib.basin_check import BasinCheck
-    from calib.pipeline import CameraRun
-    from calib.quality import Verdict
-    from calib.types import Frame, Image, PointCloud
     from calib.viz.rerun import log_run, visible_projection
 
-    xyz, intensity, _ = _scene()
-    frames = [Frame(i, PointCloud(xyz.astype(np.float32), intensity.astype(np.float32), frame_id="velo"),
-                    Image(np.full((480, 640, 3), 40, np.uint8), frame_id="cam"), CAMERA) for i in (1, 2)]
     T_other = se3.perturb(T_CAM_LIDAR, [np.deg2rad(0.6), 0.0, 0.0, 0.0, 0.17, 0.0])  # tilted, 17 cm lower
-    basin = BasinCheck(4, se3.delta_between(T_CAM_LIDAR, T_other), 0.6, 0.17, lead_sigmas=0.5, ties=2, compared=4,
-                       frames=16, T_other=T_other)
-    run = CameraRun(camera_topic="/cam/image_raw", lidar_topic="/velo", T_init=None, prior_given=False, records=[],
-                    estimates=[], fusion=None, refine=None, T_final=T_CAM_LIDAR, covariance=np.eye(6) * 1e-6,
-                    verdict=Verdict("WARN", []), sync_stats={}, all_frames=frames, basin=basin)
+    xyz, run = _checked_run(basin=BasinCheck(4, se3.delta_between(T_CAM_LIDAR, T_other), lead_sigmas=0.5, ties=2,
+                                             compared=4, frames=16, T_other=T_other))
     ents = _read(log_run(tmp_path / "run.rrd", run, "cam"))
     shown = {f: _points(rb) for f, rb in ents["/frames/cam/image/basin_check"]}
     assert sorted(shown) == [1, 2] and len(shown[1]) > 100
