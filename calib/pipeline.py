@@ -227,7 +227,8 @@ def process_frame(frame: Frame, T_init: np.ndarray, estimator, config: RunConfig
 
         c = thin.cloud
         scene = prepare_frames([(thin.image.pixels, thin.camera, c.xyz, c.intensity, c.ring,
-                                 thin.meta.get("depth_edges"), thin.meta.get("depth_edge_kinds"))])[0]
+                                 thin.meta.get("depth_edges"), thin.meta.get("depth_edge_kinds"),
+                                 thin.meta.get("depth_edge_spans"))])[0]
     rec.seconds = time.perf_counter() - t
     return FrameOutcome(thin, rec, est, f"scans not deskewed ({why})" if why else "", scene)
 

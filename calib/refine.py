@@ -30,34 +30,26 @@ from scipy.optimize import minimize
 
 from calib.errors import GeometryError, InputError
 from calib.frame_workers import map_threads, run_tasks
-from calib.geometry.lidar_edges import ALONG_RING
 from calib.geometry.se3 import check_rigid, delta_between, delta_size, perturb
 from calib.refine_kernel import (
     camera_code,
     edge_cost_sums,
     nid_histogram,
     nid_of_histogram,
-    project_transformed,
-    visible_inside,
 )
+from calib.refine_points import MAX_EDGE_POINTS, MAX_NID_POINTS, FramePoints, frame_points, visible_mask
 from calib.refine_scene import (
-    REF_WIDTH,
     SCALES,
-    SIDEWAYS,
-    UP_DOWN,
     Scene,
-    SceneFrame,
     camera_key,
     prepare_frames,
 )
 from calib.types import CameraModel
 
 # Defaults, each with why (tuned on synthetic drives only; never on the real validation frames).
-MAX_EDGE_POINTS = 1500  # per frame: enough to pin 6 DoF
 MAX_EDGE_TOTAL = 20000  # over all frames, ~1.2 ms per objective evaluation. 77-frame drive, no prior, 50 frames,
 # seeds 0/1: 10000 -> 0.14 deg / 1.2-1.9 cm, 20000 -> 0.08-0.10 deg / 0.9 cm, 40000 -> 0.08 deg / 1.1 cm
 # (0.08 s per frame per doubling)
-MAX_NID_POINTS = 1500  # per frame, for the intensity histogram
 MAX_NID_TOTAL = 20000
 NID_BINS = 16  # joint histogram bins; more bins are noisier at a few thousand points per frame
 NID_WEIGHT = 0.5  # the NID term is weaker evidence than edges (intensity and grey are loosely related)
@@ -67,8 +59,6 @@ NID_WEIGHT = 0.5  # the NID term is weaker evidence than edges (intensity and gr
 POWELL_XTOL = (0.1, 0.1)  # per scale, line-search tolerance in the solve's units (0.1 deg, 1 cm); (1.0, 0.3) with
 # POWELL_FTOL 1e-4 made 41 % fewer evaluations but lost seed 3 (HDL-64E) to 0.40 deg / 10.7 cm (docs/results.md, s. 9)
 POWELL_FTOL = 1e-5  # relative drop of the objective per Powell iteration below which it stops
-MARGIN_PX = 10.0  # edge points must project this far inside the image at the start
-MIN_DEPTH_M = 0.5  # and be this far in front of the camera
 FOLDS_SMALL, FOLDS_LARGE = 2, 3  # cross-validation folds below / from 6 frames
 MIN_IMPROVEMENT = 1e-4  # held-out score must drop by at least this (relative) to accept the refinement
 AT_BOUND = 0.9  # a move this close to a bound means the objective's minimum lies at or beyond it
@@ -106,71 +96,6 @@ class RefineResult:
 # ---------------------------------------------------------------- objective
 
 @dataclass
-class _Prepared:
-    """One frame's points at a start (its maps are in the Scene's stack)."""
-
-    camera: CameraModel
-    edge_xyz: np.ndarray  # (E, 3) LiDAR frame
-    edge_ch: np.ndarray  # (E,) the image-edge channel each is matched against (refine_scene.UP_DOWN, ...)
-    nid_xyz: np.ndarray  # (P, 3)
-    nid_int: np.ndarray  # (P,) in [0, 1]
-
-
-def _culled(frame: SceneFrame, T_init: np.ndarray, want_nid: bool) -> np.ndarray:
-    """Occlusion culling at the start pose: the z-buffer of the whole cloud, then the edge points (and, for
-    NID, every point) against it: visible_inside's mask (compiled; it releases the GIL)."""
-    camera = frame.camera
-    return visible_inside(T_init, frame.edge_xyz, frame.xyz, camera.K, *camera_code(camera), camera.width,
-                          camera.height, MARGIN_PX * camera.width / REF_WIDTH, MIN_DEPTH_M,
-                          want_nid and frame.intensity is not None)
-
-
-def _prepare(frame: SceneFrame, T_init: np.ndarray, rng: np.random.Generator, want_nid: bool,
-             max_edge: int = MAX_EDGE_POINTS, max_nid: int = MAX_NID_POINTS, seen: np.ndarray | None = None
-             ) -> _Prepared:
-    """The frame's points for the objective at T_init: occlusion culled (``seen``: _culled's mask, where
-    already computed), subsampled."""
-    edge_xyz, xyz, ne = frame.edge_xyz, frame.xyz, len(frame.edge_xyz)
-    seen = _culled(frame, T_init, want_nid) if seen is None else seen
-    keep = np.flatnonzero(seen[:ne])
-    if len(keep) > max_edge:
-        keep = rng.choice(keep, max_edge, replace=False)
-    nid_xyz, nid_int = np.zeros((0, 3)), np.zeros(0)
-    if want_nid and frame.intensity is not None:  # NID's points are drawn from the visible scan
-        p_idx = np.flatnonzero(seen[ne:])
-        if len(p_idx) > max_nid:
-            p_idx = rng.choice(p_idx, max_nid, replace=False)
-        if len(p_idx):
-            inten = frame.intensity[p_idx].astype(np.float64)  # (float32 from a scan: its percentiles as before)
-            lo, hi = np.percentile(inten, [1, 99])
-            nid_xyz = xyz[p_idx]
-            nid_int = np.clip((inten - lo) / max(hi - lo, 1e-9), 0, 1)
-    return _Prepared(frame.camera, edge_xyz[keep], _edge_channels(T_init, edge_xyz[keep], frame.edge_kind[keep],
-                                                                 frame.camera), nid_xyz, nid_int)
-
-
-def _edge_channels(T: np.ndarray, edge_xyz: np.ndarray, kind: np.ndarray, camera: CameraModel) -> np.ndarray:
-    """Per depth-edge point, the image-edge channel it is matched against: where its contour runs in the
-    image at T (up and down, or sideways). The contour of a jump along a ring runs across the rings, in
-    elevation; that of a jump between rings runs along them, in azimuth; a step of 0.01 x the range along
-    it, projected, gives its image direction. Unknown kinds (-1) are matched against any edge."""
-    if not len(edge_xyz):
-        return np.zeros(0, np.int64)
-    x, y, z = edge_xyz.T
-    rho = np.maximum(np.hypot(x, y), 1e-9)
-    r = np.maximum(np.linalg.norm(edge_xyz, axis=1), 1e-9)
-    along = np.stack([-z * x / (r * rho), -z * y / (r * rho), rho / r], axis=1)  # elevation direction
-    sideways = np.stack([-y / rho, x / rho, np.zeros_like(x)], axis=1)  # azimuth direction
-    tangent = np.where((kind == ALONG_RING)[:, None], along, sideways)
-    K, code = camera.K, camera_code(camera)
-    uv0, _ = project_transformed(T, edge_xyz, K, *code)
-    uv1, _ = project_transformed(T, edge_xyz + 0.01 * r[:, None] * tangent, K, *code)
-    du, dv = np.abs(uv1 - uv0).T
-    ch = np.where(dv >= du, UP_DOWN, SIDEWAYS)
-    return np.where((kind >= 0) & np.isfinite(du) & np.isfinite(dv), ch, -1).astype(np.int64)
-
-
-@dataclass
 class _Group:
     """Frames sharing one camera model, stacked so one projection scores them all (speed: ~50 frames)."""
 
@@ -181,6 +106,7 @@ class _Group:
     edge_xyz: np.ndarray  # (P, 3)
     edge_fid: np.ndarray  # (P,) frame index within the group
     edge_ch: np.ndarray  # (P,) image-edge channel (refine_scene.UP_DOWN, SIDEWAYS; -1: any edge)
+    edge_gsize: np.ndarray  # (P,) the size of each point's group of span samples (spread_spans)
     nid_xyz: np.ndarray
     nid_fid: np.ndarray
     nid_int: np.ndarray
@@ -196,11 +122,12 @@ class _Group:
         local = np.array([i in keep for i in self.frame_ids], dtype=bool)
         e, q = local[self.edge_fid], local[self.nid_fid]
         return _Group(self.camera, self.n_frames, self.maps, self.grey, self.edge_xyz[e], self.edge_fid[e],
-                      self.edge_ch[e], self.nid_xyz[q], self.nid_fid[q], self.nid_int[q], self.frame_ids)
+                      self.edge_ch[e], self.edge_gsize[e], self.nid_xyz[q], self.nid_fid[q], self.nid_int[q],
+                      self.frame_ids)
 
 
-def _groups(frames: list[_Prepared], scene: Scene) -> list[_Group]:
-    """frames: the _prepare of each of scene's frames, in order."""
+def _groups(frames: list[FramePoints], scene: Scene) -> list[_Group]:
+    """frames: the frame_points of each of scene's frames, in order."""
     keyed: dict[tuple, list[int]] = {}
     for i, f in enumerate(frames):
         keyed.setdefault(camera_key(f.camera), []).append(i)
@@ -214,6 +141,7 @@ def _groups(frames: list[_Prepared], scene: Scene) -> list[_Group]:
             edge_xyz=cat([f.edge_xyz for f in fs], (0, 3)),
             edge_fid=cat([np.full(len(f.edge_xyz), i) for i, f in enumerate(fs)], (0,)).astype(np.int64),
             edge_ch=cat([f.edge_ch for f in fs], (0,)).astype(np.int64),
+            edge_gsize=cat([f.edge_gsize for f in fs], (0,)).astype(np.int64),
             nid_xyz=cat([f.nid_xyz for f in fs], (0, 3)),
             nid_fid=cat([np.full(len(f.nid_xyz), i) for i, f in enumerate(fs)], (0,)).astype(np.int64),
             nid_int=cat([f.nid_int for f in fs], (0,)),
@@ -250,7 +178,7 @@ def _edge_sums(T: np.ndarray, groups: list[_Group], scale: int) -> tuple[np.ndar
     sums, counts, ids = [], [], []
     for g in groups:
         c = g.camera
-        s, n = edge_cost_sums(T, g.edge_xyz, g.edge_fid, g.edge_ch, g.maps[scale], c.K, c.width, c.height,
+        s, n = edge_cost_sums(T, g.edge_xyz, g.edge_fid, g.edge_ch, g.edge_gsize, g.maps[scale], c.K, c.width, c.height,
                               *g.camera_code, g.n_frames, ORIENTED_WEIGHT)
         sums.append(s)
         counts.append(n)
@@ -340,12 +268,13 @@ class Refinement:
         self.n = n = len(frames)
         per_edge, per_nid = min(MAX_EDGE_POINTS, MAX_EDGE_TOTAL // n), min(MAX_NID_POINTS, nid_points // n)
         self.scene = scene = prepare_frames(frames)
-        culled = map_threads(lambda f: _culled(f, T_init, want_nid), scene)  # ~2 ms a frame, set up in series
-        prep = [_prepare(f, T_init, rng, want_nid, per_edge, per_nid, seen) for f, seen in zip(scene, culled)]
+        culled = map_threads(lambda f: visible_mask(f, T_init, want_nid), scene)  # ~2 ms a frame, set up in series
+        prep = [frame_points(f, T_init, rng, want_nid, per_edge, per_nid, seen) for f, seen in zip(scene, culled)]
         if objective == "nid":  # no edge term: zero the edge points so only NID is scored
-            prep = [_Prepared(p.camera, np.zeros((0, 3)), np.zeros(0, np.int64), p.nid_xyz, p.nid_int) for p in prep]
+            prep = [FramePoints(p.camera, np.zeros((0, 3)), np.zeros(0, np.int64), np.zeros(0, np.int64), p.nid_xyz,
+                              p.nid_int) for p in prep]
             self.nid_weight = 1.0
-        self.n_pts = [len(p.edge_xyz) for p in prep]
+        self.n_pts = [p.contours for p in prep]
         n_edge = sum(self.n_pts)
         if objective != "nid" and n_edge < 50:
             raise GeometryError(
@@ -514,7 +443,7 @@ def frame_edge_scores(frames: list, T_cam_lidar: np.ndarray, seed: int = 0, scal
     rng = np.random.default_rng(seed)
     per_edge = min(MAX_EDGE_POINTS, MAX_EDGE_TOTAL // len(frames))
     scene = prepare_frames(frames)
-    groups = [g for g in _groups([_prepare(f, T, rng, False, per_edge, 0) for f in scene], scene) if len(g.edge_xyz)]
+    groups = [g for g in _groups([frame_points(f, T, rng, False, per_edge, 0) for f in scene], scene) if len(g.edge_xyz)]
     out = np.full(len(scene), np.nan)
     if groups:
         s, n, ids = _edge_sums(T, groups, scale % len(SCALES))

@@ -145,11 +145,15 @@ def _bilinear(flat, j, w, fu, fv):  # pragma: no cover (compiled)
 
 
 @compiled
-def edge_cost_sums(T, xyz, fid, ch, flat, K, width, height, model, D, n_frames, oriented):  # pragma: no cover
+def edge_cost_sums(T, xyz, fid, ch, gsize, flat, K, width, height, model, D, n_frames, oriented):  # pragma: no cover
     """Per-frame sums and counts of the bilinear cost at each projected point: of the uint16 maps ``flat``
     (refine_scene.Scene.stacked: frame-major, then CHANNELS), oriented x its own channel ``ch`` +
     (1 - oriented) x the lower of both (any edge; ch -1: that alone); 1 (the truncation value) for points
     behind the camera or outside [0, w-1] x [0, h-1], as refine._objective scores them.
+
+    ``gsize``: consecutive points form groups (each point holds its group's size; 1: a point alone), one
+    contour's samples along the span it may lie on (refine_points.spread_spans); a group adds the lowest of its
+    points' costs, and counts once. With every group of one, the same bits as each point alone.
 
     In blocks of BLOCK points: first each one's pixel, its map rows prefetched; then the reads and sums, in
     point order (the same arithmetic in the same order as one pass: the same bits). nid_histogram writes
@@ -162,6 +166,7 @@ def edge_cost_sums(T, xyz, fid, ch, flat, K, width, height, model, D, n_frames, 
     one_read = oriented >= 1.0
     at, fus, fvs = np.empty(BLOCK, np.int64), np.empty(BLOCK), np.empty(BLOCK)  # at: map index, -1 off-image
     cur, acc, cnt = -1, 0.0, 0  # points come grouped by frame: accumulate locally, flush on a new frame
+    left, low = 0, 0.0  # points still to come in the current group, the lowest cost of it so far
     n = xyz.shape[0]
     for start in range(0, n, BLOCK):
         stop = min(start + BLOCK, n)
@@ -198,21 +203,29 @@ def edge_cost_sums(T, xyz, fid, ch, flat, K, width, height, model, D, n_frames, 
                     sums[cur] += acc
                     counts[cur] += cnt
                 cur, acc, cnt = f, 0.0, 0
-            cnt += 1
             j = at[k]
             if j < 0:
-                acc += 1.0
-                continue
-            fu, fv = fus[k], fvs[k]
-            c = ch[i]
-            if c >= 0 and one_read:  # its own channel alone: one read
-                acc += _bilinear(flat, j + c * hw, w, fu, fv) * _SCALE
-                continue
-            a, b = _bilinear(flat, j, w, fu, fv), _bilinear(flat, j + hw, w, fu, fv)
-            cost = min(a, b)
-            if c >= 0:
-                cost = (1.0 - oriented) * cost + oriented * (a if c == 0 else b)
-            acc += cost * _SCALE
+                cost = 1.0
+            else:
+                fu, fv = fus[k], fvs[k]
+                c = ch[i]
+                if c >= 0 and one_read:  # its own channel alone: one read
+                    cost = _bilinear(flat, j + c * hw, w, fu, fv) * _SCALE
+                else:
+                    a, b = _bilinear(flat, j, w, fu, fv), _bilinear(flat, j + hw, w, fu, fv)
+                    cost = min(a, b)
+                    if c >= 0:
+                        cost = (1.0 - oriented) * cost + oriented * (a if c == 0 else b)
+                    cost = cost * _SCALE
+            if left == 0:
+                left, low = gsize[i], cost
+            elif cost < low:
+                low = cost
+            left -= 1
+            if left <= 0:
+                left = 0
+                acc += low
+                cnt += 1
     if cur >= 0:
         sums[cur] += acc
         counts[cur] += cnt

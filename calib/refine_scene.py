@@ -104,6 +104,7 @@ class SceneFrame:
     intensity: np.ndarray | None  # (P,) of those points (float32 or float64, as given)
     edge_xyz: np.ndarray  # (E, 3) every depth-edge point, before occlusion culling
     edge_kind: np.ndarray  # (E,) lidar_edges.ALONG_RING / ACROSS_RINGS, or -1 (unknown: any edge)
+    edge_span: np.ndarray | None = None  # (E, 3) half-span of each (the contour lies on edge_xyz +- it), or None
 
 
 def camera_key(camera: CameraModel) -> tuple:
@@ -184,10 +185,11 @@ class Scene(list):
 
 def prepare_frames(frames: list) -> Scene:
     """frames: (image_rgb (H, W, 3) uint8, camera, xyz_lidar (N, 3), intensity (N,) or None[, ring (N,) or
-    None[, depth edges (E, 3) or None[, their kinds (E,) or None]]]) tuples, or SceneFrames, or a Scene
-    (returned as it is). Without rings, scan lines come from the geometry; without edges, they are found
-    here (deskewed scans bring their own: calib.geometry.ego_motion.deskew_frame); edges given without
-    kinds are matched against image edges of any orientation."""
+    None[, depth edges (E, 3) or None[, their kinds (E,) or None[, their half-spans (E, 3) or None]]]])
+    tuples, or SceneFrames, or a Scene (returned as it is). Without rings, scan lines come from the
+    geometry; without edges, they are found here (deskewed scans bring their own:
+    calib.geometry.ego_motion.deskew_frame); edges given without kinds are matched against image edges of
+    any orientation, and without spans each is read at its point alone."""
     if isinstance(frames, Scene):
         return frames
     out = Scene()
@@ -195,7 +197,7 @@ def prepare_frames(frames: list) -> Scene:
         if isinstance(frame, SceneFrame):
             out.append(frame)
             continue
-        image, camera, xyz, intensity, ring, edges, kinds = (*frame, None, None, None)[:7]
+        image, camera, xyz, intensity, ring, edges, kinds, spans = (*frame, None, None, None, None)[:8]
         if np.asarray(image).shape[:2] != (camera.height, camera.width):
             raise InputError(f"image is {np.asarray(image).shape[:2]} (H, W) but its camera is "
                              f"{camera.height}x{camera.width}: pass the camera model of this image")
@@ -206,12 +208,14 @@ def prepare_frames(frames: list) -> Scene:
         grey = cv2.cvtColor(np.asarray(image).astype(np.uint8), cv2.COLOR_RGB2GRAY)
         if edges is None:
             lines = scan_lines(xyz[ok]) if ring is None else np.asarray(ring).reshape(-1)[ok]
-            edges, kinds = depth_edges(xyz[ok], lines, return_kind=True)
+            edges, kinds, spans = depth_edges(xyz[ok], lines, return_kind=True, return_span=True)
         edges = np.asarray(edges, np.float64).reshape(-1, 3)
         kinds = np.full(len(edges), -1, np.int64) if kinds is None else np.asarray(kinds, np.int64).reshape(-1)
-        if len(kinds) != len(edges):
-            raise InputError(f"{len(edges)} depth edges but {len(kinds)} edge kinds: pass one kind per edge")
-        out.append(SceneFrame(camera, edge_cost_maps(image), grey, _kept(given, ok), inten, edges, kinds))
+        spans = None if spans is None else np.asarray(spans, np.float64).reshape(-1, 3)
+        if len(kinds) != len(edges) or (spans is not None and len(spans) != len(edges)):
+            raise InputError(f"{len(edges)} depth edges but {len(kinds)} edge kinds"
+                             + ("" if spans is None else f" and {len(spans)} spans") + ": pass one of each per edge")
+        out.append(SceneFrame(camera, edge_cost_maps(image), grey, _kept(given, ok), inten, edges, kinds, spans))
     return out
 
 

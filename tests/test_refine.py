@@ -108,7 +108,7 @@ def test_contour_points_read_the_image_edges_of_their_own_orientation():
 
     from calib.geometry.lidar_edges import ACROSS_RINGS, ALONG_RING
     from calib.geometry.se3 import T_CAM_LIDAR_FORWARD, make_T, so3_exp
-    from calib.refine import _edge_channels
+    from calib.refine_points import edge_channels as _edge_channels
     from calib.refine_scene import MAP_LEVELS, SIDEWAYS, UP_DOWN, edge_cost_maps
     from calib.types import CameraModel
 

@@ -67,14 +67,36 @@ def _nid(a, b, bins):
     return (hxy - (ent(p.sum(1)) + ent(p.sum(0)) - hxy)) / hxy
 
 
-def _numpy_sums(T, xyz, fid, ch, flat, camera, n_frames, w):
-    """The same from _sample_stack over the (frame, channel) maps as one stack."""
+def _numpy_sums(T, xyz, fid, ch, flat, camera, n_frames, w, gsize=None):
+    """The same from _sample_stack over the (frame, channel) maps as one stack; with gsize, each group of
+    consecutive points (each holding its group's size) scores its lowest cost, once."""
     values = flat.astype(np.float64) / MAP_LEVELS
     uv = _project(T, xyz, camera)
     per = [_sample_stack(values, CHANNELS * fid + c, uv, camera.width, camera.height, 1.0) for c in range(CHANNELS)]
     any_edge = np.minimum(*per)
     cost = np.where(ch < 0, any_edge, (1 - w) * any_edge + w * np.where(ch == UP_DOWN, per[UP_DOWN], per[SIDEWAYS]))
+    if gsize is not None and len(cost):
+        starts, i = [], 0
+        while i < len(cost):
+            starts.append(i)
+            i += int(gsize[i])
+        cost, fid = np.minimum.reduceat(cost, starts), fid[starts]
     return np.bincount(fid, cost, minlength=n_frames), np.bincount(fid, minlength=n_frames)
+
+
+def _groups_within_frames(fid, rng, largest=5):
+    """(N,) group sizes for points grouped by frame: consecutive runs of 1..largest points, none across a
+    frame change (as refine_points.spread_spans makes them), each point holding its group's size."""
+    gsize = np.ones(len(fid), np.int64)
+    i = 0
+    while i < len(fid):
+        size = int(rng.integers(1, largest + 1))
+        end = i + 1
+        while end < len(fid) and end - i < size and fid[end] == fid[i]:
+            end += 1
+        gsize[i:end] = end - i
+        i = end
+    return gsize
 
 
 @pytest.mark.parametrize("name", sorted(CAMERAS))
@@ -89,8 +111,8 @@ def test_kernel_matches_the_numpy_projection_and_bilinear_sampling(name):
     ch = rng.integers(-1, CHANNELS, len(xyz))  # any edge, up and down, sideways
     T = make_T(so3_exp([0.02, -0.03, 0.01]), [0.1, -0.05, 0.2])
     for oriented in (1.0, 0.3):  # its own channel alone (one read), and a blend with any edge
-        s, n = edge_cost_sums(T, xyz, fid, ch, flat, camera.K, camera.width, camera.height, *camera_code(camera),
-                              n_frames, oriented)
+        s, n = edge_cost_sums(T, xyz, fid, ch, np.ones(len(xyz), np.int64), flat, camera.K, camera.width,
+                              camera.height, *camera_code(camera), n_frames, oriented)
         s_ref, n_ref = _numpy_sums(T, xyz, fid, ch, flat, camera, n_frames, oriented)
         np.testing.assert_array_equal(n, n_ref)
         np.testing.assert_allclose(s, s_ref, rtol=1e-12, atol=1e-9)
@@ -114,11 +136,18 @@ def test_sampling_kernels_at_block_boundaries(count):
     ch = rng.integers(-1, CHANNELS, count)
     intensity = rng.uniform(0, 1, count)
     T = make_T(so3_exp([0.01, 0.02, -0.01]), [0.05, 0.0, 0.1])
-    s, n = edge_cost_sums(T, xyz, fid, ch, flat, camera.K, camera.width, camera.height, *camera_code(camera),
-                          n_frames, 1.0)
+    s, n = edge_cost_sums(T, xyz, fid, ch, np.ones(count, np.int64), flat, camera.K, camera.width, camera.height,
+                          *camera_code(camera), n_frames, 1.0)
     s_ref, n_ref = _numpy_sums(T, xyz, fid, ch, flat, camera, n_frames, 1.0)
     np.testing.assert_array_equal(n, n_ref)
     np.testing.assert_allclose(s, s_ref, rtol=1e-12, atol=1e-9)
+    gsize = _groups_within_frames(fid, rng)  # groups of span samples (refine_points.spread_spans), some across blocks
+    s, n = edge_cost_sums(T, xyz, fid, ch, gsize, flat, camera.K, camera.width, camera.height, *camera_code(camera),
+                          n_frames, 1.0)
+    s_ref, n_ref = _numpy_sums(T, xyz, fid, ch, flat, camera, n_frames, 1.0, gsize)
+    np.testing.assert_array_equal(n, n_ref)
+    np.testing.assert_allclose(s, s_ref, rtol=1e-12, atol=1e-9)
+    assert count < 2 * BLOCK or (gsize > 1).sum() > count // 3  # groups there, or the test proves nothing
     hist = nid_histogram(T, xyz, fid, intensity, levels, camera.K, camera.width, camera.height, *camera_code(camera), 16)
     grey = levels.astype(np.float32) / np.float32(255.0)
     b = _sample_stack(grey, fid, _project(T, xyz, camera), camera.width, camera.height, np.nan)

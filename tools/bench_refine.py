@@ -91,7 +91,7 @@ def load_log(log: Path, max_frames: int = 50) -> tuple[list, np.ndarray]:
             thin = thin_frame(_deskew(f, config)[0], config.refine_points, frame_rng(config.seed, f.index))
             c = thin.cloud
             frames.append((thin.image.pixels, thin.camera, c.xyz, c.intensity, c.ring,
-                           thin.meta.get("depth_edges"), thin.meta.get("depth_edge_kinds")))
+                           thin.meta.get("depth_edges"), thin.meta.get("depth_edge_kinds"), thin.meta.get("depth_edge_spans")))
     # a published truth can be rigid to a few 1e-4 only (PJLab's: 0.07 deg): snap it, as refinement does
     return frames, make_T(nearest_rotation(T_gt[:3, :3]), T_gt[:3, 3])
 

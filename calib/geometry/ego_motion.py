@@ -156,8 +156,8 @@ def deskew_frame(frame: Frame) -> tuple[Frame, EgoMotion | None, str]:
     The scan's depth edges (calib.geometry.lidar_edges) are found on the RAW scan, where neighbouring
     cells of the range image are neighbouring firings (deskewed, near points move across the azimuth
     cells of far ones by parallax and fake or hide range jumps), then deskewed with the time of their
-    foreground point: ``meta["depth_edges"]`` (E, 3) and their kinds ``meta["depth_edge_kinds"]`` (E,),
-    which calib.refine_scene.prepare_frames takes.
+    foreground point: ``meta["depth_edges"]`` (E, 3), their kinds ``meta["depth_edge_kinds"]`` (E,) and
+    half-spans ``meta["depth_edge_spans"]`` (E, 3), which calib.refine_scene.prepare_frames takes.
     """
     neighbour = frame.meta.pop("neighbour_cloud", None)
     cloud = frame.cloud
@@ -174,10 +174,14 @@ def deskew_frame(frame: Frame) -> tuple[Frame, EgoMotion | None, str]:
     ring = cloud.ring if cloud.ring is not None else scan_lines(cloud.xyz).astype(np.int16)
     raw = np.asarray(cloud.xyz, np.float64)
     near = np.linalg.norm(raw, axis=1) > MIN_EDGE_RANGE_M  # as calib.refine_scene.prepare_frames
-    edges, idx, kinds = depth_edges(raw[near], ring[near], return_near_index=True, return_kind=True)
-    edges = deskew(edges, cloud.time_s[near][idx], motion.twist, t_ref)
+    edges, idx, kinds, spans = depth_edges(raw[near], ring[near], return_near_index=True, return_kind=True,
+                                           return_span=True)
+    times = cloud.time_s[near][idx]
+    moved = deskew(edges, times, motion.twist, t_ref)
+    spans = deskew(edges + spans, times, motion.twist, t_ref) - moved  # each span's end moves with its point
     out = replace(cloud, xyz=xyz, time_s=np.full(len(xyz), t_ref, np.float32), ring=ring)
-    meta = {**frame.meta, "deskewed_to_s": t_ref, "depth_edges": edges, "depth_edge_kinds": kinds}
+    meta = {**frame.meta, "deskewed_to_s": t_ref, "depth_edges": moved, "depth_edge_kinds": kinds,
+            "depth_edge_spans": spans}
     return replace(frame, cloud=out, meta=meta), motion, ""
 
 

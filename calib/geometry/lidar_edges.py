@@ -88,12 +88,14 @@ ALONG_RING, ACROSS_RINGS = 0, 1  # depth_edges' kinds: where the jump was found 
 
 
 def depth_edges(xyz: np.ndarray, ring: np.ndarray | None = None, return_near_index: bool = False,
-                return_kind: bool = False):
+                return_kind: bool = False, return_span: bool = False):
     """(E, 3) LiDAR-frame points on occluding contours, from range jumps in the range image (and, with
     ``return_near_index``, the (E,) index of each edge's foreground point, e.g. to look up its time; with
     ``return_kind``, the (E,) kind of each: ALONG_RING for a jump between neighbours on one ring, whose
     contour runs across the rings (up the side of a pole), ACROSS_RINGS for a jump between rings, whose
-    contour runs along them (a roof line); refine matches each to image edges of its own orientation).
+    contour runs along them (a roof line); refine matches each to image edges of its own orientation;
+    with ``return_span``, the (E, 3) half-span of each: from the point to the background cell's ray at the
+    foreground range, so the contour lies somewhere on point +- span).
 
     A jump between neighbouring cells (along a ring, and between adjacent rings) is an occlusion when
     r_far - r_near > max(JUMP_MIN_M, JUMP_REL * r_near) AND the far return lies behind the continuation of
@@ -104,12 +106,19 @@ def depth_edges(xyz: np.ndarray, ring: np.ndarray | None = None, return_near_ind
     sits beside the silhouette the camera sees, not on it), and the point is placed on the ray midway
     between the two cells at the foreground range: the true contour lies anywhere between the two rays,
     so the midpoint is unbiased where the last foreground ray alone sits half a step inside the object
-    (for the ~0.4 deg ring spacing that is a systematic pitch bias, since object tops dominate).
+    (for the ~0.4 deg ring spacing that is a systematic pitch bias, since object tops dominate). Where
+    the step is wide (a VLP-16's 2 deg, a VLP-32C's outer beams: up to 9 deg) the midpoint is that far
+    from the contour; refine then reads the whole span (calib/refine_points.py, spread_spans).
+    A near cell in the lowest ring with a farther one above it has no cell behind it to test the plane
+    with, and that is what the ground does under a sparse LiDAR's lowest beam (a VLP-16's -15 deg, the
+    next beam 2 deg up and 15 % farther): taken as occluding, it made ~750 false contours per frame
+    there, so none is kept. (The top ring's case, a farther cell below it, is never the ground: kept.)
     """
     xyz = np.asarray(xyz, dtype=np.float64)
     if ring is None:
         ring = scan_lines(xyz)
-    parts = (np.zeros((0, 3)),) + (np.zeros(0, np.int64),) * (return_near_index + return_kind)
+    parts = (np.zeros((0, 3)),) + (np.zeros(0, np.int64),) * (return_near_index + return_kind) \
+        + (np.zeros((0, 3)),) * return_span
     empty = parts if len(parts) > 1 else parts[0]
     if len(xyz) < 3:
         return empty
@@ -123,7 +132,7 @@ def depth_edges(xyz: np.ndarray, ring: np.ndarray | None = None, return_near_ind
     # dropped return, or two returns sharing a cell) is read from its ring's neighbours (FILL_CELLS either
     # side). Taken as "unknown, so occluding", it flagged the ground wherever a ring had a gap.
     grid_pred = _fill_along_rings(grid)
-    out, near_idx, kinds = [], [], []
+    out, near_idx, kinds, spans = [], [], [], []
     for axis in (1, 0):  # along rings, then across rings
         Rp = np.moveaxis(R, axis, 0)
         G = np.moveaxis(grid, axis, 0)
@@ -134,6 +143,7 @@ def depth_edges(xyz: np.ndarray, ring: np.ndarray | None = None, return_near_ind
             far = Rp[1:] if sgn == 1 else Rp[:-1]
             # the cell behind the near one (continuing away from the far cell), as a point index (-1: none)
             behind = np.full(near.shape, -1, dtype=np.int64)
+            untestable = np.zeros(near.shape, dtype=bool)  # the lowest ring, a farther one above it (see above)
             if sgn == 1:
                 behind[1:] = Gb[:-2]
                 if wrap:
@@ -142,23 +152,26 @@ def depth_edges(xyz: np.ndarray, ring: np.ndarray | None = None, return_near_ind
                 behind[:-1] = Gb[2:]
                 if wrap:
                     behind[-1] = Gb[0]
+                else:
+                    untestable[-1] = True
             with np.errstate(invalid="ignore"):
                 jump = (far - near) > np.maximum(JUMP_MIN_M, JUMP_REL * near)
             gi_near = G[:-1] if sgn == 1 else G[1:]
             gi_far = G[1:] if sgn == 1 else G[:-1]
             i, j = np.nonzero(jump)
             a, b, c = gi_near[i, j], gi_far[i, j], behind[i, j]
-            keep = _occluding(xyz, rng, a, b, c, axis)
+            keep = _occluding(xyz, rng, a, b, c, axis) & ~untestable[i, j]
             a, b = a[keep], b[keep]
             mid = unit[a] + unit[b]
             mid /= np.linalg.norm(mid, axis=1, keepdims=True)
             out.append(mid * rng[a][:, None])
+            spans.append((unit[b] - mid) * rng[a][:, None])
             near_idx.append(a)
             kinds.append(np.full(len(a), ALONG_RING if axis == 1 else ACROSS_RINGS, np.int64))
     if not out:
         return empty
     got = (np.concatenate(out),) + ((np.concatenate(near_idx).astype(np.int64),) if return_near_index else ()) \
-        + ((np.concatenate(kinds),) if return_kind else ())
+        + ((np.concatenate(kinds),) if return_kind else ()) + ((np.concatenate(spans),) if return_span else ())
     return got if len(got) > 1 else got[0]
 
 
