@@ -108,7 +108,8 @@ def depth_edges(xyz: np.ndarray, ring: np.ndarray | None = None, return_near_ind
     so the midpoint is unbiased where the last foreground ray alone sits half a step inside the object
     (for the ~0.4 deg ring spacing that is a systematic pitch bias, since object tops dominate). Where
     the step is wide (a VLP-16's 2 deg, a VLP-32C's outer beams: up to 9 deg) the midpoint is that far
-    from the contour; refine then reads the whole span (calib/refine_points.py, spread_spans).
+    from the contour; refine then reads the whole span, where it is not so long that texture anywhere
+    along it would do (calib/refine_points.py, spread_spans).
     A near cell in the lowest ring with a farther one above it has no cell behind it to test the plane
     with, and that is what the ground does under a sparse LiDAR's lowest beam (a VLP-16's -15 deg, the
     next beam 2 deg up and 15 % farther): taken as occluding, it made ~750 false contours per frame
