@@ -61,10 +61,10 @@ def visible_mask(frame: SceneFrame, T_init: np.ndarray, want_nid: bool) -> np.nd
 
 
 def frame_points(frame: SceneFrame, T_init: np.ndarray, rng: np.random.Generator, want_nid: bool,
-             max_edge: int = MAX_EDGE_POINTS, max_nid: int = MAX_NID_POINTS, seen: np.ndarray | None = None
-             ) -> FramePoints:
-    """The frame's points for the objective at T_init: occlusion culled (``seen``: culled's mask, where
-    already computed), subsampled."""
+                 max_edge: int = MAX_EDGE_POINTS, max_nid: int = MAX_NID_POINTS, seen: np.ndarray | None = None
+                 ) -> FramePoints:
+    """The frame's points for the objective at T_init: occlusion culled (``seen``: visible_mask's mask, where
+    already computed), subsampled, wide spans read along (spread_spans)."""
     edge_xyz, xyz, ne = frame.edge_xyz, frame.xyz, len(frame.edge_xyz)
     seen = visible_mask(frame, T_init, want_nid) if seen is None else seen
     keep = np.flatnonzero(seen[:ne])
@@ -87,7 +87,7 @@ def frame_points(frame: SceneFrame, T_init: np.ndarray, rng: np.random.Generator
 
 
 def spread_spans(T: np.ndarray, edge_xyz: np.ndarray, spans: np.ndarray | None, camera: CameraModel,
-            budget: float = np.inf) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                 budget: float = np.inf) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(samples (S, 3), the edge each samples (S,), each sample's group size (S,)): a contour whose span
     (lidar_edges.depth_edges: it lies somewhere on edge +- span) projects at T longer than SPAN_MIN_PX and no
     longer than SPAN_MAX_PX is read at points up to SPAN_STEP_PX apart along it, and scores the lowest of them
@@ -100,25 +100,24 @@ def spread_spans(T: np.ndarray, edge_xyz: np.ndarray, spans: np.ndarray | None, 
     VLP-16 drive started at the truth the optimum lay 0.76 deg / 6.8 cm from it. At the truth every
     contour's span holds its image edge, so the truth scores as well as any pose can."""
     n = len(edge_xyz)
-    of = np.arange(n)
+    alone = edge_xyz, np.arange(n), np.ones(n, np.int64)
     if spans is None or n == 0:
-        return edge_xyz, of, np.ones(n, np.int64)
+        return alone
     K, code = camera.K, camera_code(camera)
     uv0, _ = project_transformed(T, edge_xyz - spans, K, *code)
     uv1, _ = project_transformed(T, edge_xyz + spans, K, *code)
     length = np.nan_to_num(np.linalg.norm(uv1 - uv0, axis=1), nan=0.0) * REF_WIDTH / camera.width
-    k = np.where(length > SPAN_MIN_PX, np.minimum(np.ceil(length / SPAN_STEP_PX).astype(np.int64) + 1,
-                                                  SPAN_MAX_SAMPLES), 1)
-    k[length > SPAN_MAX_PX] = 1
+    wide_enough = (length > SPAN_MIN_PX) & (length <= SPAN_MAX_PX)
+    k = np.where(wide_enough, np.minimum(np.ceil(length / SPAN_STEP_PX).astype(np.int64) + 1, SPAN_MAX_SAMPLES), 1)
     if np.all(k == 1):
-        return edge_xyz, of, np.ones(n, np.int64)
+        return alone
     wide = np.flatnonzero(k > 1)
     room = budget - (n - len(wide))  # samples left for the wide ones once each narrow one has its own
     if k[wide].sum() > room:  # an even stride through them (their order is the scan's): the rest are left out
         take = max(int(room // max(k[wide].mean(), 1)), 0)
         drop = np.setdiff1d(wide, wide[np.linspace(0, len(wide) - 1, take).astype(np.int64)] if take else [])
         k[drop] = 0
-    of = np.repeat(of, k)
+    of = np.repeat(np.arange(n), k)
     first = np.repeat(np.cumsum(k) - k, k)
     size = k[of]
     t = np.where(size > 1, -1.0 + 2.0 * (np.arange(len(of)) - first) / np.maximum(size - 1, 1), 0.0)

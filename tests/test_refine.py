@@ -20,23 +20,12 @@ from calib.sim.sampler import SimSampler
 N_FRAMES = 6
 
 
-class _OneRig(SimSampler):
-    """Every view through the same rig, as the frames of one drive share one extrinsic."""
-
-    def __init__(self, seed: int, rig: Rig, **kw) -> None:
-        super().__init__(seed, image_size=(rig.camera.height, rig.camera.width), **kw)
-        self._rig = rig
-
-    def rig(self, index: int) -> Rig:
-        return self._rig
-
-
 @pytest.fixture(scope="module")
 def drive():
     """6 views of 2 procedural streets through a KITTI-like rig at half resolution (621 x 188)."""
     r = kitti_like()
     rig = Rig(r.lidar_model, r.T_vehicle_lidar, resize_camera(r.camera, 0.5, 0.5), r.T_vehicle_cam, "kitti_half")
-    s = _OneRig(11, rig, views_per_scene=3, nthreads=2)
+    s = SimSampler(11, views_per_scene=3, nthreads=2, fixed_rig=rig)  # one extrinsic, as a drive's frames
     samples = [s.sample(i) for i in range(N_FRAMES)]
     frames = [(d["image"], d["camera"], d["xyz"], d["intensity"]) for d in samples]
     return frames, rig.T_cam_lidar, samples

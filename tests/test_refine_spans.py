@@ -79,21 +79,12 @@ def test_a_wide_span_is_read_along_its_length_and_a_narrow_one_at_its_point():
     assert (size == 1).all() and samples is edges
 
 
-class _OneRig(SimSampler):
-    def __init__(self, seed: int, rig: Rig, **kw) -> None:
-        super().__init__(seed, image_size=(rig.camera.height, rig.camera.width), **kw)
-        self._rig = rig
-
-    def rig(self, index: int) -> Rig:
-        return self._rig
-
-
 @pytest.fixture(scope="module")
 def vlp16_drive():
     """6 views of 2 procedural streets through a KITTI-like rig (half resolution) with a VLP-16 on the roof."""
     r = kitti_like()
     rig = Rig("vlp16", r.T_vehicle_lidar, resize_camera(r.camera, 0.5, 0.5), r.T_vehicle_cam, "kitti_half_vlp16")
-    s = _OneRig(11, rig, views_per_scene=3, nthreads=2)
+    s = SimSampler(11, views_per_scene=3, nthreads=2, fixed_rig=rig)
     frames = [(d["image"], d["camera"], d["xyz"], d["intensity"]) for d in (s.sample(i) for i in range(6))]
     return frames, rig.T_cam_lidar
 

@@ -61,11 +61,7 @@ def load_synthetic(seed: int, n: int) -> tuple[list, np.ndarray]:
     r = kitti_like()
     rig = Rig(r.lidar_model, r.T_vehicle_lidar, resize_camera(r.camera, 0.5, 0.5), r.T_vehicle_cam, "kitti_half")
 
-    class OneRig(SimSampler):
-        def rig(self, index: int) -> Rig:  # every view through the same rig: one extrinsic, like a drive
-            return rig
-
-    s = OneRig(seed, image_size=(rig.camera.height, rig.camera.width), views_per_scene=max(n // 2, 1), nthreads=2)
+    s = SimSampler(seed, views_per_scene=max(n // 2, 1), nthreads=2, fixed_rig=rig)  # one extrinsic, like a drive
     frames = []
     for i in range(n):
         d = s.sample(i)

@@ -144,7 +144,6 @@ def depth_edges(xyz: np.ndarray, ring: np.ndarray | None = None, return_near_ind
             far = Rp[1:] if sgn == 1 else Rp[:-1]
             # the cell behind the near one (continuing away from the far cell), as a point index (-1: none)
             behind = np.full(near.shape, -1, dtype=np.int64)
-            untestable = np.zeros(near.shape, dtype=bool)  # the lowest ring, a farther one above it (see above)
             if sgn == 1:
                 behind[1:] = Gb[:-2]
                 if wrap:
@@ -153,15 +152,15 @@ def depth_edges(xyz: np.ndarray, ring: np.ndarray | None = None, return_near_ind
                 behind[:-1] = Gb[2:]
                 if wrap:
                     behind[-1] = Gb[0]
-                else:
-                    untestable[-1] = True
             with np.errstate(invalid="ignore"):
                 jump = (far - near) > np.maximum(JUMP_MIN_M, JUMP_REL * near)
             gi_near = G[:-1] if sgn == 1 else G[1:]
             gi_far = G[1:] if sgn == 1 else G[:-1]
             i, j = np.nonzero(jump)
             a, b, c = gi_near[i, j], gi_far[i, j], behind[i, j]
-            keep = _occluding(xyz, rng, a, b, c, axis) & ~untestable[i, j]
+            keep = _occluding(xyz, rng, a, b, c, axis)
+            if not wrap and sgn == -1:  # the near cell in the lowest ring, a farther one above it (see above)
+                keep &= i != near.shape[0] - 1
             a, b = a[keep], b[keep]
             mid = unit[a] + unit[b]
             mid /= np.linalg.norm(mid, axis=1, keepdims=True)

@@ -63,7 +63,8 @@ class SimSampler:
                  views_per_scene: int = 32, num_samples: int = 100_000, hfov_deg: tuple[float, float] = (40.0, 120.0),
                  distortion: tuple[str, ...] = ("none", "plumb_bob", "equidistant"), column_scale: float = 1.0,
                  return_depth: bool = False, nthreads: int = 0, cache_scenes: int = 2,
-                 cameras_per_scene: int | None = 4, motion_distortion: bool = False) -> None:
+                 cameras_per_scene: int | None = 4, motion_distortion: bool = False, fixed_rig: Rig | None = None
+                 ) -> None:
         if lidar_model == "random":
             lidar_model = tuple(LIDAR_MODELS)
         self.lidar_models = (lidar_model,) if isinstance(lidar_model, str) else tuple(lidar_model)
@@ -72,6 +73,9 @@ class SimSampler:
         if len(image_size) != 2 or min(image_size) < 8:
             raise InputError(f"image_size must be (height, width) >= 8 px, got {image_size!r}")
         self.seed = int(seed)
+        self.fixed_rig = fixed_rig  # every view through this rig (image_size then its camera's), as a drive's frames
+        if fixed_rig is not None:  # share one extrinsic; None draws a random rig per sample
+            image_size = (fixed_rig.camera.height, fixed_rig.camera.width)
         self.height, self.width = int(image_size[0]), int(image_size[1])
         self.views_per_scene = int(views_per_scene)
         self.num_samples = int(num_samples)
@@ -104,6 +108,8 @@ class SimSampler:
 
     def rig(self, index: int) -> Rig:
         """The rig of sample ``index`` (LiDAR model and mount, camera pose and intrinsics)."""
+        if self.fixed_rig is not None:
+            return self.fixed_rig
         cam = None
         if self.cameras_per_scene:
             k = (index // self.views_per_scene, index % self.cameras_per_scene)

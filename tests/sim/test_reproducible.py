@@ -35,6 +35,17 @@ def test_other_seed_or_index_differs() -> None:
     assert d0["xyz"].dtype == np.float32 and d0["xyz"].shape[1] == 3 and len(d0["intensity"]) == len(d0["xyz"])
 
 
+def test_a_fixed_rig_takes_every_view_as_one_drive_does() -> None:
+    """fixed_rig: every sample through that rig (its camera's image size), the scenes still varied."""
+    rig = _small(11).rig(0)
+    s = SimSampler(11, views_per_scene=3, column_scale=0.25, nthreads=2, fixed_rig=rig)
+    d0, d3 = s.sample(0), s.sample(3)
+    for d in (d0, d3):
+        np.testing.assert_array_equal(d["T_cam_lidar"], rig.T_cam_lidar)
+        assert d["image"].shape == (rig.camera.height, rig.camera.width, 3)
+    assert not np.array_equal(d0["image"], d3["image"])
+
+
 def test_world_is_reproducible_and_varied() -> None:
     v1 = make_world(5).mesh_at(0.0).arrays()
     v2 = make_world(5).mesh_at(0.0).arrays()
