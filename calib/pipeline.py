@@ -24,6 +24,7 @@ from calib.geometry.se3 import T_CAM_LIDAR_FORWARD, delta_size, invert, transfor
 from calib.intensity_check import bias_stage
 from calib.quality import (
     Verdict,
+    advise_longer_drive,
     bootstrap_covariance,
     confirm_second_start,
     heldout_rmse_px,
@@ -434,6 +435,7 @@ def run_camera(log_path: str, camera_topic: str | None, lidar_topic: str | None,
     # that say more: a FAIL keeps its reasons)
     if start != "fused":  # WARN at best so far: lifted where evidence independent of image edges agrees
         confirm_second_start(verdict, refine, check, heading_err, prior_T, T_final, fusion is not None, got.notes)
+    advise_longer_drive(verdict, len(got.frames), config.max_frames)
     t_judge = time.perf_counter()
     return CameraRun(
         camera_topic=plan.camera_topic,

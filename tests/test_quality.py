@@ -10,6 +10,8 @@ from calib.fuse import fuse_estimates
 from calib.geometry.se3 import make_T, perturb
 from calib.intensity_check import IntensityCheck, apply_check, widen
 from calib.quality import (
+    Verdict,
+    advise_longer_drive,
     bootstrap_covariance,
     confirm_second_start,
     heldout_rmse_px,
@@ -224,3 +226,21 @@ def test_a_stated_one_sigma_beyond_the_spread_limits_fails_whatever_widened_it()
     failed = judge_prior_refinement(_refined(at_bound=True), np.diag([np.radians(2.0) ** 2] * 3 + [1e-5] * 3), 8, "x")
     before = list(failed.reasons)
     assert not judge_stated_sigma(failed) and failed.reasons == before  # a FAIL already says why
+
+
+def test_a_spread_short_of_a_pass_on_a_short_drive_advises_a_longer_one():
+    """A WARN or FAIL whose 1-sigma is beyond the advised spread, from fewer frames than --max-frames uses,
+    ends with the remedy (a 16-beam drive of 16 frames FAILs where 50 frames of it land within 0.03 deg);
+    not on a PASS, not within the advised spread, not where the cap was reached, not under 5 frames (judge()
+    says "few frames" there)."""
+    def advised(verdict: str, rot_deg: float, trans_m: float, frames: int, max_frames: int = 50) -> Verdict:
+        v = Verdict(verdict, ["x"], sigma_rot_deg=np.array([rot_deg, 0, 0]), sigma_trans_m=np.array([0, 0, trans_m]))
+        assert advise_longer_drive(v, frames, max_frames) == (len(v.reasons) == 2)
+        return v
+
+    for v in (advised("FAIL", 2.3, 0.17, 16), advised("WARN", 0.1, 0.09, 16), advised("WARN", 0.4, 0.01, 49)):
+        assert "only" in v.reasons[-1] and "a longer drive" in v.reasons[-1] and "--max-frames" in v.reasons[-1]
+        assert v.verdict in ("WARN", "FAIL")
+    assert "only 16 frames went in (up to 50 are used" in advised("FAIL", 2.3, 0.17, 16).reasons[-1]
+    for args in (("PASS", 0.4, 0.01, 16), ("WARN", 0.2, 0.04, 16), ("FAIL", 2.3, 0.17, 50), ("FAIL", 2.3, 0.17, 4)):
+        assert advised(*args).reasons == ["x"], args
