@@ -423,7 +423,7 @@ def advise_longer_drive(verdict: Verdict, frames_used: int, max_frames: int) -> 
 
     The spread over frames shrinks with their number: the 16-beam LiDAR's drive (seed 47) FAILs from every
     start with its 16 frames (2.9-3.0 deg off with no prior or a 10 deg prior), and the same street driven
-    for 50 frames lands within 0.03 deg / 1.1 cm from all three starts; a second street (seed 53) within
+    for 50 frames lands within 0.03 deg / 1.1 cm from all three starts; two more streets (seeds 53, 59) within
     0.12 deg / 3.3 cm (docs/results.md, session 18). Under MIN_FRAMES_WARN judge() already says so."""
     r_max, t_max = float(np.max(verdict.sigma_rot_deg)), float(np.max(verdict.sigma_trans_m))
     spread = r_max > SIGMA_ROT_WARN_DEG or t_max > SIGMA_TRANS_WARN_M
