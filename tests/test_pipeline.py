@@ -186,6 +186,21 @@ def test_network_failing_everywhere_falls_back_to_the_prior_refined(small_log, t
     back = read_calibration(tmp_path / "pass" / "calibration.yaml")
     assert back.verdict == "PASS" and back.reasons == []
     assert "- every check passed: NID and the direction of travel agree" in (tmp_path / "pass" / "report.md").read_text()
+    assert not any("a longer drive" in r for r in run.verdict.reasons)  # all of --max-frames went in
+
+
+def test_a_spread_from_a_drive_shorter_than_max_frames_asks_for_a_longer_one(small_log, tmp_path):
+    """The same run with room for 12 frames: its 8 leave a 1-sigma beyond the advised spread, and the last
+    reason, written to calibration.yaml, says a longer drive is the remedy (quality.advise_longer_drive)."""
+    log, T_gt = small_log
+    config = RunConfig(max_frames=12)
+    run = run_camera(str(log), None, None, None, _near(T_gt), _Blind(), config, lambda *a: None)
+    spread = np.max(run.verdict.sigma_rot_deg) > 0.3 or np.max(run.verdict.sigma_trans_m) > 0.05
+    assert len(run.all_frames) == 8 and run.verdict.verdict != "PASS" and spread, run.verdict
+    assert run.verdict.reasons[-1].startswith("only 8 frames went in (up to 12 are used"), run.verdict.reasons
+    cal = build_calibration(run, log.name, {"weights": "blind", "sha256": "", "stages": ["network", "fuse", "refine"]})
+    write_outputs(tmp_path, run, cal, config, False, "camera", log.name)
+    assert "a longer drive" in read_calibration(tmp_path / "calibration.yaml").reasons[-1]
 
 
 class _Sparse(GroundTruthMatcher):
