@@ -421,10 +421,10 @@ def advise_longer_drive(verdict: Verdict, frames_used: int, max_frames: int) -> 
     """Where the answer is short of a PASS with a 1-sigma beyond the advised spread, and fewer frames went in
     than --max-frames would use, say that a longer drive is the remedy (a last reason). Returns whether it did.
 
-    The spread over frames shrinks with their number: the 16-beam LiDAR's drive (seed 47) FAILs from every
-    start with its 16 frames (2.9-3.0 deg off with no prior or a 10 deg prior), and the same street driven
-    for 50 frames lands within 0.03 deg / 1.1 cm from all three starts; two more streets (seeds 53, 59) within
-    0.12 deg / 3.3 cm (docs/results.md, session 18). Under MIN_FRAMES_WARN judge() already says so."""
+    The spread over frames shrinks with their number: the 16-beam LiDAR's 16-frame drive (seed 47) FAILs with
+    no prior or a 10 deg prior (2.9-3.0 deg off), and the 50-frame drive made with the same seed lands within
+    0.03 deg / 1.1 cm from all three starts; two more (seeds 53, 59) within 0.12 deg / 3.3 cm (docs/results.md,
+    session 18). Under MIN_FRAMES_WARN judge() already says so."""
     r_max, t_max = float(np.max(verdict.sigma_rot_deg)), float(np.max(verdict.sigma_trans_m))
     spread = r_max > SIGMA_ROT_WARN_DEG or t_max > SIGMA_TRANS_WARN_M
     if verdict.verdict == "PASS" or not spread or frames_used >= max_frames or frames_used < MIN_FRAMES_WARN:
