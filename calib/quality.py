@@ -78,6 +78,17 @@ class Verdict:
     # the only ones: the WARN says only that image edges alone gave the answer (confirm_second_start)
     confirmation: str = ""  # a PASS of such an answer: the independent evidence that agrees (confirm_second_start)
 
+    @property
+    def largest_sigma(self) -> tuple[float, float]:
+        """(deg, m): the largest per-axis 1-sigma of the rotation and of the translation."""
+        return float(np.max(self.sigma_rot_deg)), float(np.max(self.sigma_trans_m))
+
+    @property
+    def beyond_advised_spread(self) -> bool:
+        """The 1-sigma exceeds the spread a user is advised to accept (SIGMA_ROT_WARN_DEG, SIGMA_TRANS_WARN_M)."""
+        r_max, t_max = self.largest_sigma
+        return r_max > SIGMA_ROT_WARN_DEG or t_max > SIGMA_TRANS_WARN_M
+
 
 def _subset(estimates: list[FrameEstimate], used: list[int]) -> list[FrameEstimate]:
     by_index = {e.index: e for e in estimates}
@@ -335,8 +346,8 @@ def confirm_second_start(verdict: Verdict, refine, check, heading_err_deg: float
         missing.append("no LiDAR intensity check ran")
     elif check.warned or check.at_bound:
         return False  # bias_stage has said so already
-    r_max, t_max = float(np.max(verdict.sigma_rot_deg)), float(np.max(verdict.sigma_trans_m))
-    if r_max > SIGMA_ROT_WARN_DEG or t_max > SIGMA_TRANS_WARN_M:
+    r_max, t_max = verdict.largest_sigma
+    if verdict.beyond_advised_spread:
         missing.append(f"the 1-sigma with the NID check's offset is {r_max:.2f} deg, {t_max:.3f} m "
                        f"(advised < {SIGMA_ROT_WARN_DEG:g} deg, {SIGMA_TRANS_WARN_M:g} m)")
     if prior_T is not None:
@@ -425,9 +436,8 @@ def advise_longer_drive(verdict: Verdict, frames_used: int, max_frames: int) -> 
     no prior or a 10 deg prior (2.9-3.0 deg off), and the 50-frame drive made with the same seed lands within
     0.03 deg / 1.1 cm from all three starts; two more (seeds 53, 59) within 0.12 deg / 3.3 cm (docs/results.md,
     session 18). Under MIN_FRAMES_WARN judge() already says so."""
-    r_max, t_max = float(np.max(verdict.sigma_rot_deg)), float(np.max(verdict.sigma_trans_m))
-    spread = r_max > SIGMA_ROT_WARN_DEG or t_max > SIGMA_TRANS_WARN_M
-    if verdict.verdict == "PASS" or not spread or frames_used >= max_frames or frames_used < MIN_FRAMES_WARN:
+    if (verdict.verdict == "PASS" or not verdict.beyond_advised_spread or frames_used >= max_frames
+            or frames_used < MIN_FRAMES_WARN):
         return False
     verdict.reasons.append(f"only {frames_used} frames went in (up to {max_frames} are used: --max-frames): "
                            "a longer drive, with the vehicle moving past structure, pins the answer better")
@@ -450,7 +460,7 @@ def judge_stated_sigma(verdict: Verdict, rot_fail_deg: float = SIGMA_ROT_FAIL_DE
     it so; the limits are judge()'s own, none set anew. Over the bench it failed 10 WARNs, 8 of them
     0.07-14.3 deg / 3.8-68 cm off, and the real KITTI log's from the 1 deg prior (0.16 deg / 2.9 cm, stated
     1.5 deg / 15 cm): docs/results.md, session 15."""
-    r_max, t_max = float(np.max(verdict.sigma_rot_deg)), float(np.max(verdict.sigma_trans_m))
+    r_max, t_max = verdict.largest_sigma
     if verdict.verdict == "FAIL" or (r_max <= rot_fail_deg and t_max <= trans_fail_m):
         return False
     verdict.reasons.insert(0, f"{STATED_SIGMA_REASON}, {r_max:.2f} deg / {t_max:.3f} m with the disagreement of image "

@@ -22,7 +22,7 @@ moving points onto strong texture. So here:
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from functools import cached_property, partial
 
 import numpy as np
@@ -271,8 +271,8 @@ class Refinement:
         culled = map_threads(lambda f: visible_mask(f, T_init, want_nid), scene)  # ~2 ms a frame, set up in series
         prep = [frame_points(f, T_init, rng, want_nid, per_edge, per_nid, seen) for f, seen in zip(scene, culled)]
         if objective == "nid":  # no edge term: zero the edge points so only NID is scored
-            prep = [FramePoints(p.camera, np.zeros((0, 3)), np.zeros(0, np.int64), np.zeros(0, np.int64), p.nid_xyz,
-                              p.nid_int) for p in prep]
+            empty = np.zeros(0, np.int64)
+            prep = [replace(p, edge_xyz=np.zeros((0, 3)), edge_ch=empty, edge_gsize=empty) for p in prep]
             self.nid_weight = 1.0
         self.n_pts = [p.contours for p in prep]
         n_edge = sum(self.n_pts)
