@@ -59,6 +59,7 @@ class BasinCheck:
     moved: np.ndarray | None = None
     moved_lead: float = float("nan")
     T_other: np.ndarray | None = None  # (4, 4) that farthest tied optimum (run.rrd draws it beside the answer)
+    versus: str = "the answer"  # what it ties with: the edge answer, where a joint answer replaced it (measured_from)
 
     @property
     def rot_deg(self) -> float:
@@ -72,11 +73,11 @@ class BasinCheck:
 
     def describe(self) -> str:
         """One line for the verdict's reasons."""
-        how = ("scores better than the answer" if self.lead_sigmas < 0 else
-               f"the answer leads it by only {self.lead_sigmas:.1f} standard errors (at least "
+        how = (f"scores better than {self.versus}" if self.lead_sigmas < 0 else
+               f"{self.versus} leads it by only {self.lead_sigmas:.1f} standard errors (at least "
                f"{BASIN_LEAD_SIGMAS:g} needed)")
         return (f"image edges fit another optimum {self.rot_deg:.2f} deg, {self.trans_m:.3f} m from the answer "
-                f"as well as the answer over {self.frames} frames ({how}; {self.ties} of the {self.compared} "
+                f"as well as {self.versus} over {self.frames} frames ({how}; {self.ties} of the {self.compared} "
                 f"other optima the {self.starts} restarts found tie with it): the answer may be either, and the "
                 "1-sigma includes that distance; compare the overlays in run.rrd")
 
@@ -163,6 +164,22 @@ def paired_lead(base: np.ndarray, other: np.ndarray) -> tuple[float, int]:
     return mean / se, m
 
 
+def measured_from(basin: BasinCheck | None, T_answer: np.ndarray, notes: list[str]) -> BasinCheck | None:
+    """The basin check of an edge answer that the joint answer of edges and NID (calib/intensity_check.py)
+    has replaced, with its tied optimum measured from the written answer ``T_answer``: from there it is
+    ``delta`` away (not from the edge answer it tied with), or, within the advised spread of it, the
+    answer's own basin (no tie left; noted)."""
+    if basin is None or basin.T_other is None:
+        return basin
+    delta = delta_between(T_answer, basin.T_other)
+    dr, dt = delta_size(delta)
+    if dr <= SIGMA_ROT_WARN_DEG and dt <= SIGMA_TRANS_WARN_M:
+        notes.append(f"basin check: the optimum of image edges that tied with the edge answer lies {dr:.2f} deg, "
+                     f"{dt:.3f} m from the joint answer that replaced it: the same basin")
+        return replace(basin, delta=None, T_other=None, ties=0)
+    return replace(basin, delta=delta, versus="the edge answer")
+
+
 def apply_basin(verdict: Verdict, covariance: np.ndarray, basin: BasinCheck | None) -> np.ndarray:
     """The covariance widened by the farthest optimum the frames cannot tell from the answer, the verdict's
     1-sigma from it, and a WARN reason naming it (PASS becomes WARN). Unchanged where there is none."""
@@ -178,4 +195,4 @@ def apply_basin(verdict: Verdict, covariance: np.ndarray, basin: BasinCheck | No
     return covariance
 
 
-__all__ = ["BASIN_LEAD_SIGMAS", "BasinCheck", "apply_basin", "basin_check", "paired_lead"]
+__all__ = ["BASIN_LEAD_SIGMAS", "BasinCheck", "apply_basin", "basin_check", "measured_from", "paired_lead"]

@@ -26,6 +26,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from calib.basin_check import BASIN_LEAD_SIGMAS, paired_lead
 from calib.geometry.se3 import delta_size, deviation, perturb
 from calib.quality import SIGMA_ROT_WARN_DEG, SIGMA_TRANS_WARN_M, Verdict, sigmas
 
@@ -181,17 +182,23 @@ def bias_stage(scene, refine, T_final: np.ndarray, covariance: np.ndarray, verdi
     if joint is not None:
         move = delta_between(T_final, joint.T)
         dr, dt = delta_size(move)
+        T_edges, T_final, at_edges = T_final, joint.T, check
+        check = intensity_check(scene, T_final, config, notes)  # what disagreement remains
+        lead = edges_lead(scene, T_edges, T_final, config) if joint.fold_deltas is not None and check is not None \
+            and not disagrees(check) else float("nan")
+        counted = not lead < BASIN_LEAD_SIGMAS  # (nan: counted)
         if joint.fold_deltas is not None:
-            covariance = widen(jackknife_covariance(joint.fold_deltas), move)
-            verdict = rejudge(covariance, "joint refinement folds (and the move to them)")
+            covariance = widen(jackknife_covariance(joint.fold_deltas), move if counted else None)
+            verdict = rejudge(covariance, "joint refinement folds" + (" (and the move to them)" if counted else ""))
         else:
             covariance = widen(covariance, move)
-        verdict.reasons.append(f"{check.describe('the edge answer')}: the answer is the joint optimum of both (edges + "
-                               f"{JOINT_NID_WEIGHT:g} x NID), {dr:.2f} deg, {dt:.3f} m from the edge answer; "
-                               "the 1-sigma includes that move")
+        verdict.reasons.append(f"{at_edges.describe('the edge answer')}: the answer is the joint optimum of both "
+                               f"(edges + {JOINT_NID_WEIGHT:g} x NID), {dr:.2f} deg, {dt:.3f} m from the edge answer; "
+                               + ("the 1-sigma includes that move" if counted else
+                                  f"the frames' image edges prefer the edge answer by only {lead:.1f} standard errors "
+                                  f"({BASIN_LEAD_SIGMAS:g} needed) and NID agrees with the joint answer, so the "
+                                  "1-sigma is the joint folds' spread"))
         verdict.verdict = "WARN" if verdict.verdict == "PASS" else verdict.verdict
-        T_final = joint.T
-        check = intensity_check(scene, T_final, config, notes)  # what disagreement remains
     covariance = widen(covariance, None if check is None else check.delta)
     apply_check(verdict, covariance, check, notes)
     if tried and joint is None and check.at_bound:  # no compromise inside the bounds either
@@ -201,6 +208,23 @@ def bias_stage(scene, refine, T_final: np.ndarray, covariance: np.ndarray, verdi
                                   "start, so the answer is not determined; compare the two overlays in run.rrd")
         verdict.verdict = "FAIL"
     return T_final, covariance, verdict, check, joint is not None
+
+
+def edges_lead(scene, T_edges: np.ndarray, T_joint: np.ndarray, config: RunConfig) -> float:
+    """How many standard errors the frames' image edges prefer the edge answer over the joint answer
+    (basin_check.paired_lead of their per-frame edge scores; nan with fewer than 3 frames to compare).
+
+    The move to the joint answer is counted in the 1-sigma because the edge answer may be the right one.
+    Where the frames' edges barely prefer it (less than BASIN_LEAD_SIGMAS, the basin check's convention) and
+    NID, started again from the joint answer, agrees with it, neither objective holds anything against the
+    joint answer, and the move says nothing of its error: over the bench the joint answers so judged were
+    0.01-0.06 deg / 0.3-1.0 cm from the truth with the move's 0.19-2.6 deg / 12-17 cm counted (their
+    verdicts two FAILs and two WARNs stating 0.28-2.6 deg / 12-19 cm; docs/results.md, session 19)."""
+    from calib.refine import frame_edge_scores
+
+    lead, m = paired_lead(frame_edge_scores(scene, T_edges, seed=config.seed),
+                          frame_edge_scores(scene, T_joint, seed=config.seed))
+    return lead if m >= 3 else float("nan")
 
 
 def apply_check(verdict: Verdict, covariance: np.ndarray, check: IntensityCheck | None, notes: list[str]) -> None:
@@ -222,4 +246,5 @@ def apply_check(verdict: Verdict, covariance: np.ndarray, check: IntensityCheck 
         notes.append(f"bias check: {check.describe()}")
 
 
-__all__ = ["IntensityCheck", "JointAnswer", "intensity_check", "has_intensity", "disagrees", "joint_answer", "widen", "apply_check", "bias_stage"]
+__all__ = ["IntensityCheck", "JointAnswer", "intensity_check", "has_intensity", "disagrees", "joint_answer", "widen", "edges_lead",
+           "apply_check", "bias_stage"]

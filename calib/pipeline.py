@@ -14,7 +14,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from calib.basin_check import apply_basin, basin_check
+from calib.basin_check import apply_basin, basin_check, measured_from
 from calib.errors import InputError, PipelineError
 from calib.frame_workers import frame_rng
 from calib.fuse import MIN_FRAME_INLIERS, FrameEstimate, FusionResult, fuse_estimates
@@ -427,6 +427,8 @@ def run_camera(log_path: str, camera_topic: str | None, lidar_topic: str | None,
         progress(n, n, "checking the answer against LiDAR intensity (NID)")
     T_final, covariance, verdict, check, joint = bias_stage(scene, refine, T_final, covariance, verdict, config,
                                                             got.notes, rejudge)
+    if joint:  # the basin check ran around the edge answer the joint answer replaced
+        basin = measured_from(basin, T_final, got.notes)
     covariance = apply_basin(verdict, covariance, basin)
     heading_err = judge_heading(verdict, T_final, got.heading, got.notes)
     if judge_direction(verdict, got.sweep, heading_err, prior_T is not None):

@@ -5,7 +5,14 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from calib.basin_check import BASIN_LEAD_SIGMAS, apply_basin, basin_check, paired_lead
+from calib.basin_check import (
+    BASIN_LEAD_SIGMAS,
+    BasinCheck,
+    apply_basin,
+    basin_check,
+    measured_from,
+    paired_lead,
+)
 from calib.geometry.metrics import pose_errors
 from calib.geometry.se3 import T_CAM_LIDAR_FORWARD, make_T, perturb
 from calib.pipeline import RunConfig
@@ -136,3 +143,26 @@ def test_the_basin_check_runs_only_on_an_accepted_edge_refinement(drive):  # noq
     for refine, config in [(None, RunConfig()), (rejected, RunConfig()), (joint, RunConfig()),
                            (_accepted(T_gt), RunConfig(basin_starts=0))]:
         assert basin_check(frames, refine, T_gt, config, [])[2] is None
+
+
+def test_a_tie_found_around_the_edge_answer_is_measured_from_the_joint_answer_that_replaced_it():
+    """After a joint answer of edges and NID the written answer is no longer the edge answer the basin
+    check restarted around: the tied optimum's distance is taken from the written answer, and where that
+    lies within the advised spread of it there is no other optimum left to name."""
+    from calib.geometry.se3 import delta_between, delta_size
+
+    T_edges = make_T(np.eye(3), np.array([0.1, -0.2, 0.05]))
+    T_other = perturb(T_edges, [np.deg2rad(0.6), 0.0, 0.0, 0.0, 0.17, 0.0])
+    basin = BasinCheck(4, delta_between(T_edges, T_other), lead_sigmas=0.5, ties=2, compared=4, frames=16,
+                       T_other=T_other)
+    far = perturb(T_edges, [0.0, 0.0, 0.0, 0.0, -0.1, 0.0])  # a joint answer on the other side
+    notes: list[str] = []
+    moved = measured_from(basin, far, notes)
+    assert np.allclose(delta_size(moved.delta), (0.6, 0.27), atol=1e-6) and not notes
+    assert "as well as the edge answer" in moved.describe() and "0.270 m from the answer" in moved.describe()
+    near = perturb(T_other, [0.0, 0.0, np.deg2rad(0.1), 0.0, 0.02, 0.0])  # a joint answer beside the tie
+    same = measured_from(basin, near, notes)
+    assert same.delta is None and same.T_other is None and "the same basin" in notes[-1]
+    verdict = Verdict("WARN", [], 6, 6, 0.8, 1.0, 1.0, np.zeros(3), np.zeros(3))
+    assert apply_basin(verdict, np.zeros((6, 6)), same) is not None and not verdict.reasons
+    assert measured_from(None, near, notes) is None

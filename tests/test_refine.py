@@ -299,10 +299,17 @@ def test_joint_answer_of_edges_and_nid_lands_near_the_truth(drive):
     assert "bounds" in notes[0]
 
 
-def test_a_joint_answer_is_judged_on_its_own_folds(drive):
+@pytest.mark.parametrize("edges_hold_out", [True, False])
+def test_a_joint_answer_is_judged_on_its_own_folds(drive, monkeypatch, edges_hold_out):
     """Where the answer is a second start's edge refinement, judged on its folds, and the joint answer
-    replaces it, the verdict is judged again on the joint objective's own jittered folds plus the move to
-    it, not on the folds of the edge answer it replaced; the written 1-sigma covers the move."""
+    replaces it, the verdict is judged again on the joint objective's own jittered folds, not on the folds
+    of the edge answer it replaced; the written 1-sigma covers the move to it where the frames' edges
+    prefer the edge answer (here made so by asking for a lead of -inf), and not where they prefer the joint
+    answer and NID agrees with it (the planted edge answer is no edge optimum: the frames prefer the truth)."""
+    import calib.intensity_check as intensity
+
+    if edges_hold_out:
+        monkeypatch.setattr(intensity, "BASIN_LEAD_SIGMAS", -np.inf)
     frames, T_gt, _ = drive
     T_edges = perturb(T_gt, _offset(np.random.default_rng(0), 1.0, 0.05))  # a biased edge answer
     refine = RefineResult(T_edges, True, "held-out score 0.5 -> 0.4 (3/3 folds better)", 0.5, 0.4, 0.5, 0.4)
@@ -321,9 +328,25 @@ def test_a_joint_answer_is_judged_on_its_own_folds(drive):
     assert not any("refinement folds disagree" in r and not r.startswith("joint") for r in verdict.reasons)
     assert any("joint optimum" in r for r in verdict.reasons)
     move = delta_between(T_edges, T)
-    assert np.all(np.deg2rad(verdict.sigma_rot_deg) >= np.abs(move[:3]) - 1e-9)
-    assert np.all(verdict.sigma_trans_m >= np.abs(move[3:]) - 1e-9)
+    covered = np.all(np.deg2rad(verdict.sigma_rot_deg) >= np.abs(move[:3]) - 1e-9) and \
+        np.all(verdict.sigma_trans_m >= np.abs(move[3:]) - 1e-9)
+    assert covered == edges_hold_out, (verdict.sigma_rot_deg, verdict.sigma_trans_m, move)
+    said = next(r for r in verdict.reasons if "joint optimum" in r)
+    assert ("includes that move" in said) == edges_hold_out and ("joint folds' spread" in said) != edges_hold_out
+    assert asked[-1] == "joint refinement folds" + (" (and the move to them)" if edges_hold_out else "")
+    assert verdict.verdict == "WARN" and verdict.largest_sigma[0] < 1.0  # the truth is near: folds agree
     assert np.all(np.isfinite(cov)) and cov[0, 0] < edge_folds[0, 0]  # the edge folds' spread is gone
+
+
+def test_edges_lead_says_which_pose_the_frames_edges_prefer(drive):
+    """edges_lead: the paired per-frame lead of one pose's edge scores over another's, in standard errors."""
+    from calib.intensity_check import edges_lead
+
+    frames, T_gt, _ = drive
+    T_off = perturb(T_gt, _offset(np.random.default_rng(0), 1.0, 0.05))
+    config = RunConfig()
+    assert edges_lead(frames, T_gt, T_off, config) > 2 and edges_lead(frames, T_off, T_gt, config) < -2
+    assert np.isnan(edges_lead(frames[:2], T_gt, T_off, config))  # too few frames to say
 
 
 def test_edges_and_nid_that_cannot_be_reconciled_within_the_bounds_fail(drive):
