@@ -59,7 +59,6 @@ class BasinCheck:
     moved: np.ndarray | None = None
     moved_lead: float = float("nan")
     T_other: np.ndarray | None = None  # (4, 4) that farthest tied optimum (run.rrd draws it beside the answer)
-    versus: str = "the answer"  # what it ties with: the edge answer, where a joint answer replaced it (measured_from)
 
     @property
     def rot_deg(self) -> float:
@@ -73,11 +72,11 @@ class BasinCheck:
 
     def describe(self) -> str:
         """One line for the verdict's reasons."""
-        how = (f"scores better than {self.versus}" if self.lead_sigmas < 0 else
-               f"{self.versus} leads it by only {self.lead_sigmas:.1f} standard errors (at least "
+        how = ("scores better than the answer" if self.lead_sigmas < 0 else
+               f"the answer leads it by only {self.lead_sigmas:.1f} standard errors (at least "
                f"{BASIN_LEAD_SIGMAS:g} needed)")
         return (f"image edges fit another optimum {self.rot_deg:.2f} deg, {self.trans_m:.3f} m from the answer "
-                f"as well as {self.versus} over {self.frames} frames ({how}; {self.ties} of the {self.compared} "
+                f"as well as the answer over {self.frames} frames ({how}; {self.ties} of the {self.compared} "
                 f"other optima the {self.starts} restarts found tie with it): the answer may be either, and the "
                 "1-sigma includes that distance; compare the overlays in run.rrd")
 
@@ -164,20 +163,31 @@ def paired_lead(base: np.ndarray, other: np.ndarray) -> tuple[float, int]:
     return mean / se, m
 
 
-def measured_from(basin: BasinCheck | None, T_answer: np.ndarray, notes: list[str]) -> BasinCheck | None:
+def measured_from(basin: BasinCheck | None, T_answer: np.ndarray, scene, config: RunConfig, notes: list[str]
+                  ) -> BasinCheck | None:
     """The basin check of an edge answer that the joint answer of edges and NID (calib/intensity_check.py)
-    has replaced, with its tied optimum measured from the written answer ``T_answer``: from there it is
-    ``delta`` away (not from the edge answer it tied with), or, within the advised spread of it, the
-    answer's own basin (no tie left; noted)."""
+    has replaced, held against the written answer ``T_answer``: its tied optimum is ``delta`` away from
+    there (not from the edge answer it tied with). No tie is left (noted) where it lies within the advised
+    spread of the answer (the same basin), or where the frames' image edges prefer the answer to it by
+    more than BASIN_LEAD_SIGMAS (it tied with an edge answer the joint answer beats: seed 7's from a
+    10 deg prior, 2.5 deg off, preferred by none of the 16 frames)."""
+    from calib.refine import frame_edge_scores
+
     if basin is None or basin.T_other is None:
         return basin
     delta = delta_between(T_answer, basin.T_other)
     dr, dt = delta_size(delta)
+    where = f"the optimum of image edges that tied with the edge answer lies {dr:.2f} deg, {dt:.3f} m from the " \
+            "joint answer that replaced it"
     if dr <= SIGMA_ROT_WARN_DEG and dt <= SIGMA_TRANS_WARN_M:
-        notes.append(f"basin check: the optimum of image edges that tied with the edge answer lies {dr:.2f} deg, "
-                     f"{dt:.3f} m from the joint answer that replaced it: the same basin")
+        notes.append(f"basin check: {where}: the same basin")
         return replace(basin, delta=None, T_other=None, ties=0)
-    return replace(basin, delta=delta, versus="the edge answer")
+    lead, m = paired_lead(frame_edge_scores(scene, T_answer, seed=config.seed),
+                          frame_edge_scores(scene, basin.T_other, seed=config.seed))
+    if m >= 3 and lead > BASIN_LEAD_SIGMAS:
+        notes.append(f"basin check: {where}, and the frames prefer the answer to it by {lead:.1f} standard errors")
+        return replace(basin, delta=None, T_other=None, ties=0)
+    return replace(basin, delta=delta, **({"lead_sigmas": lead, "frames": m} if m >= 3 else {}))
 
 
 def apply_basin(verdict: Verdict, covariance: np.ndarray, basin: BasinCheck | None) -> np.ndarray:

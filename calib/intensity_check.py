@@ -15,7 +15,9 @@ verdict. Then neither objective is trusted alone: where the answer is an accepte
 becomes the joint optimum of edges + JOINT_NID_WEIGHT * NID (``joint_answer``), and the move to it is
 counted in the covariance too, since the edge answer may be the right one: NID is weaker evidence on real
 LiDARs, whose intensity follows the 905 nm reflectance far more loosely than the image's grey (on the
-four real KITTI frames NID alone drifts 1.6 deg from the truth where edges stay within 0.07 deg).
+four real KITTI frames NID alone drifts 1.6 deg from the truth where edges stay within 0.07 deg). The move
+is not counted where nothing holds out for the edge answer: NID agrees at the joint answer and the frames'
+image edges do not prefer the edge answer by BASIN_LEAD_SIGMAS (``edges_lead``).
 """
 
 from __future__ import annotations
@@ -164,7 +166,8 @@ def bias_stage(scene, refine, T_final: np.ndarray, covariance: np.ndarray, verdi
 
     NID is refined from the answer; where it disagrees and the answer is an accepted edge refinement (not a
     start kept as it was), the answer becomes the joint optimum and the move to it is counted in the
-    covariance (the edge answer may be the right one), then the check runs again from there. The
+    covariance (the edge answer may be the right one; not where NID agrees at the joint answer and the
+    frames' edges do not prefer the edge answer: edges_lead), then the check runs again from there. The
     remaining disagreement widens the covariance and sets the verdict's 1-sigma (apply_check). Where NID's
     optimum lies at or beyond the bounds and the joint objective ran to them from every start, the two
     have no common optimum within reach: FAIL (the one case where this check fails a run).

@@ -428,7 +428,7 @@ def run_camera(log_path: str, camera_topic: str | None, lidar_topic: str | None,
     T_final, covariance, verdict, check, joint = bias_stage(scene, refine, T_final, covariance, verdict, config,
                                                             got.notes, rejudge)
     if joint:  # the basin check ran around the edge answer the joint answer replaced
-        basin = measured_from(basin, T_final, got.notes)
+        basin = measured_from(basin, T_final, scene, config, got.notes)
     covariance = apply_basin(verdict, covariance, basin)
     heading_err = judge_heading(verdict, T_final, got.heading, got.notes)
     if judge_direction(verdict, got.sweep, heading_err, prior_T is not None):

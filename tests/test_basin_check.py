@@ -145,24 +145,33 @@ def test_the_basin_check_runs_only_on_an_accepted_edge_refinement(drive):  # noq
         assert basin_check(frames, refine, T_gt, config, [])[2] is None
 
 
-def test_a_tie_found_around_the_edge_answer_is_measured_from_the_joint_answer_that_replaced_it():
+def test_a_tie_found_around_the_edge_answer_is_held_against_the_joint_answer_that_replaced_it(drive, poles):  # noqa: F811
     """After a joint answer of edges and NID the written answer is no longer the edge answer the basin
-    check restarted around: the tied optimum's distance is taken from the written answer, and where that
-    lies within the advised spread of it there is no other optimum left to name."""
+    check restarted around. The tied optimum is measured from the written answer; it is no tie there where
+    it lies within the advised spread of it, or where the frames' edges clearly prefer the answer to it."""
     from calib.geometry.se3 import delta_between, delta_size
 
-    T_edges = make_T(np.eye(3), np.array([0.1, -0.2, 0.05]))
-    T_other = perturb(T_edges, [np.deg2rad(0.6), 0.0, 0.0, 0.0, 0.17, 0.0])
-    basin = BasinCheck(4, delta_between(T_edges, T_other), lead_sigmas=0.5, ties=2, compared=4, frames=16,
-                       T_other=T_other)
-    far = perturb(T_edges, [0.0, 0.0, 0.0, 0.0, -0.1, 0.0])  # a joint answer on the other side
+    frames, T_gt, _ = drive
+    T_edges = perturb(T_gt, _offset(np.random.default_rng(3), 1.0, 0.05))  # an edge answer the joint one beat
+
+    def tie(T_other):
+        return BasinCheck(4, delta_between(T_edges, T_other), lead_sigmas=0.5, ties=2, compared=4, frames=6,
+                          T_other=T_other)
+
     notes: list[str] = []
-    moved = measured_from(basin, far, notes)
-    assert np.allclose(delta_size(moved.delta), (0.6, 0.27), atol=1e-6) and not notes
-    assert "as well as the edge answer" in moved.describe() and "0.270 m from the answer" in moved.describe()
-    near = perturb(T_other, [0.0, 0.0, np.deg2rad(0.1), 0.0, 0.02, 0.0])  # a joint answer beside the tie
-    same = measured_from(basin, near, notes)
-    assert same.delta is None and same.T_other is None and "the same basin" in notes[-1]
+    beside_edges = tie(perturb(T_edges, [0.0, 0.0, 0.0, 0.0, 0.03, 0.0]))
+    gone = measured_from(beside_edges, T_gt, frames, RunConfig(), notes)
+    assert gone.delta is None and gone.T_other is None and "prefer the answer to it" in notes[-1], notes
+    beside_answer = tie(perturb(T_gt, [0.0, 0.0, np.deg2rad(0.1), 0.0, 0.02, 0.0]))
+    same = measured_from(beside_answer, T_gt, frames, RunConfig(), notes)
+    assert same.delta is None and "the same basin" in notes[-1]
     verdict = Verdict("WARN", [], 6, 6, 0.8, 1.0, 1.0, np.zeros(3), np.zeros(3))
     assert apply_basin(verdict, np.zeros((6, 6)), same) is not None and not verdict.reasons
-    assert measured_from(None, near, notes) is None
+    assert measured_from(None, T_gt, frames, RunConfig(), notes) is None
+
+    pole_frames, T_poles = poles  # height is open there: 17 cm lower ties with the truth
+    T_edges = perturb(T_poles, [0.0, 0.0, 0.0, 0.0, -0.08, 0.0])
+    lower = perturb(T_poles, [0.0, 0.0, 0.0, 0.0, 0.17, 0.0])
+    kept = measured_from(tie(lower), T_poles, pole_frames, RunConfig(), notes)
+    assert kept.T_other is not None and np.allclose(delta_size(kept.delta), (0.0, 0.17), atol=1e-9)
+    assert kept.lead_sigmas <= BASIN_LEAD_SIGMAS and "0.170 m from the answer" in kept.describe()
