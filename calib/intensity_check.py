@@ -220,9 +220,10 @@ def edges_lead(scene, T_edges: np.ndarray, T_joint: np.ndarray, config: RunConfi
     The move to the joint answer is counted in the 1-sigma because the edge answer may be the right one.
     Where the frames' edges barely prefer it (less than BASIN_LEAD_SIGMAS, the basin check's convention) and
     NID, started again from the joint answer, agrees with it, neither objective holds anything against the
-    joint answer, and the move says nothing of its error: over the bench the joint answers so judged were
-    0.01-0.06 deg / 0.3-1.0 cm from the truth with the move's 0.19-2.6 deg / 12-17 cm counted (their
-    verdicts two FAILs and two WARNs stating 0.28-2.6 deg / 12-19 cm; docs/results.md, session 19)."""
+    joint answer, and the move says nothing of its error: over the bench the 6 joint answers so judged were
+    0.01-0.10 deg / 0.3-2.4 cm from the truth with moves of 0.19-2.6 deg / 6.6-17 cm counted (two FAILs and
+    four WARNs stating 0.24-2.6 deg / 11-19 cm; the wrong joint answers all had NID disagreeing at them:
+    docs/results.md, session 19)."""
     from calib.refine import frame_edge_scores
 
     lead, m = paired_lead(frame_edge_scores(scene, T_edges, seed=config.seed),
