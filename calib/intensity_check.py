@@ -198,9 +198,8 @@ def bias_stage(scene, refine, T_final: np.ndarray, covariance: np.ndarray, verdi
         verdict.reasons.append(f"{at_edges.describe('the edge answer')}: the answer is the joint optimum of both "
                                f"(edges + {JOINT_NID_WEIGHT:g} x NID), {dr:.2f} deg, {dt:.3f} m from the edge answer; "
                                + ("the 1-sigma includes that move" if counted else
-                                  f"the frames' image edges prefer the edge answer by only {lead:.1f} standard errors "
-                                  f"({BASIN_LEAD_SIGMAS:g} needed) and NID agrees with the joint answer, so the "
-                                  "1-sigma is the joint folds' spread"))
+                                  f"{_edges_say(lead)} and NID agrees with the joint answer, so the 1-sigma is the "
+                                  "joint folds' spread"))
         verdict.verdict = "WARN" if verdict.verdict == "PASS" else verdict.verdict
     covariance = widen(covariance, None if check is None else check.delta)
     apply_check(verdict, covariance, check, notes)
@@ -229,6 +228,14 @@ def edges_lead(scene, T_edges: np.ndarray, T_joint: np.ndarray, config: RunConfi
     lead, m = paired_lead(frame_edge_scores(scene, T_edges, seed=config.seed),
                           frame_edge_scores(scene, T_joint, seed=config.seed))
     return lead if m >= 3 else float("nan")
+
+
+def _edges_say(lead: float) -> str:
+    """edges_lead's verdict in words, where it is short of BASIN_LEAD_SIGMAS."""
+    if lead < 0:
+        return f"the frames' image edges prefer it to the edge answer ({-lead:.1f} standard errors)"
+    return (f"the frames' image edges prefer the edge answer by only {lead:.1f} standard errors "
+            f"({BASIN_LEAD_SIGMAS:g} needed)")
 
 
 def apply_check(verdict: Verdict, covariance: np.ndarray, check: IntensityCheck | None, notes: list[str]) -> None:
