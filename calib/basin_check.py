@@ -171,8 +171,6 @@ def measured_from(basin: BasinCheck | None, T_answer: np.ndarray, scene, config:
     spread of the answer (the same basin), or where the frames' image edges prefer the answer to it by
     more than BASIN_LEAD_SIGMAS (it tied with an edge answer the joint answer beats: seed 7's from a
     10 deg prior, 2.5 deg off, preferred by none of the 16 frames)."""
-    from calib.refine import frame_edge_scores
-
     if basin is None or basin.T_other is None:
         return basin
     delta = delta_between(T_answer, basin.T_other)
@@ -182,12 +180,20 @@ def measured_from(basin: BasinCheck | None, T_answer: np.ndarray, scene, config:
     if dr <= SIGMA_ROT_WARN_DEG and dt <= SIGMA_TRANS_WARN_M:
         notes.append(f"basin check: {where}: the same basin")
         return replace(basin, delta=None, T_other=None, ties=0)
-    lead, m = paired_lead(frame_edge_scores(scene, T_answer, seed=config.seed),
-                          frame_edge_scores(scene, basin.T_other, seed=config.seed))
+    lead, m = edges_lead(scene, T_answer, basin.T_other, config)
     if m >= 3 and lead > BASIN_LEAD_SIGMAS:
         notes.append(f"basin check: {where}, and the frames prefer the answer to it by {lead:.1f} standard errors")
         return replace(basin, delta=None, T_other=None, ties=0)
     return replace(basin, delta=delta, **({"lead_sigmas": lead, "frames": m} if m >= 3 else {}))
+
+
+def edges_lead(scene, T_base: np.ndarray, T_other: np.ndarray, config: RunConfig) -> tuple[float, int]:
+    """(standard errors by which the frames' image edges prefer ``T_base`` to ``T_other``, frames compared):
+    paired_lead of their per-frame edge scores (refine.frame_edge_scores)."""
+    from calib.refine import frame_edge_scores
+
+    return paired_lead(frame_edge_scores(scene, T_base, seed=config.seed),
+                       frame_edge_scores(scene, T_other, seed=config.seed))
 
 
 def apply_basin(verdict: Verdict, covariance: np.ndarray, basin: BasinCheck | None) -> np.ndarray:
@@ -205,4 +211,5 @@ def apply_basin(verdict: Verdict, covariance: np.ndarray, basin: BasinCheck | No
     return covariance
 
 
-__all__ = ["BASIN_LEAD_SIGMAS", "BasinCheck", "apply_basin", "basin_check", "measured_from", "paired_lead"]
+__all__ = ["BASIN_LEAD_SIGMAS", "BasinCheck", "apply_basin", "basin_check", "edges_lead", "measured_from",
+           "paired_lead"]

@@ -28,7 +28,8 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from calib.basin_check import BASIN_LEAD_SIGMAS, paired_lead
+from calib import basin_check
+from calib.basin_check import BASIN_LEAD_SIGMAS
 from calib.geometry.se3 import delta_size, deviation, perturb
 from calib.quality import SIGMA_ROT_WARN_DEG, SIGMA_TRANS_WARN_M, Verdict, sigmas
 
@@ -214,7 +215,7 @@ def bias_stage(scene, refine, T_final: np.ndarray, covariance: np.ndarray, verdi
 
 def edges_lead(scene, T_edges: np.ndarray, T_joint: np.ndarray, config: RunConfig) -> float:
     """How many standard errors the frames' image edges prefer the edge answer over the joint answer
-    (basin_check.paired_lead of their per-frame edge scores; nan with fewer than 3 frames to compare).
+    (basin_check.edges_lead, the basin check's comparison; nan with fewer than 3 frames to compare).
 
     The move to the joint answer is counted in the 1-sigma because the edge answer may be the right one.
     Where the frames' edges barely prefer it (less than BASIN_LEAD_SIGMAS, the basin check's convention) and
@@ -223,10 +224,7 @@ def edges_lead(scene, T_edges: np.ndarray, T_joint: np.ndarray, config: RunConfi
     0.01-0.10 deg / 0.3-2.4 cm from the truth with moves of 0.19-2.6 deg / 6.6-17 cm counted (two FAILs and
     four WARNs stating 0.24-2.6 deg / 11-19 cm; the wrong joint answers all had NID disagreeing at them:
     docs/results.md, session 19)."""
-    from calib.refine import frame_edge_scores
-
-    lead, m = paired_lead(frame_edge_scores(scene, T_edges, seed=config.seed),
-                          frame_edge_scores(scene, T_joint, seed=config.seed))
+    lead, m = basin_check.edges_lead(scene, T_edges, T_joint, config)
     return lead if m >= 3 else float("nan")
 
 
