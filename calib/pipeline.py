@@ -81,6 +81,10 @@ class RunConfig:
     workers: int = 0  # processes for stage 2's frames and the refinement's independent solves (0: one per
     # core, up to 8); answers do not depend on it
     deskew: bool = True  # move each scan to its image's time with scan-to-scan ego-motion (needs point times)
+    intensity_steps: bool = False  # stage 4: image edges also matched by the steps of LiDAR intensity along a ring
+    # (lane paint, signs, windows: calib/geometry/lidar_edges.py). Off: refinement alone came nearer the truth
+    # with them (seed 11's HDL-64E from 1 deg / 5 cm starts 21-23 -> 3-6 cm), but end to end more answers missed
+    # 0.2 deg / 3 cm than without (docs/results.md, session 20)
     bootstrap: int = 40  # bootstrap replicates of the joint solve for the covariance
     intensity_check: bool = True  # stage 5: NID (LiDAR intensity vs image grey) refined from the answer; its
     # disagreement with image edges widens the covariance and, beyond 0.3 deg / 5 cm, warns (calib/intensity_check.py)
@@ -229,7 +233,7 @@ def process_frame(frame: Frame, T_init: np.ndarray, estimator, config: RunConfig
         c = thin.cloud
         scene = prepare_frames([(thin.image.pixels, thin.camera, c.xyz, c.intensity, c.ring,
                                  thin.meta.get("depth_edges"), thin.meta.get("depth_edge_kinds"),
-                                 thin.meta.get("depth_edge_spans"))])[0]
+                                 thin.meta.get("depth_edge_spans"))], config.intensity_steps)[0]
     rec.seconds = time.perf_counter() - t
     return FrameOutcome(thin, rec, est, f"scans not deskewed ({why})" if why else "", scene)
 
@@ -355,7 +359,7 @@ def _deskew(frame: Frame, config: RunConfig):
 
     if not config.deskew:  # iter_frames was not asked for neighbour scans either
         return frame, None, ""
-    return deskew_frame(frame)
+    return deskew_frame(frame, config.intensity_steps)
 
 
 def run_camera(log_path: str, camera_topic: str | None, lidar_topic: str | None, intrinsics,

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from calib.geometry.lidar_edges import ALONG_RING
+from calib.geometry.lidar_edges import ACROSS_RINGS, ALONG_RING, INTENSITY_STEP
 from calib.refine_kernel import camera_code, project_transformed, visible_inside
 from calib.refine_scene import REF_WIDTH, SIDEWAYS, UP_DOWN, SceneFrame
 from calib.types import CameraModel
@@ -32,6 +32,7 @@ SPAN_STEP_PX = 4.0  # samples this far apart along a span (the coarse map's blur
 SPAN_MAX_SAMPLES = 8  # of them; 2 px / 16 did no better on a VLP-16 drive (from the truth 0.08 deg / 4.0 cm against
 # 0.07 / 5.6; from 1 deg / 5 cm starts 0.43-2.1 deg against 0.44-2.1) at 1.7x the time
 SPAN_BUDGET = 3.0  # a frame's samples at most this x its contour budget (the wide spans beyond it are thinned)
+STEP_SHARE = 0.5  # intensity steps (lidar_edges.intensity_edges) take at most this share of a frame's edge points
 
 
 @dataclass
@@ -68,7 +69,10 @@ def frame_points(frame: SceneFrame, T_init: np.ndarray, rng: np.random.Generator
     edge_xyz, xyz, ne = frame.edge_xyz, frame.xyz, len(frame.edge_xyz)
     seen = visible_mask(frame, T_init, want_nid) if seen is None else seen
     keep = np.flatnonzero(seen[:ne])
-    if len(keep) > max_edge:
+    steps = frame.edge_kind[keep] == INTENSITY_STEP
+    if steps.any() and STEP_SHARE < 1.0:
+        keep = _share_steps(keep[~steps], keep[steps], rng, max_edge)
+    elif len(keep) > max_edge:
         keep = rng.choice(keep, max_edge, replace=False)
     nid_xyz, nid_int = np.zeros((0, 3)), np.zeros(0)
     if want_nid and frame.intensity is not None:  # NID's points are drawn from the visible scan
@@ -84,6 +88,18 @@ def frame_points(frame: SceneFrame, T_init: np.ndarray, rng: np.random.Generator
     spans = None if frame.edge_span is None else frame.edge_span[keep]
     samples, of, gsize = spread_spans(T_init, edge_xyz[keep], spans, frame.camera, SPAN_BUDGET * max_edge)
     return FramePoints(frame.camera, samples, channels[of], gsize, nid_xyz, nid_int)
+
+
+def _share_steps(contours: np.ndarray, steps: np.ndarray, rng: np.random.Generator, max_edge: int) -> np.ndarray:
+    """The edge points kept of a frame's visible depth contours and intensity steps (indices into its edges):
+    at most STEP_SHARE x max_edge steps, the contours filling the rest of max_edge; in the frame's order."""
+    cap = int(STEP_SHARE * max_edge)
+    if len(steps) > cap:
+        steps = rng.choice(steps, cap, replace=False)
+    room = max_edge - len(steps)
+    if len(contours) > room:
+        contours = rng.choice(contours, room, replace=False)
+    return np.sort(np.r_[contours, steps])
 
 
 def spread_spans(T: np.ndarray, edge_xyz: np.ndarray, spans: np.ndarray | None, camera: CameraModel,
@@ -128,7 +144,8 @@ def edge_channels(T: np.ndarray, edge_xyz: np.ndarray, kind: np.ndarray, camera:
     """Per depth-edge point, the image-edge channel it is matched against: where its contour runs in the
     image at T (up and down, or sideways). The contour of a jump along a ring runs across the rings, in
     elevation; that of a jump between rings runs along them, in azimuth; a step of 0.01 x the range along
-    it, projected, gives its image direction. Unknown kinds (-1) are matched against any edge."""
+    it, projected, gives its image direction. Unknown kinds (-1) and intensity steps (lidar_edges.INTENSITY_STEP)
+    are matched against any edge."""
     if not len(edge_xyz):
         return np.zeros(0, np.int64)
     x, y, z = edge_xyz.T
@@ -142,7 +159,8 @@ def edge_channels(T: np.ndarray, edge_xyz: np.ndarray, kind: np.ndarray, camera:
     uv1, _ = project_transformed(T, edge_xyz + 0.01 * r[:, None] * tangent, K, *code)
     du, dv = np.abs(uv1 - uv0).T
     ch = np.where(dv >= du, UP_DOWN, SIDEWAYS)
-    return np.where((kind >= 0) & np.isfinite(du) & np.isfinite(dv), ch, -1).astype(np.int64)
+    oriented = (kind == ALONG_RING) | (kind == ACROSS_RINGS)  # an intensity step's boundary runs any way
+    return np.where(oriented & np.isfinite(du) & np.isfinite(dv), ch, -1).astype(np.int64)
 
 
 __all__ = ["FramePoints", "edge_channels", "frame_points", "spread_spans", "visible_mask"]

@@ -25,7 +25,7 @@ import cv2
 import numpy as np
 
 from calib.errors import InputError
-from calib.geometry.lidar_edges import MIN_RANGE_M, depth_edges, scan_lines
+from calib.geometry.lidar_edges import MIN_RANGE_M, scan_edges
 from calib.types import CameraModel
 
 # Defaults, each with why (tuned on synthetic drives only; never on the real validation frames).
@@ -183,13 +183,14 @@ class Scene(list):
         return self._stacks[key]
 
 
-def prepare_frames(frames: list) -> Scene:
+def prepare_frames(frames: list, intensity_steps: bool = False) -> Scene:
     """frames: (image_rgb (H, W, 3) uint8, camera, xyz_lidar (N, 3), intensity (N,) or None[, ring (N,) or
     None[, depth edges (E, 3) or None[, their kinds (E,) or None[, their half-spans (E, 3) or None]]]])
     tuples, or SceneFrames, or a Scene (returned as it is). Without rings, scan lines come from the
     geometry; without edges, they are found here (deskewed scans bring their own:
     calib.geometry.ego_motion.deskew_frame); edges given without kinds are matched against image edges of
-    any orientation, and without spans each is read at its point alone."""
+    any orientation, and without spans each is read at its point alone. Edges found here include the scan's
+    intensity steps where it has an intensity (``intensity_steps``; lidar_edges.scan_edges)."""
     if isinstance(frames, Scene):
         return frames
     out = Scene()
@@ -207,8 +208,8 @@ def prepare_frames(frames: list) -> Scene:
         inten = None if intensity is None else _kept(_as_float(intensity), ok)
         grey = cv2.cvtColor(np.asarray(image).astype(np.uint8), cv2.COLOR_RGB2GRAY)
         if edges is None:
-            lines = scan_lines(xyz[ok]) if ring is None else np.asarray(ring).reshape(-1)[ok]
-            edges, kinds, spans = depth_edges(xyz[ok], lines, return_kind=True, return_span=True)
+            lines = None if ring is None else np.asarray(ring).reshape(-1)[ok]
+            edges, _, kinds, spans = scan_edges(xyz[ok], lines, inten, intensity_steps)
         edges = np.asarray(edges, np.float64).reshape(-1, 3)
         kinds = np.full(len(edges), -1, np.int64) if kinds is None else np.asarray(kinds, np.int64).reshape(-1)
         spans = None if spans is None else np.asarray(spans, np.float64).reshape(-1, 3)

@@ -7,13 +7,13 @@ import pytest
 
 from calib.errors import InputError
 from calib.geometry.camera import resize_camera
-from calib.geometry.lidar_edges import depth_edges, scan_lines
+from calib.geometry.lidar_edges import INTENSITY_STEP, depth_edges, scan_lines
 from calib.geometry.metrics import pose_errors
 from calib.geometry.se3 import delta_between, perturb
 from calib.intensity_check import apply_check, bias_stage, intensity_check, joint_answer, widen
 from calib.pipeline import RunConfig
 from calib.quality import Verdict, judge_prior_refinement
-from calib.refine import RefineResult, refine_extrinsic
+from calib.refine import RefineResult, prepare_frames, refine_extrinsic
 from calib.sim.rig import Rig, kitti_like
 from calib.sim.sampler import SimSampler
 
@@ -185,6 +185,21 @@ def test_refine_started_at_truth_stays(drive):
     assert dr < 0.15 and dt < 0.015, (dr, dt)  # the optimum itself is unbiased, whatever the held-out check says
     e = pose_errors(T_gt, res.T_cam_lidar)
     assert e["rot_deg"] < 0.15 and e["trans_m"] < 0.015
+
+
+def test_intensity_steps_join_the_contours_and_refinement_still_lands_on_the_truth(drive):
+    """RunConfig.intensity_steps (off by default): the scan's intensity steps among the edge points."""
+    frames, T_gt, _ = drive
+    plain, steps = prepare_frames(frames), prepare_frames(frames, intensity_steps=True)
+    assert not any(np.any(f.edge_kind == INTENSITY_STEP) for f in plain)
+    assert all(np.sum(f.edge_kind == INTENSITY_STEP) > 50 for f in steps)
+    for f, g in zip(plain, steps):
+        np.testing.assert_array_equal(g.edge_xyz[g.edge_kind != INTENSITY_STEP], f.edge_xyz)
+    res = refine_extrinsic(steps, perturb(T_gt, _offset(np.random.default_rng(1), 1.0, 0.05)))
+    e = pose_errors(T_gt, res.T_cam_lidar)
+    assert res.accepted and e["rot_deg"] < 0.2 and e["trans_m"] < 0.04, (res.reason, e)
+    stays = refine_extrinsic(steps, T_gt)
+    assert np.rad2deg(np.linalg.norm(stays.delta[:3])) < 0.15 and np.linalg.norm(stays.delta[3:]) < 0.015
 
 
 def test_refine_respects_bounds(drive):

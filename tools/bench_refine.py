@@ -3,6 +3,7 @@
     .venv/bin/python tools/bench_refine.py                 # the 4 KITTI frames of /work/shared/data/real
     .venv/bin/python tools/bench_refine.py --synthetic 8   # 8 synthetic frames per scene seed (SimSampler)
     .venv/bin/python tools/bench_refine.py --log calib_out/bench_logs/pjlab_2frames.mcap   # any log with a .gt.yaml
+    .venv/bin/python tools/bench_refine.py --log ... --intensity-steps   # LiDAR intensity steps as edges too
 
 For each start (exactly the ground truth; planted 1 deg / 5 cm offsets in random directions) it prints
 how far the refinement's optimum lies from the truth, whether cross-validation accepted it, and the time.
@@ -26,7 +27,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from calib.geometry.metrics import pose_errors  # noqa: E402
 from calib.geometry.se3 import make_T, nearest_rotation, perturb  # noqa: E402
-from calib.refine import refine_extrinsic  # noqa: E402
+from calib.refine import prepare_frames, refine_extrinsic  # noqa: E402
 from calib.types import CameraModel  # noqa: E402
 
 KITTI_FRAMES = [("kitti_object_vis", "000001"), ("kitti_object_vis", "000002"), ("cvml_project_kitti", "000114"),
@@ -69,7 +70,7 @@ def load_synthetic(seed: int, n: int) -> tuple[list, np.ndarray]:
     return frames, rig.T_cam_lidar
 
 
-def load_log(log: Path, max_frames: int = 50) -> tuple[list, np.ndarray]:
+def load_log(log: Path, max_frames: int = 50, intensity_steps: bool = False) -> tuple[list, np.ndarray]:
     """A log's frames as `calib run` hands them to refinement (stage 1's spread, deskewed where the scans
     carry point times, thinned), and the truth from its <log>.gt.yaml (first camera)."""
     from calib.frame_workers import frame_rng
@@ -78,7 +79,7 @@ def load_log(log: Path, max_frames: int = 50) -> tuple[list, np.ndarray]:
     from calib.select import spread_frames, thin_frame
     from tools.bench_run import ground_truth
 
-    config = RunConfig(max_frames=max_frames)
+    config = RunConfig(max_frames=max_frames, intensity_steps=intensity_steps)
     topic, T_gt = next(iter(ground_truth(log.with_suffix("").with_suffix(".gt.yaml")).items()))
     frames = []
     with open_log(str(log)) as opened:
@@ -130,21 +131,24 @@ def main() -> None:
     ap.add_argument("--objective", default="edges", choices=["edges", "nid", "edges+nid"])
     ap.add_argument("--log", type=Path, default=None, help="a log with <log>.gt.yaml beside it, instead")
     ap.add_argument("--max-frames", type=int, default=50, help="with --log: frames spread over it")
+    ap.add_argument("--intensity-steps", action="store_true",
+                    help="also match image edges by the steps of LiDAR intensity (RunConfig.intensity_steps)")
     args = ap.parse_args()
+    steps = args.intensity_steps
     print(f"objective={args.objective}")
     print("| set | start | optimum err deg | optimum err cm | accepted | answer err deg | answer err cm | "
           "optimum rot axes deg (cam x,y,z) | optimum trans axes cm | s |")
     print("|---|---|---|---|---|---|---|---|---|---|")
     if args.log:
-        frames, T = load_log(args.log, args.max_frames)
-        run(args.log.stem, frames, T, args.offsets, args.objective, 0)
+        frames, T = load_log(args.log, args.max_frames, steps)
+        run(args.log.stem, prepare_frames(frames, steps), T, args.offsets, args.objective, 0)
     elif args.synthetic:
         for seed in range(args.seeds):
             frames, T = load_synthetic(seed, args.synthetic)
-            run(f"synthetic seed {seed}", frames, T, args.offsets, args.objective, seed)
+            run(f"synthetic seed {seed}", prepare_frames(frames, steps), T, args.offsets, args.objective, seed)
     else:
         frames, T = load_kitti(Path(args.data))
-        run("KITTI x4", frames, T, args.offsets, args.objective, 0)
+        run("KITTI x4", prepare_frames(frames, steps), T, args.offsets, args.objective, 0)
 
 
 if __name__ == "__main__":

@@ -22,7 +22,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from calib.geometry.lidar_edges import MIN_RANGE_M as MIN_EDGE_RANGE_M
-from calib.geometry.lidar_edges import depth_edges, scan_lines
+from calib.geometry.lidar_edges import scan_edges, scan_lines
 from calib.geometry.se3 import se3_log
 from calib.types import Frame
 
@@ -147,7 +147,7 @@ def estimate_ego_motion(xyz: np.ndarray, neighbour_xyz: np.ndarray, dt_s: float)
     return motion
 
 
-def deskew_frame(frame: Frame) -> tuple[Frame, EgoMotion | None, str]:
+def deskew_frame(frame: Frame, intensity_steps: bool = False) -> tuple[Frame, EgoMotion | None, str]:
     """The frame with its scan moved to the camera's exposure time, its motion, and why not ("" when done).
 
     Uses (and drops) ``frame.meta["neighbour_cloud"]`` (calib.io.iter_frames ``neighbour_scans=True``).
@@ -157,7 +157,8 @@ def deskew_frame(frame: Frame) -> tuple[Frame, EgoMotion | None, str]:
     cells of the range image are neighbouring firings (deskewed, near points move across the azimuth
     cells of far ones by parallax and fake or hide range jumps), then deskewed with the time of their
     foreground point: ``meta["depth_edges"]`` (E, 3), their kinds ``meta["depth_edge_kinds"]`` (E,) and
-    half-spans ``meta["depth_edge_spans"]`` (E, 3), which calib.refine_scene.prepare_frames takes.
+    half-spans ``meta["depth_edge_spans"]`` (E, 3), which calib.refine_scene.prepare_frames takes. With
+    ``intensity_steps`` and an intensity field, the scan's intensity steps come after them (lidar_edges.scan_edges).
     """
     neighbour = frame.meta.pop("neighbour_cloud", None)
     cloud = frame.cloud
@@ -174,8 +175,8 @@ def deskew_frame(frame: Frame) -> tuple[Frame, EgoMotion | None, str]:
     ring = cloud.ring if cloud.ring is not None else scan_lines(cloud.xyz).astype(np.int16)
     raw = np.asarray(cloud.xyz, np.float64)
     near = np.linalg.norm(raw, axis=1) > MIN_EDGE_RANGE_M  # as calib.refine_scene.prepare_frames
-    edges, idx, kinds, spans = depth_edges(raw[near], ring[near], return_near_index=True, return_kind=True,
-                                           return_span=True)
+    inten = None if cloud.intensity is None else cloud.intensity[near]
+    edges, idx, kinds, spans = scan_edges(raw[near], ring[near], inten, intensity_steps)
     times = cloud.time_s[near][idx]
     moved = deskew(edges, times, motion.twist, t_ref)
     spans = deskew(edges + spans, times, motion.twist, t_ref) - moved  # each span's end moves with its point

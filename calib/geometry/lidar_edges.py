@@ -1,4 +1,5 @@
-"""Occluding contours of a spinning-LiDAR scan: scan lines (rings), the range image, depth edges.
+"""Occluding contours of a spinning-LiDAR scan: scan lines (rings), the range image, depth edges, and the
+steps of reflectivity along a ring (intensity edges).
 
 The LiDAR half of the edge-alignment objective in calib/refine.py (kept here: it is geometry of one scan,
 with no image or optimiser in it). A depth edge is the FOREGROUND side of a range jump that is a true
@@ -85,17 +86,22 @@ def range_image(xyz: np.ndarray, ring: np.ndarray) -> tuple[np.ndarray, float]:
 
 
 ALONG_RING, ACROSS_RINGS = 0, 1  # depth_edges' kinds: where the jump was found (see there)
+INTENSITY_STEP = 2  # intensity_edges' kind: a reflectivity step on one surface (matched against any image edge)
+STEP_MIN = 0.15  # an intensity step: at least this much of the scan's 99th-percentile intensity ...
+STEP_RATIO = 1.6  # ... and the brighter side at least this many times the darker (paint on asphalt ~2x)
+SAME_SURFACE_REL = 0.03  # both returns of a step on one surface: ranges within 3 % (and 0.15 m) of each other
 
 
 def depth_edges(xyz: np.ndarray, ring: np.ndarray | None = None, return_near_index: bool = False,
-                return_kind: bool = False, return_span: bool = False):
+                return_kind: bool = False, return_span: bool = False, grid: np.ndarray | None = None):
     """(E, 3) LiDAR-frame points on occluding contours, from range jumps in the range image (and, with
     ``return_near_index``, the (E,) index of each edge's foreground point, e.g. to look up its time; with
     ``return_kind``, the (E,) kind of each: ALONG_RING for a jump between neighbours on one ring, whose
     contour runs across the rings (up the side of a pole), ACROSS_RINGS for a jump between rings, whose
     contour runs along them (a roof line); refine matches each to image edges of its own orientation;
     with ``return_span``, the (E, 3) half-span of each: from the point to the background cell's ray at the
-    foreground range, so the contour lies somewhere on point +- span).
+    foreground range, so the contour lies somewhere on point +- span; ``grid``: the scan's range_image,
+    where already made).
 
     A jump between neighbouring cells (along a ring, and between adjacent rings) is an occlusion when
     r_far - r_near > max(JUMP_MIN_M, JUMP_REL * r_near) AND the far return lies behind the continuation of
@@ -123,7 +129,8 @@ def depth_edges(xyz: np.ndarray, ring: np.ndarray | None = None, return_near_ind
     empty = parts if len(parts) > 1 else parts[0]
     if len(xyz) < 3:
         return empty
-    grid, _ = range_image(xyz, ring)
+    if grid is None:
+        grid, _ = range_image(xyz, ring)
     if grid.size == 0:
         return empty
     rng = np.linalg.norm(xyz, axis=1)
@@ -175,6 +182,76 @@ def depth_edges(xyz: np.ndarray, ring: np.ndarray | None = None, return_near_ind
     return got if len(got) > 1 else got[0]
 
 
+def intensity_edges(xyz: np.ndarray, intensity: np.ndarray, ring: np.ndarray | None = None,
+                    return_near_index: bool = False, grid: np.ndarray | None = None):
+    """(E, 3) LiDAR-frame points where the reflectivity steps along a ring on one surface: lane paint on
+    asphalt, a sign's sheeting, a window in a car's door (and, with ``return_near_index``, the (E,) index
+    of one of each pair's returns, e.g. to look up its time). Placed midway between the two returns.
+
+    Depth edges (depth_edges) pin a pose only where something stands in front of something else; a camera
+    that looks mostly at the road (a side or rear camera) sees few of them, and those mostly at one depth,
+    so a tilt traded for a move up or down fits them as well. Paint on the road lies at every depth.
+
+    A step lies between two neighbouring cells of a ring, with two cells on either side of it on one surface
+    (ranges within SAME_SURFACE_REL), every cell of the bright side brighter than every cell of the dark
+    side by STEP_MIN of the scan's 99th-percentile intensity and by the ratio STEP_RATIO (a single return's
+    intensity is noisy: on asphalt it varies by tens of per cent from one return to the next, and a
+    one-cell test flagged the whole road), and it is the largest step of the three around it (a return
+    straddling the boundary makes a ramp of two: one edge, not two). Steps between rings are not looked for: on the ground rings lie metres apart.
+    """
+    xyz = np.asarray(xyz, dtype=np.float64)
+    inten = np.asarray(intensity, dtype=np.float64).reshape(-1)
+    empty = (np.zeros((0, 3)), np.zeros(0, np.int64)) if return_near_index else np.zeros((0, 3))
+    if len(xyz) < 3 or len(inten) != len(xyz):
+        return empty
+    if grid is None:
+        grid, _ = range_image(xyz, scan_lines(xyz) if ring is None else ring)
+    if grid.size == 0:
+        return empty
+    scale = float(np.percentile(inten[np.isfinite(inten)], 99)) if np.isfinite(inten).any() else 0.0
+    if not scale > 0:
+        return empty
+    filled = grid >= 0
+    at = np.maximum(grid, 0)
+    R = np.where(filled, np.linalg.norm(xyz, axis=1)[at], np.nan)
+    V = np.where(filled, inten[at], np.nan)
+    shifts = (-1, 0, 1, 2)  # two cells before the step (between cells 0 and 1), two after; azimuth wraps
+    r = np.stack([np.roll(R, -k, axis=1) for k in shifts])
+    v = np.stack([np.roll(V, -k, axis=1) for k in shifts])
+    with np.errstate(invalid="ignore"):
+        valid = ~np.isnan(r).any(axis=0) & ~np.isnan(v).any(axis=0)
+        one_surface = r.max(axis=0) - r.min(axis=0) <= np.maximum(0.15, SAME_SURFACE_REL * r.min(axis=0))
+    up = v[2:].mean(axis=0) > v[:2].mean(axis=0)  # the far side is the bright one
+    lo = np.where(up, v[:2].max(axis=0), v[2:].max(axis=0))  # the dark side's brightest ...
+    hi = np.where(up, v[2:].min(axis=0), v[:2].min(axis=0))  # ... below the bright side's darkest, by the margins
+    with np.errstate(invalid="ignore"):
+        step = np.where(valid & one_surface & (hi - lo >= STEP_MIN * scale) & (hi >= STEP_RATIO * lo),
+                        (hi - lo) / scale, 0.0)
+    peak = (step > 0) & (step >= np.roll(step, 1, axis=1)) & (step > np.roll(step, -1, axis=1))
+    i, j = np.nonzero(peak)
+    pa, pb = grid[i, j], grid[i, (j + 1) % grid.shape[1]]
+    points = 0.5 * (xyz[pa] + xyz[pb])
+    return (points, pa.astype(np.int64)) if return_near_index else points
+
+
+def scan_edges(xyz: np.ndarray, ring: np.ndarray | None, intensity: np.ndarray | None = None, steps: bool = True
+               ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(edges (E, 3), the index of each one's (foreground) return (E,), kinds (E,), half-spans (E, 3)): the
+    scan's depth edges and, with ``steps`` and an intensity, its intensity steps after them (kind
+    INTENSITY_STEP, span zero: the step lies between two neighbouring returns), both from one range image."""
+    xyz = np.asarray(xyz, dtype=np.float64)
+    ring = scan_lines(xyz) if ring is None else np.asarray(ring).reshape(-1)
+    grid = range_image(xyz, ring)[0] if len(xyz) >= 3 else None
+    edges, idx, kinds, spans = depth_edges(xyz, ring, return_near_index=True, return_kind=True, return_span=True,
+                                           grid=grid)
+    if not steps or intensity is None or grid is None:
+        return edges, idx, kinds, spans
+    found, at = intensity_edges(xyz, intensity, ring, return_near_index=True, grid=grid)
+    return (np.concatenate([edges, found]), np.concatenate([idx, at]),
+            np.concatenate([kinds, np.full(len(found), INTENSITY_STEP, np.int64)]),
+            np.concatenate([spans, np.zeros((len(found), 3))]))
+
+
 def _fill_along_rings(grid: np.ndarray) -> np.ndarray:
     """(rings, columns) point indices with empty (-1) cells taken from the nearest filled cell of their
     ring, at most FILL_CELLS columns away (azimuth wraps)."""
@@ -217,4 +294,5 @@ def _occluding(xyz: np.ndarray, rng: np.ndarray, near: np.ndarray, far: np.ndarr
     return ~known | behind_it
 
 
-__all__ = ["ACROSS_RINGS", "ALONG_RING", "scan_lines", "range_image", "depth_edges"]
+__all__ = ["ACROSS_RINGS", "ALONG_RING", "INTENSITY_STEP", "depth_edges", "intensity_edges", "range_image",
+           "scan_edges", "scan_lines"]

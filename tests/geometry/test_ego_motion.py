@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -63,7 +65,7 @@ def test_deskewed_frame_matches_deskewing_with_the_true_motion(drive):
     after = np.linalg.norm(out.cloud.xyz - reference, axis=1)
     assert before > 0.1 and np.median(after) < 0.005 and np.percentile(after, 99) < 0.02
     # depth edges come from the raw scan (neighbouring firings), each moved with its foreground point
-    from calib.geometry.lidar_edges import depth_edges
+    from calib.geometry.lidar_edges import INTENSITY_STEP, depth_edges, intensity_edges
 
     raw = np.asarray(a.cloud.xyz, np.float64)
     keep = np.linalg.norm(raw, axis=1) > 1.0
@@ -72,6 +74,13 @@ def test_deskewed_frame_matches_deskewing_with_the_true_motion(drive):
     np.testing.assert_allclose(np.linalg.norm(edges, axis=1), np.linalg.norm(raw[keep][near], axis=1), rtol=1e-9)
     moved = deskew(edges, a.cloud.time_s[keep][near], truth)
     assert len(edges) > 500 and np.median(np.linalg.norm(out.meta["depth_edges"] - moved, axis=1)) < 0.005
+    # with intensity steps: the same depth edges, then the steps, each moved with one of its pair's returns
+    both = deskew_frame(replace(a, meta={**a.meta, "neighbour_cloud": b.cloud}), intensity_steps=True)[0]
+    contours = both.meta["depth_edge_kinds"] != INTENSITY_STEP
+    np.testing.assert_array_equal(both.meta["depth_edges"][contours], out.meta["depth_edges"])
+    steps, at = intensity_edges(raw[keep], a.cloud.intensity[keep], out.cloud.ring[keep], return_near_index=True)
+    moved = deskew(steps, a.cloud.time_s[keep][at], truth)
+    assert len(steps) > 50 and np.median(np.linalg.norm(both.meta["depth_edges"][~contours] - moved, axis=1)) < 0.005
 
 
 def test_what_cannot_be_deskewed_says_why(drive):
