@@ -58,6 +58,9 @@ def range_image(xyz: np.ndarray, ring: np.ndarray) -> tuple[np.ndarray, float]:
 
     The azimuth bin is the median azimuth step within rings, so each cell holds about one return; when
     two land in one cell the nearer is kept (it is the one the camera can see). Returns (grid, step rad).
+    Bins start at -pi: a LiDAR whose firing azimuths are multiples of the step (the simulated ones) puts
+    its returns on the bins' edges, where rounding leaves 26-34 % of the cells empty and others holding
+    two (docs/results.md, session 20; not changed yet).
     """
     az = np.arctan2(xyz[:, 1], xyz[:, 0])
     elev = np.arctan2(xyz[:, 2], np.hypot(xyz[:, 0], xyz[:, 1]))
@@ -197,7 +200,8 @@ def intensity_edges(xyz: np.ndarray, intensity: np.ndarray, ring: np.ndarray | N
     side by STEP_MIN of the scan's 99th-percentile intensity and by the ratio STEP_RATIO (a single return's
     intensity is noisy: on asphalt it varies by tens of per cent from one return to the next, and a
     one-cell test flagged the whole road), and it is the largest step of the three around it (a return
-    straddling the boundary makes a ramp of two: one edge, not two). Steps between rings are not looked for: on the ground rings lie metres apart.
+    straddling the boundary makes a ramp of two: one edge, not two). Steps between rings are not looked
+    for: on the ground rings lie metres apart.
     """
     xyz = np.asarray(xyz, dtype=np.float64)
     inten = np.asarray(intensity, dtype=np.float64).reshape(-1)
