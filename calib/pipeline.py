@@ -82,9 +82,9 @@ class RunConfig:
     # core, up to 8); answers do not depend on it
     deskew: bool = True  # move each scan to its image's time with scan-to-scan ego-motion (needs point times)
     intensity_steps: bool = False  # stage 4: image edges also matched by the steps of LiDAR intensity along a ring
-    # (lane paint, signs, windows: calib/geometry/lidar_edges.py). Off: refinement alone came nearer the truth
-    # with them (seed 11's HDL-64E from 1 deg / 5 cm starts 21-23 -> 3-6 cm), but end to end more answers missed
-    # 0.2 deg / 3 cm than without (docs/results.md, session 20)
+    # (lane paint, signs, windows: calib/geometry/lidar_edges.py). Off: end to end 67 of 96 bench runs within
+    # 0.2 deg / 3 cm against 69 without, and the 16-frame VLP-16's FAILs became confident WARNs (found on the
+    # raw scan, where range_image leaves a third of a simulated scan's cells empty; docs/results.md, session 20)
     bootstrap: int = 40  # bootstrap replicates of the joint solve for the covariance
     intensity_check: bool = True  # stage 5: NID (LiDAR intensity vs image grey) refined from the answer; its
     # disagreement with image edges widens the covariance and, beyond 0.3 deg / 5 cm, warns (calib/intensity_check.py)
