@@ -70,7 +70,7 @@ def frame_points(frame: SceneFrame, T_init: np.ndarray, rng: np.random.Generator
     seen = visible_mask(frame, T_init, want_nid) if seen is None else seen
     keep = np.flatnonzero(seen[:ne])
     steps = frame.edge_kind[keep] == INTENSITY_STEP
-    if steps.any() and STEP_SHARE < 1.0:
+    if steps.any():
         keep = _share_steps(keep[~steps], keep[steps], rng, max_edge)
     elif len(keep) > max_edge:
         keep = rng.choice(keep, max_edge, replace=False)

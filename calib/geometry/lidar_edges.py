@@ -222,13 +222,12 @@ def intensity_edges(xyz: np.ndarray, intensity: np.ndarray, ring: np.ndarray | N
     shifts = (-1, 0, 1, 2)  # two cells before the step (between cells 0 and 1), two after; azimuth wraps
     r = np.stack([np.roll(R, -k, axis=1) for k in shifts])
     v = np.stack([np.roll(V, -k, axis=1) for k in shifts])
-    with np.errstate(invalid="ignore"):
+    with np.errstate(invalid="ignore"):  # empty cells are nan: never valid
         valid = ~np.isnan(r).any(axis=0) & ~np.isnan(v).any(axis=0)
         one_surface = r.max(axis=0) - r.min(axis=0) <= np.maximum(0.15, SAME_SURFACE_REL * r.min(axis=0))
-    up = v[2:].mean(axis=0) > v[:2].mean(axis=0)  # the far side is the bright one
-    lo = np.where(up, v[:2].max(axis=0), v[2:].max(axis=0))  # the dark side's brightest ...
-    hi = np.where(up, v[2:].min(axis=0), v[:2].min(axis=0))  # ... below the bright side's darkest, by the margins
-    with np.errstate(invalid="ignore"):
+        up = v[2:].mean(axis=0) > v[:2].mean(axis=0)  # the far side is the bright one
+        lo = np.where(up, v[:2].max(axis=0), v[2:].max(axis=0))  # the dark side's brightest ...
+        hi = np.where(up, v[2:].min(axis=0), v[:2].min(axis=0))  # ... below the bright side's darkest, by the margins
         step = np.where(valid & one_surface & (hi - lo >= STEP_MIN * scale) & (hi >= STEP_RATIO * lo),
                         (hi - lo) / scale, 0.0)
     peak = (step > 0) & (step >= np.roll(step, 1, axis=1)) & (step > np.roll(step, -1, axis=1))
