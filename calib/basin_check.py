@@ -59,6 +59,7 @@ class BasinCheck:
     moved: np.ndarray | None = None
     moved_lead: float = float("nan")
     T_other: np.ndarray | None = None  # (4, 4) that farthest tied optimum (run.rrd draws it beside the answer)
+    others: tuple = ()  # (4, 4) every optimum compared with the answer (measured_from counts the ties again)
 
     @property
     def rot_deg(self) -> float:
@@ -108,19 +109,8 @@ def basin_check(scene, refine, T_answer: np.ndarray, config: RunConfig, notes: l
         k = max(leads, key=lambda k: np.nan_to_num(leads[k], nan=-np.inf), default=0)
         if k and leads[k] > BASIN_LEAD_SIGMAS:
             best, out.moved, out.moved_lead = k, delta_between(T_answer, optima[k]), float(leads[k])
-    farthest = 0.0
-    for k, (T_c, s_c) in enumerate(zip(optima, scores)):
-        dr, dt = deviation(optima[best], T_c)
-        if k == best or (dr <= SIGMA_ROT_WARN_DEG and dt <= SIGMA_TRANS_WARN_M):
-            continue  # the answer's own basin
-        lead, m = paired_lead(scores[best], s_c)
-        if m < 3 or lead > BASIN_LEAD_SIGMAS:
-            continue
-        out.ties += 1
-        size = max(dr / SIGMA_ROT_WARN_DEG, dt / SIGMA_TRANS_WARN_M)
-        if size > farthest:
-            farthest = size
-            out.delta, out.lead_sigmas, out.frames, out.T_other = delta_between(optima[best], T_c), lead, m, T_c
+    rest = [k for k in range(len(optima)) if k != best]
+    out = _tally(out, optima[best], scores[best], [optima[k] for k in rest], [scores[k] for k in rest])
     if out.moved is not None:
         dr, dt = delta_size(out.moved)
         notes.append(f"basin check: image edges restarted {out.starts} times {config.basin_jitter_deg:g} deg / "
@@ -135,6 +125,28 @@ def basin_check(scene, refine, T_answer: np.ndarray, config: RunConfig, notes: l
         notes.append(f"basin check: image edges restarted {out.starts} times {config.basin_jitter_deg:g} deg / "
                      f"{config.basin_jitter_m:g} m off the answer found no other optimum the frames fit as well")
     return refine, T_answer, out
+
+
+def _tally(basin: BasinCheck, T_answer: np.ndarray, answer_scores: np.ndarray, others: list[np.ndarray],
+           other_scores: list[np.ndarray]) -> BasinCheck:
+    """``basin`` with its ties counted against ``T_answer``: an optimum outside the answer's own basin (the
+    advised spread) ties where the frames' image edges do not prefer the answer to it by BASIN_LEAD_SIGMAS
+    (3 frames compared at least); the farthest tie (in units of the advised spread) is ``delta``."""
+    out = replace(basin, delta=None, T_other=None, ties=0, lead_sigmas=float("nan"), frames=0, others=tuple(others))
+    farthest = 0.0
+    for T_c, s_c in zip(others, other_scores):
+        dr, dt = deviation(T_answer, T_c)
+        if dr <= SIGMA_ROT_WARN_DEG and dt <= SIGMA_TRANS_WARN_M:
+            continue  # the answer's own basin
+        lead, m = paired_lead(answer_scores, s_c)
+        if m < 3 or lead > BASIN_LEAD_SIGMAS:
+            continue
+        out.ties += 1
+        size = max(dr / SIGMA_ROT_WARN_DEG, dt / SIGMA_TRANS_WARN_M)
+        if size > farthest:
+            farthest = size
+            out.delta, out.lead_sigmas, out.frames, out.T_other = delta_between(T_answer, T_c), lead, m, T_c
+    return out
 
 
 def _inside(T: np.ndarray, T_answer: np.ndarray, refine, config: RunConfig) -> bool:
@@ -166,25 +178,28 @@ def paired_lead(base: np.ndarray, other: np.ndarray) -> tuple[float, int]:
 def measured_from(basin: BasinCheck | None, T_answer: np.ndarray, scene, config: RunConfig, notes: list[str]
                   ) -> BasinCheck | None:
     """The basin check of an edge answer that the joint answer of edges and NID (calib/intensity_check.py)
-    has replaced, held against the written answer ``T_answer``: its tied optimum is ``delta`` away from
-    there (not from the edge answer it tied with). No tie is left (noted) where it lies within the advised
-    spread of the answer (the same basin), or where the frames' image edges prefer the answer to it by
-    more than BASIN_LEAD_SIGMAS (it tied with an edge answer the joint answer beats: seed 7's from a
-    10 deg prior, 2.5 deg off, preferred by none of the 16 frames)."""
-    if basin is None or basin.T_other is None:
+    has replaced, held against the written answer ``T_answer``: the optima the restarts found (the edge
+    answer's basin-check ``others``, the edge answer itself not among them: the joint answer moved from it
+    on purpose) are tied with it again, each measured from there. An optimum within the advised spread of
+    the answer is its own basin; one the frames' image edges prefer the answer to by more than
+    BASIN_LEAD_SIGMAS is no tie (seed 7's from a 10 deg prior tied with an edge answer 2.5 deg off that none
+    of the 16 frames preferred to the joint answer); what ties is counted and the farthest is ``delta``."""
+    if basin is None or not (basin.others or basin.T_other is not None):
         return basin
-    delta = delta_between(T_answer, basin.T_other)
-    dr, dt = delta_size(delta)
-    where = f"the optimum of image edges that tied with the edge answer lies {dr:.2f} deg, {dt:.3f} m from the " \
-            "joint answer that replaced it"
-    if dr <= SIGMA_ROT_WARN_DEG and dt <= SIGMA_TRANS_WARN_M:
-        notes.append(f"basin check: {where}: the same basin")
-        return replace(basin, delta=None, T_other=None, ties=0)
-    lead, m = edges_lead(scene, T_answer, basin.T_other, config)
-    if m >= 3 and lead > BASIN_LEAD_SIGMAS:
-        notes.append(f"basin check: {where}, and the frames prefer the answer to it by {lead:.1f} standard errors")
-        return replace(basin, delta=None, T_other=None, ties=0)
-    return replace(basin, delta=delta, **({"lead_sigmas": lead, "frames": m} if m >= 3 else {}))
+    from calib.refine import frame_edge_scores
+
+    others = list(basin.others) or [basin.T_other]
+    before = basin.ties
+    out = _tally(basin, T_answer, frame_edge_scores(scene, T_answer, seed=config.seed), others,
+                 [frame_edge_scores(scene, T, seed=config.seed) for T in others])
+    if out.delta is None:
+        notes.append(f"basin check: none of the {len(others)} optima the restarts found ties with the joint answer "
+                     f"that replaced the edge answer ({before} tied with the edge answer): each lies in the joint "
+                     "answer's basin or the frames' image edges prefer the joint answer to it")
+    elif before != out.ties or basin.T_other is None or not np.array_equal(basin.T_other, out.T_other):
+        notes.append(f"basin check: {out.ties} of the {len(others)} optima the restarts found tie with the joint "
+                     f"answer that replaced the edge answer ({before} tied with the edge answer)")
+    return out
 
 
 def edges_lead(scene, T_base: np.ndarray, T_other: np.ndarray, config: RunConfig) -> tuple[float, int]:

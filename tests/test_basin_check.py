@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -148,7 +150,8 @@ def test_the_basin_check_runs_only_on_an_accepted_edge_refinement(drive):  # noq
 def test_a_tie_found_around_the_edge_answer_is_held_against_the_joint_answer_that_replaced_it(drive, poles):  # noqa: F811
     """After a joint answer of edges and NID the written answer is no longer the edge answer the basin
     check restarted around. The tied optimum is measured from the written answer; it is no tie there where
-    it lies within the advised spread of it, or where the frames' edges clearly prefer the answer to it."""
+    it lies within the advised spread of it, or where the frames' edges clearly prefer the answer to it; the
+    ties are counted again over every optimum the restarts found, each measured from the written answer."""
     from calib.geometry.se3 import delta_between, delta_size
 
     frames, T_gt, _ = drive
@@ -161,10 +164,11 @@ def test_a_tie_found_around_the_edge_answer_is_held_against_the_joint_answer_tha
     notes: list[str] = []
     beside_edges = tie(perturb(T_edges, [0.0, 0.0, 0.0, 0.0, 0.03, 0.0]))
     gone = measured_from(beside_edges, T_gt, frames, RunConfig(), notes)
-    assert gone.delta is None and gone.T_other is None and "prefer the answer to it" in notes[-1], notes
+    assert gone.delta is None and gone.T_other is None and gone.ties == 0, gone
+    assert "none of the 1 optima" in notes[-1] and "(2 tied with the edge answer)" in notes[-1], notes
     beside_answer = tie(perturb(T_gt, [0.0, 0.0, np.deg2rad(0.1), 0.0, 0.02, 0.0]))
     same = measured_from(beside_answer, T_gt, frames, RunConfig(), notes)
-    assert same.delta is None and "the same basin" in notes[-1]
+    assert same.delta is None and same.ties == 0 and "joint answer's basin" in notes[-1]
     verdict = Verdict("WARN", [], 6, 6, 0.8, 1.0, 1.0, np.zeros(3), np.zeros(3))
     assert apply_basin(verdict, np.zeros((6, 6)), same) is not None and not verdict.reasons
     assert measured_from(None, T_gt, frames, RunConfig(), notes) is None
@@ -175,3 +179,10 @@ def test_a_tie_found_around_the_edge_answer_is_held_against_the_joint_answer_tha
     kept = measured_from(tie(lower), T_poles, pole_frames, RunConfig(), notes)
     assert kept.T_other is not None and np.allclose(delta_size(kept.delta), (0.0, 0.17), atol=1e-9)
     assert kept.lead_sigmas <= BASIN_LEAD_SIGMAS and "0.170 m from the answer" in kept.describe()
+    # two optima tied with the edge answer; one of them, the camera turned 1 deg to the side (every pole 6 px
+    # off), does not tie with the written answer: the count the verdict gives is of the ties with that answer
+    turned = perturb(T_poles, [0.0, np.deg2rad(1.0), 0.0, 0.0, 0.0, 0.0])
+    both = replace(tie(lower), compared=2, others=(turned, lower))
+    kept = measured_from(both, T_poles, pole_frames, RunConfig(), notes)
+    assert kept.ties == 1 and kept.compared == 2 and np.allclose(kept.T_other, lower), kept
+    assert "1 of the 2 other optima" in kept.describe() and "(2 tied with the edge answer)" in notes[-1], notes
