@@ -81,10 +81,10 @@ class RunConfig:
     workers: int = 0  # processes for stage 2's frames and the refinement's independent solves (0: one per
     # core, up to 8); answers do not depend on it
     deskew: bool = True  # move each scan to its image's time with scan-to-scan ego-motion (needs point times)
-    intensity_steps: bool = False  # stage 4: image edges also matched by the steps of LiDAR intensity along a ring
-    # (lane paint, signs, windows: calib/geometry/lidar_edges.py). Off: end to end 67 of 96 bench runs within
-    # 0.2 deg / 3 cm against 69 without, and the 16-frame VLP-16's FAILs became confident WARNs (found on the
-    # raw scan, where range_image leaves a third of a simulated scan's cells empty; docs/results.md, session 20)
+    intensity_steps: bool = True  # stage 4: image edges also matched by the steps of LiDAR intensity along a ring
+    # (lane paint, signs, windows: calib/geometry/lidar_edges.py). With range_image's bins on each ring's firings
+    # (session 21), no prior: 26 of 44 bench runs within 0.2 deg / 3 cm against 23 without; session 20, with a
+    # third of a simulated range image empty, 67 of 96 against 69 (docs/results.md, sessions 20 and 21)
     bootstrap: int = 40  # bootstrap replicates of the joint solve for the covariance
     intensity_check: bool = True  # stage 5: NID (LiDAR intensity vs image grey) refined from the answer; its
     # disagreement with image edges widens the covariance and, beyond 0.3 deg / 5 cm, warns (calib/intensity_check.py)

@@ -159,7 +159,11 @@ def test_a_good_prior_refined_on_edges_beats_a_confidently_wrong_network(small_l
     # pixel is 0.36 deg; 8 frames of a 16-beam LiDAR pin rotation no better than that)
     e, e0 = pose_errors(T_gt, run.T_final), pose_errors(T_gt, prior)
     assert e["rot_deg"] < e0["rot_deg"] + 0.12 and e["trans_m"] < e0["trans_m"], (e, e0)
-    assert run.verdict.verdict == "WARN" and any("not used" in r for r in run.verdict.reasons), run.verdict
+    # the network's answer is named as not used: in the WARN's reasons, or in what a PASS rests on (the
+    # intensity steps pin this drive well enough that NID and the direction of travel confirm it)
+    said = run.verdict.reasons if run.verdict.verdict == "WARN" else [run.verdict.confirmation]
+    assert run.verdict.verdict in ("PASS", "WARN") and any("not used" in r for r in said), run.verdict
+    assert run.verdict.verdict == "WARN" or "NID" in run.verdict.confirmation, run.verdict
     assert np.all(np.isfinite(run.covariance))
 
 
@@ -191,9 +195,10 @@ def test_network_failing_everywhere_falls_back_to_the_prior_refined(small_log, t
 
 def test_a_spread_from_a_drive_shorter_than_max_frames_asks_for_a_longer_one(small_log, tmp_path):
     """The same run with room for 12 frames: its 8 leave a 1-sigma beyond the advised spread, and the last
-    reason, written to calibration.yaml, says a longer drive is the remedy (quality.advise_longer_drive)."""
+    reason, written to calibration.yaml, says a longer drive is the remedy (quality.advise_longer_drive).
+    Depth edges alone: with the intensity steps too these 8 frames pin the answer within the advised spread."""
     log, T_gt = small_log
-    config = RunConfig(max_frames=12)
+    config = RunConfig(max_frames=12, intensity_steps=False)
     run = run_camera(str(log), None, None, None, _near(T_gt), _Blind(), config, lambda *a: None)
     spread = np.max(run.verdict.sigma_rot_deg) > 0.3 or np.max(run.verdict.sigma_trans_m) > 0.05
     assert len(run.all_frames) == 8 and run.verdict.verdict != "PASS" and spread, run.verdict

@@ -10,7 +10,7 @@ from calib.geometry.camera import resize_camera
 from calib.geometry.lidar_edges import INTENSITY_STEP, depth_edges, scan_lines
 from calib.geometry.metrics import pose_errors
 from calib.geometry.se3 import delta_between, perturb
-from calib.intensity_check import apply_check, bias_stage, intensity_check, joint_answer, widen
+from calib.intensity_check import apply_check, bias_stage, disagrees, intensity_check, joint_answer, widen
 from calib.pipeline import RunConfig
 from calib.quality import Verdict, judge_prior_refinement
 from calib.refine import RefineResult, prepare_frames, refine_extrinsic
@@ -273,7 +273,11 @@ def test_intensity_check_is_quiet_at_the_truth_and_flags_a_biased_answer(drive):
     config = RunConfig()
     notes: list[str] = []
     at_truth = intensity_check(frames, T_gt, config, notes)
-    assert at_truth is not None and at_truth.rot_deg < 0.2 and at_truth.trans_m < 0.02, at_truth
+    # quiet: within the advised spread. NID's optimum from the truth of this drive scatters along the camera's
+    # forward axis with the points drawn: RunConfig(seed=0..9) 0.1-2.2 cm with session 20's range image,
+    # 0.2-4.0 cm with session 21's (the edges drawn first change which intensity samples follow)
+    assert at_truth is not None and at_truth.rot_deg < 0.2 and at_truth.trans_m < 0.05, at_truth
+    assert not disagrees(at_truth)
     passed = Verdict("PASS", [], 6, 6, 0.8, 1.0, 1.0, np.zeros(3), np.zeros(3))
     apply_check(passed, widen(np.zeros((6, 6)), at_truth.delta), at_truth, notes)
     assert passed.verdict == "PASS" and not passed.reasons and notes[-1].startswith("bias check")

@@ -3,7 +3,7 @@
     .venv/bin/python tools/bench_refine.py                 # the 4 KITTI frames of /work/shared/data/real
     .venv/bin/python tools/bench_refine.py --synthetic 8   # 8 synthetic frames per scene seed (SimSampler)
     .venv/bin/python tools/bench_refine.py --log calib_out/bench_logs/pjlab_2frames.mcap   # any log with a .gt.yaml
-    .venv/bin/python tools/bench_refine.py --log ... --intensity-steps   # LiDAR intensity steps as edges too
+    .venv/bin/python tools/bench_refine.py --log ... --no-intensity-steps   # depth edges alone (steps: RunConfig's default)
 
 For each start (exactly the ground truth; planted 1 deg / 5 cm offsets in random directions) it prints
 how far the refinement's optimum lies from the truth, whether cross-validation accepted it, and the time.
@@ -27,6 +27,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from calib.geometry.metrics import pose_errors  # noqa: E402
 from calib.geometry.se3 import make_T, nearest_rotation, perturb  # noqa: E402
+from calib.pipeline import RunConfig  # noqa: E402
 from calib.refine import prepare_frames, refine_extrinsic  # noqa: E402
 from calib.types import CameraModel  # noqa: E402
 
@@ -75,7 +76,7 @@ def load_log(log: Path, max_frames: int = 50, intensity_steps: bool = False) -> 
     carry point times, thinned), and the truth from its <log>.gt.yaml (first camera)."""
     from calib.frame_workers import frame_rng
     from calib.io import open_log, plan_sync
-    from calib.pipeline import RunConfig, _deskew
+    from calib.pipeline import _deskew
     from calib.select import spread_frames, thin_frame
     from tools.bench_run import ground_truth
 
@@ -131,8 +132,9 @@ def main() -> None:
     ap.add_argument("--objective", default="edges", choices=["edges", "nid", "edges+nid"])
     ap.add_argument("--log", type=Path, default=None, help="a log with <log>.gt.yaml beside it, instead")
     ap.add_argument("--max-frames", type=int, default=50, help="with --log: frames spread over it")
-    ap.add_argument("--intensity-steps", action="store_true",
-                    help="also match image edges by the steps of LiDAR intensity (RunConfig.intensity_steps)")
+    ap.add_argument("--intensity-steps", action=argparse.BooleanOptionalAction, default=RunConfig().intensity_steps,
+                    help="also match image edges by the steps of LiDAR intensity (RunConfig.intensity_steps, "
+                         "whose default this follows)")
     args = ap.parse_args()
     steps = args.intensity_steps
     print(f"objective={args.objective}")

@@ -58,9 +58,11 @@ def range_image(xyz: np.ndarray, ring: np.ndarray) -> tuple[np.ndarray, float]:
 
     The azimuth bin is the median azimuth step within rings, so each cell holds about one return; when
     two land in one cell the nearer is kept (it is the one the camera can see). Returns (grid, step rad).
-    Bins start at -pi: a LiDAR whose firing azimuths are multiples of the step (the simulated ones) puts
-    its returns on the bins' edges, where rounding leaves 26-34 % of the cells empty and others holding
-    two (docs/results.md, session 20; not changed yet).
+    Each ring's bins are centred on its firings: a spinning LiDAR fires each laser at a fixed azimuth
+    phase (its own offset; the simulated ones at multiples of the step), so the circular mean of
+    azimuth / bin modulo one bin is where that ring's returns sit within a bin. Bins with a fixed phase
+    put the simulated returns on their edges, where rounding left 26-34 % of the cells empty and others
+    holding two (docs/results.md, session 20).
     """
     az = np.arctan2(xyz[:, 1], xyz[:, 0])
     elev = np.arctan2(xyz[:, 2], np.hypot(xyz[:, 0], xyz[:, 1]))
@@ -79,7 +81,11 @@ def range_image(xyz: np.ndarray, ring: np.ndarray) -> tuple[np.ndarray, float]:
     step = float(np.median(daz)) if len(daz) else np.deg2rad(0.2)
     w = max(int(round(2 * np.pi / step)), 1)
     rows = row_of[ring[ok]]
-    cols = np.floor((az[ok] + np.pi) / (2 * np.pi) * w).astype(np.int64) % w
+    u = (az[ok] + np.pi) / (2 * np.pi) * w  # azimuth in bins
+    turn = 2 * np.pi * (u - np.floor(u))
+    phase = np.arctan2(np.bincount(ri, np.sin(turn), minlength=len(ids)),
+                       np.bincount(ri, np.cos(turn), minlength=len(ids))) / (2 * np.pi)  # (-0.5, 0.5] bin
+    cols = np.floor(u - phase[ri] + 0.5).astype(np.int64) % w
     r = np.linalg.norm(xyz[ok], axis=1)
     grid = np.full((len(ids), w), -1, dtype=np.int64)
     pts = np.flatnonzero(ok)
