@@ -59,7 +59,8 @@ class BasinCheck:
     moved: np.ndarray | None = None
     moved_lead: float = float("nan")
     T_other: np.ndarray | None = None  # (4, 4) that farthest tied optimum (run.rrd draws it beside the answer)
-    others: tuple = ()  # (4, 4) every optimum compared with the answer (measured_from counts the ties again)
+    others: tuple = ()  # (4, 4) every optimum compared with the answer (measured_from counts the ties again) ...
+    other_scores: tuple = ()  # ... and their per-frame edge scores (refine.frame_edge_scores)
 
     @property
     def rot_deg(self) -> float:
@@ -132,7 +133,8 @@ def _tally(basin: BasinCheck, T_answer: np.ndarray, answer_scores: np.ndarray, o
     """``basin`` with its ties counted against ``T_answer``: an optimum outside the answer's own basin (the
     advised spread) ties where the frames' image edges do not prefer the answer to it by BASIN_LEAD_SIGMAS
     (3 frames compared at least); the farthest tie (in units of the advised spread) is ``delta``."""
-    out = replace(basin, delta=None, T_other=None, ties=0, lead_sigmas=float("nan"), frames=0, others=tuple(others))
+    out = replace(basin, delta=None, T_other=None, ties=0, lead_sigmas=float("nan"), frames=0, others=tuple(others),
+                  other_scores=tuple(other_scores))
     farthest = 0.0
     for T_c, s_c in zip(others, other_scores):
         dr, dt = deviation(T_answer, T_c)
@@ -189,9 +191,10 @@ def measured_from(basin: BasinCheck | None, T_answer: np.ndarray, scene, config:
     from calib.refine import frame_edge_scores
 
     others = list(basin.others) or [basin.T_other]
+    scores = list(basin.other_scores) if len(basin.other_scores) == len(others) else \
+        [frame_edge_scores(scene, T, seed=config.seed) for T in others]
     before = basin.ties
-    out = _tally(basin, T_answer, frame_edge_scores(scene, T_answer, seed=config.seed), others,
-                 [frame_edge_scores(scene, T, seed=config.seed) for T in others])
+    out = _tally(basin, T_answer, frame_edge_scores(scene, T_answer, seed=config.seed), others, scores)
     if out.delta is None:
         notes.append(f"basin check: none of the {len(others)} optima the restarts found ties with the joint answer "
                      f"that replaced the edge answer ({before} tied with the edge answer): each lies in the joint "

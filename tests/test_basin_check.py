@@ -186,3 +186,9 @@ def test_a_tie_found_around_the_edge_answer_is_held_against_the_joint_answer_tha
     kept = measured_from(both, T_poles, pole_frames, RunConfig(), notes)
     assert kept.ties == 1 and kept.compared == 2 and np.allclose(kept.T_other, lower), kept
     assert "1 of the 2 other optima" in kept.describe() and "(2 tied with the edge answer)" in notes[-1], notes
+    # a basin check's own optima carry their scores: counted again from them, the same as scored afresh
+    _, _, found = basin_check(pole_frames, _accepted(T_edges), T_edges, RunConfig(basin_move=False), [])
+    assert len(found.others) == found.compared == len(found.other_scores) > 0, found
+    again, fresh = (measured_from(b, T_poles, pole_frames, RunConfig(), []) for b in (found, replace(found, other_scores=())))
+    assert again.ties == fresh.ties and (again.delta is None) == (fresh.delta is None), (again, fresh)
+    assert again.delta is None or np.allclose(again.delta, fresh.delta)
