@@ -148,6 +148,7 @@ class CameraRun:
     joint: bool = False  # T_final is the joint optimum of edges and NID (they disagreed; intensity_check.py)
     basin: object = None  # basin_check.BasinCheck of the edge answer, or None where it did not run
     sweep: SweepOutcome | None = None  # what picked the network's start, with no prior (start_sweep.py)
+    heading_err_deg: float = float("nan")  # the answer against the direction of travel (quality.judge_heading)
 
 
 # ------------------------------------------------------------------------------------------ stage 2
@@ -465,6 +466,7 @@ def run_camera(log_path: str, camera_topic: str | None, lidar_topic: str | None,
         basin=basin,
         joint=joint,
         sweep=got.sweep,
+        heading_err_deg=heading_err,
         timings={"network_s": t_net - t0, "fuse_s": t_fuse - t_net, "refine_s": t_refine - t_fuse,
                  "judge_s": t_judge - t_refine, "total_s": t_judge - t0, "frames": len(got.frames)},
     )

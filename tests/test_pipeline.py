@@ -22,6 +22,7 @@ from calib.geometry.metrics import pose_errors
 from calib.geometry.se3 import invert, make_T, so3_exp, transform_points
 from calib.model.api import Correspondences
 from calib.pipeline import RunConfig, run_camera
+from calib.quality import HEADING_FAIL_DEG
 from calib.runner import build_calibration, write_outputs
 
 
@@ -76,6 +77,7 @@ def test_run_recovers_the_extrinsic_and_writes_every_output(small_log, tmp_path)
     # the direction of travel was measured on consecutive pairs and the answer checked against it
     assert any(n.startswith("direction of travel measured on 4 of 4") for n in run.notes), run.notes
     assert any(n.startswith("direction of travel: the answer sends") for n in run.notes), run.notes
+    assert 0.0 <= run.heading_err_deg < HEADING_FAIL_DEG, run.heading_err_deg
     cal = build_calibration(run, log.name, {"weights": "ground-truth-matcher", "sha256": "", "stages": []})
     write_outputs(tmp_path, run, cal, config, True, "camera", log.name)
     back = read_calibration(tmp_path / "calibration.yaml")
@@ -566,3 +568,4 @@ def test_the_direction_of_travel_can_be_switched_off(small_log):
     config = RunConfig(max_frames=3, refine=False, bootstrap=5, sweep_with_prior=False, motion_heading=False)
     run = run_camera(str(log), None, None, None, prior, GroundTruthMatcher(T_gt, prior), config, lambda *a: None)
     assert not any("direction of travel" in n for n in run.notes), run.notes
+    assert np.isnan(run.heading_err_deg)

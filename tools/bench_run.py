@@ -128,6 +128,7 @@ def bench_one(log: Path, topic: str | None, T_gt: np.ndarray, prior, label: str,
         "s_per_frame": dt / max(len(run.all_frames), 1),
         "sweep": run.sweep,
         "basin": run.basin,
+        "heading_deg": run.heading_err_deg,
         "stated_sigma_fail": any(r.startswith(STATED_SIGMA_REASON) for r in run.verdict.reasons),
     }
     return row
@@ -208,6 +209,8 @@ def main() -> None:
                          "pointing elsewhere (with --set motion_heading=false: the only evidence of the direction)")
     ap.add_argument("--basin-table", action="store_true",
                     help="also a table of each run's basin check (restarts around the edge answer)")
+    ap.add_argument("--heading-table", action="store_true",
+                    help="also a table of each answer against the direction of travel (quality.judge_heading)")
     ap.add_argument("--seed-sweep", action="store_true",
                     help="also the drives of SEED_SWEEP (other streets and LiDARs; `calib sim` logs, made on first use)")
     args = ap.parse_args()
@@ -248,6 +251,9 @@ def main() -> None:
     if args.basin_table:
         print()
         print(basin_table(rows))
+    if args.heading_table:
+        print()
+        print(heading_table(rows))
     print(f"\npeak RSS {peak_mb:.0f} MB (this process); peak PSS with its workers {tree_mb:.0f} MB; machine: {sys.platform}, {len(__import__('os').sched_getaffinity(0))} cores")
     if not args.no_end_to_end:
         print()
@@ -303,6 +309,19 @@ def basin_table(rows: list[dict]) -> str:
         out.append(f"| {r['log']} | {r['prior']} | {b.compared} | {moved} | {tied} | {b.ties} | "
                    f"{r['final_rot']:.3f} / {r['final_tr']:.3f} | {r['sigma_rot']:.3f} / {r['sigma_tr']:.3f} | "
                    f"{r['verdict']} |")
+    return "\n".join(out)
+
+
+def heading_table(rows: list[dict]) -> str:
+    """Per run: the answer against the direction of travel (quality.judge_heading; a FAIL beyond
+    HEADING_FAIL_DEG, a note below it) beside its rotation error and stated 1-sigma."""
+    out = ["| log | camera | prior | heading error (deg) | final (deg / m) | stated 1-sigma (deg / m) | verdict |",
+           "|---|---|---|---|---|---|---|"]
+    for r in rows:
+        if "error" not in r:
+            out.append(f"| {r['log']} | {r['camera']} | {r['prior']} | {r['heading_deg']:.1f} | "
+                       f"{r['final_rot']:.3f} / {r['final_tr']:.3f} | {r['sigma_rot']:.3f} / {r['sigma_tr']:.3f} | "
+                       f"{r['verdict']} |")
     return "\n".join(out)
 
 
