@@ -83,8 +83,9 @@ class RunConfig:
     deskew: bool = True  # move each scan to its image's time with scan-to-scan ego-motion (needs point times)
     intensity_steps: bool = True  # stage 4: image edges also matched by the steps of LiDAR intensity along a ring
     # (lane paint, signs, windows: calib/geometry/lidar_edges.py). With range_image's bins on each ring's firings
-    # (session 21), no prior: 26 of 44 bench runs within 0.2 deg / 3 cm against 23 without; session 20, with a
-    # third of a simulated range image empty, 67 of 96 against 69 (docs/results.md, sessions 20 and 21)
+    # (session 21), of 39 bench runs each within 0.2 deg / 3 cm: no prior 27 (24 with neither change), 1 deg prior
+    # 37 (31), 10 deg prior 27 (23); session 20, with up to a third of a simulated range image empty, 67 of 96
+    # against 69 without the steps (docs/results.md, sessions 20 and 21)
     bootstrap: int = 40  # bootstrap replicates of the joint solve for the covariance
     intensity_check: bool = True  # stage 5: NID (LiDAR intensity vs image grey) refined from the answer; its
     # disagreement with image edges widens the covariance and, beyond 0.3 deg / 5 cm, warns (calib/intensity_check.py)

@@ -61,8 +61,8 @@ def range_image(xyz: np.ndarray, ring: np.ndarray) -> tuple[np.ndarray, float]:
     Each ring's bins are centred on its firings: a spinning LiDAR fires each laser at a fixed azimuth
     phase (its own offset; the simulated ones at multiples of the step), so the circular mean of
     azimuth / bin modulo one bin is where that ring's returns sit within a bin. Bins with a fixed phase
-    put the simulated returns on their edges, where rounding left 26-34 % of the cells empty and others
-    holding two (docs/results.md, session 20).
+    put the simulated returns on their edges, where rounding left a sixth to a third of the cells empty
+    and others holding two (docs/results.md, sessions 20 and 21).
     """
     az = np.arctan2(xyz[:, 1], xyz[:, 0])
     elev = np.arctan2(xyz[:, 2], np.hypot(xyz[:, 0], xyz[:, 1]))
