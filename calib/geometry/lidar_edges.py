@@ -82,7 +82,8 @@ def range_image(xyz: np.ndarray, ring: np.ndarray) -> tuple[np.ndarray, float]:
     w = max(int(round(2 * np.pi / step)), 1)
     rows = row_of[ring[ok]]
     u = (az[ok] + np.pi) / (2 * np.pi) * w  # azimuth in bins
-    turn = 2 * np.pi * (u - np.floor(u))
+    turn = 2 * np.pi * (u - np.floor(u))  # modulo one bin first: sin/cos of 2 pi u lose the last bits (real
+    # scans' weak phase then lands some returns a cell over)
     phase = np.arctan2(np.bincount(ri, np.sin(turn), minlength=len(ids)),
                        np.bincount(ri, np.cos(turn), minlength=len(ids))) / (2 * np.pi)  # (-0.5, 0.5] bin
     cols = np.floor(u - phase[ri] + 0.5).astype(np.int64) % w

@@ -41,6 +41,7 @@ def test_every_firing_has_a_cell_of_its_own(phases):
     k = grid - np.arange(n)[:, None] * FIRINGS
     assert np.all(np.diff(k, axis=1) % FIRINGS == 1)
 
+
 def test_a_pole_is_found_on_every_ring_whatever_the_phase():
     """A pole 5 m out in front of the cylinder: its two sides are range jumps between neighbouring cells, so
     each ring gives an edge on either side when no cell beside the pole is empty."""
