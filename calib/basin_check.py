@@ -32,7 +32,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from calib.geometry.se3 import delta_between, delta_size, deviation, perturb
-from calib.quality import SIGMA_ROT_WARN_DEG, SIGMA_TRANS_WARN_M, Verdict, sigmas
+from calib.quality import SIGMA_ROT_WARN_DEG, SIGMA_TRANS_WARN_M, Verdict, sigmas, widen
 
 if TYPE_CHECKING:
     from calib.pipeline import RunConfig
@@ -219,8 +219,6 @@ def apply_basin(verdict: Verdict, covariance: np.ndarray, basin: BasinCheck | No
     1-sigma from it, and a WARN reason naming it (PASS becomes WARN). Unchanged where there is none."""
     if basin is None or basin.delta is None:
         return covariance
-    from calib.intensity_check import widen
-
     covariance = widen(covariance, basin.delta)
     verdict.sigma_rot_deg, verdict.sigma_trans_m = sigmas(covariance)
     verdict.reasons.append(basin.describe())

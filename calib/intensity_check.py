@@ -31,7 +31,8 @@ import numpy as np
 from calib import basin_check
 from calib.basin_check import BASIN_LEAD_SIGMAS
 from calib.geometry.se3 import delta_size, deviation, perturb
-from calib.quality import SIGMA_ROT_WARN_DEG, SIGMA_TRANS_WARN_M, Verdict, sigmas
+from calib.quality import SIGMA_ROT_WARN_DEG, SIGMA_TRANS_WARN_M, Verdict, sigmas, widen
+from calib.travel_check import heading_refutes
 
 if TYPE_CHECKING:
     from calib.pipeline import RunConfig
@@ -63,6 +64,7 @@ class IntensityCheck:
     at_bound: bool
     points: int
     warned: bool = False  # the disagreement is beyond the advised spread (a verdict reason; run.rrd shows it)
+    refuted: str = ""  # why the direction of travel rules NID's optimum out (travel_check.heading_refutes), or ""
 
     def describe(self, of: str = "the answer") -> str:
         """One line for reasons and notes; ``of``: what the check ran from."""
@@ -152,16 +154,8 @@ def disagrees(check: IntensityCheck | None) -> bool:
     return check is not None and (check.rot_deg > SIGMA_ROT_WARN_DEG or check.trans_m > SIGMA_TRANS_WARN_M)
 
 
-def widen(covariance: np.ndarray, delta: np.ndarray | None) -> np.ndarray:
-    """The (6, 6) covariance plus a possible bias ``delta`` (a perturb() tangent): + delta delta^T."""
-    cov = np.asarray(covariance, dtype=np.float64)
-    if delta is None or not np.all(np.isfinite(cov)):
-        return cov
-    return cov + np.outer(delta, delta)
-
-
 def bias_stage(scene, refine, T_final: np.ndarray, covariance: np.ndarray, verdict: Verdict, config: RunConfig,
-               notes: list[str], rejudge: Callable[[np.ndarray, str], Verdict] | None = None
+               notes: list[str], rejudge: Callable[[np.ndarray, str], Verdict] | None = None, heading: list = ()
                ) -> tuple[np.ndarray, np.ndarray, Verdict, IntensityCheck | None, bool]:
     """Stage 5's bias check on the judged answer: (T_final, covariance, verdict, check, joint).
 
@@ -175,13 +169,19 @@ def bias_stage(scene, refine, T_final: np.ndarray, covariance: np.ndarray, verdi
 
     rejudge(covariance, what): the verdict again from a covariance of refinement folds (a second start's
     answer, judged on its folds' spread; None where the covariance is the network's bootstrap). With it, a
-    joint answer is judged on its own folds (plus the move), not on the edge folds of the answer it replaced."""
+    joint answer is judged on its own folds (plus the move), not on the edge folds of the answer it replaced.
+
+    heading: motion_heading.HeadingPair list. Where the direction of travel rules NID's optimum out and not
+    the answer (travel_check.heading_refutes; the check's ``refuted``), NID's disagreement is no pose the truth may
+    be: no joint answer is made and the covariance is not widened by it, but it stays a WARN reason."""
     from calib.geometry.se3 import delta_between
     from calib.quality import jackknife_covariance
 
     check = intensity_check(scene, T_final, config, notes) if config.refine and scene else None
+    if disagrees(check):
+        check.refuted = heading_refutes(T_final, perturb(T_final, check.delta), heading)
     edge_answer = refine is not None and refine.accepted
-    tried = config.joint_refine and edge_answer and disagrees(check)
+    tried = config.joint_refine and edge_answer and disagrees(check) and not check.refuted
     joint = joint_answer(scene, T_final, config, notes, folds=rejudge is not None) if tried else None
     if joint is not None:
         move = delta_between(T_final, joint.T)
@@ -202,7 +202,7 @@ def bias_stage(scene, refine, T_final: np.ndarray, covariance: np.ndarray, verdi
                                   f"{_edges_say(lead)} and NID agrees with the joint answer, so the 1-sigma is the "
                                   "joint folds' spread"))
         verdict.verdict = "WARN" if verdict.verdict == "PASS" else verdict.verdict
-    covariance = widen(covariance, None if check is None else check.delta)
+    covariance = widen(covariance, None if check is None or check.refuted else check.delta)
     apply_check(verdict, covariance, check, notes)
     if tried and joint is None and check.at_bound:  # no compromise inside the bounds either
         verdict.reasons.insert(0, "image edges and LiDAR intensity cannot be reconciled within the refinement's "
@@ -247,8 +247,10 @@ def apply_check(verdict: Verdict, covariance: np.ndarray, check: IntensityCheck 
     verdict.sigma_rot_deg, verdict.sigma_trans_m = sigmas(covariance)
     if disagrees(check):
         check.warned = True
-        verdict.reasons.append(f"{check.describe()}: an error of that size is possible whatever the spread "
-                               "says, and the 1-sigma includes it; compare the two overlays in run.rrd")
+        verdict.reasons.append(f"{check.describe()}: " + (
+            f"but {check.refuted}, so the 1-sigma does not include it; compare the two overlays in run.rrd"
+            if check.refuted else "an error of that size is possible whatever the spread says, and the 1-sigma "
+            "includes it; compare the two overlays in run.rrd"))
         if verdict.verdict == "PASS":
             verdict.verdict = "WARN"
     else:

@@ -20,7 +20,7 @@ from calib.frame_workers import frame_rng
 from calib.fuse import MIN_FRAME_INLIERS, FrameEstimate, FusionResult, fuse_estimates
 from calib.geometry.motion_heading import heading_frame_indices, heading_pair, usable_pairs
 from calib.geometry.pnp import solve_pnp_ransac
-from calib.geometry.se3 import T_CAM_LIDAR_FORWARD, delta_size, invert, transform_points
+from calib.geometry.se3 import T_CAM_LIDAR_FORWARD, invert, transform_points
 from calib.intensity_check import bias_stage
 from calib.quality import (
     Verdict,
@@ -31,7 +31,7 @@ from calib.quality import (
     jackknife_covariance,
     judge,
     judge_direction,
-    judge_heading,
+    judge_edge_pull,
     judge_prior_refinement,
     judge_stated_sigma,
 )
@@ -39,6 +39,7 @@ from calib.refine_scene import Scene
 from calib.refine_starts import START_LABELS, deviation, every_frame, refine_stage
 from calib.select import frame_quality, is_near_duplicate, pick_review_frames, spread_frames, thin_frame
 from calib.start_sweep import SweepOutcome, choose_start
+from calib.travel_check import apply_heading, judge_heading
 from calib.types import Frame
 
 
@@ -149,7 +150,7 @@ class CameraRun:
     joint: bool = False  # T_final is the joint optimum of edges and NID (they disagreed; intensity_check.py)
     basin: object = None  # basin_check.BasinCheck of the edge answer, or None where it did not run
     sweep: SweepOutcome | None = None  # what picked the network's start, with no prior (start_sweep.py)
-    heading_err_deg: float = float("nan")  # the answer against the direction of travel (quality.judge_heading)
+    heading_err_deg: float = float("nan")  # the answer against the direction of travel (travel_check.judge_heading)
 
 
 # ------------------------------------------------------------------------------------------ stage 2
@@ -428,15 +429,16 @@ def run_camera(log_path: str, camera_topic: str | None, lidar_topic: str | None,
         heldout = heldout_rmse_px(got.estimates, fusion)
         verdict = judge(fusion, refine, covariance, prior_T=prior_T, heldout_rmse=heldout,
                         frames_total=len(got.frames))
-        _edge_check(verdict, refine)
+        covariance = judge_edge_pull(verdict, refine, covariance)
     if config.refine and config.intensity_check:
         progress(n, n, "checking the answer against LiDAR intensity (NID)")
     T_final, covariance, verdict, check, joint = bias_stage(scene, refine, T_final, covariance, verdict, config,
-                                                            got.notes, rejudge)
+                                                            got.notes, rejudge, got.heading)
     if joint:  # the basin check ran around the edge answer the joint answer replaced
         basin = measured_from(basin, T_final, scene, config, got.notes)
     covariance = apply_basin(verdict, covariance, basin)
     heading_err = judge_heading(verdict, T_final, got.heading, got.notes)
+    covariance = apply_heading(verdict, covariance, T_final, got.heading)
     if judge_direction(verdict, got.sweep, heading_err, prior_T is not None):
         covariance = np.full((6, 6), np.inf)  # the camera may be turned about: no spread over frames bounds that
     judge_stated_sigma(verdict)  # the bias check widened the 1-sigma without judging it again (after the FAILs
@@ -492,23 +494,6 @@ def _fuse_or_fall_back(got: _Collected, prior_T: np.ndarray | None, config: RunC
     got.estimates.clear()
     return None, f"PnP kept fewer than {MIN_FRAME_INLIERS} inliers on " + (
         every_frame(n) if solved == n else f"{solved} of {n} frames and failed on the rest")
-
-
-def _edge_check(verdict: Verdict, refine) -> None:
-    """Independent evidence: image edges should agree with the fused answer, not pull it to the bound.
-
-    A network that leans on its prior, or is wrong the same way on every frame, agrees with itself (low
-    spread, PASS) and is still wrong; the edge objective does not use the network at all. Its optimum at
-    or beyond the bound means the answer is off by about the bound or more (degrees, decimetres): FAIL.
-    """
-    if refine is None or not refine.at_bound:
-        return
-    dr, dt = delta_size(refine.delta)
-    verdict.reasons.insert(0,
-        f"image edges pull the answer to the refinement bound ({dr:.2f} deg, {dt:.3f} m): the network's answer "
-        "is off by at least that much, whatever its spread over frames says; check the overlays"
-    )
-    verdict.verdict = "FAIL"
 
 
 __all__ = ["START_LABELS", "RunConfig", "CameraRun", "FrameRecord", "run_camera", "estimate_frame", "refine_stage", "deviation"]

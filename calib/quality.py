@@ -23,8 +23,7 @@ from calib.fuse import (
     pool_correspondences,
     reprojection_residuals,
 )
-from calib.geometry.motion_heading import heading_error_deg
-from calib.geometry.se3 import delta_between, deviation
+from calib.geometry.se3 import delta_between, delta_size, deviation
 
 # Verdict thresholds, each with why. "sigma" is the 1-sigma from the covariance.
 MIN_FRAMES_FAIL = 2  # one frame cannot reveal its own failure: no consensus, no spread
@@ -40,9 +39,6 @@ HELDOUT_RMSE_WARN_PX = 4.0  # a held-out frame's matches should land within a fe
 HELDOUT_RMSE_FAIL_PX = 10.0  # held-out frames do not agree: the pose overfits the frames it saw
 PRIOR_ROT_WARN_DEG = 10.0  # a CAD/URDF prior is good to a few degrees; more means the prior or the result is off
 PRIOR_TRANS_WARN_M = 0.3  # same for translation: mounts are measured to ~ten centimetres
-HEADING_FAIL_DEG = 15.0  # the answer's rotation sends the camera this far from where its images say it went
-# (calib/geometry/motion_heading.py): at the truth of synthetic drives 0.8-1.9 deg with a 1242 px camera, but
-# 0.5-6 deg per pair (median 5) with the test rig's 320 x 240 one (1 px = 0.36 deg); facing back: 180
 SWEEP_LEAD_SIGMAS = 2.0  # no prior, no direction of travel: the start sweep alone decides which way the camera
 # faces; its winner must lead the best start pointing elsewhere by this many times the counts' noise,
 # sqrt(winner + rival) inliers (counting statistics), or the direction is a coin toss
@@ -168,6 +164,14 @@ def sigmas(covariance: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     sig_r = np.rad2deg(np.sqrt(np.clip(var[:3], 0, None))) if np.all(np.isfinite(var[:3])) else np.full(3, np.inf)
     sig_t = np.sqrt(np.clip(var[3:], 0, None)) if np.all(np.isfinite(var[3:])) else np.full(3, np.inf)
     return sig_r, sig_t
+
+
+def widen(covariance: np.ndarray, delta: np.ndarray | None) -> np.ndarray:
+    """The (6, 6) covariance plus a possible bias ``delta`` (a perturb() tangent): + delta delta^T."""
+    cov = np.asarray(covariance, dtype=np.float64)
+    if delta is None or not np.all(np.isfinite(cov)):
+        return cov
+    return cov + np.outer(delta, delta)
 
 
 def from_prior(prior_T: np.ndarray, T: np.ndarray, rot_warn_deg: float = PRIOR_ROT_WARN_DEG,
@@ -374,6 +378,29 @@ def confirm_second_start(verdict: Verdict, refine, check, heading_err_deg: float
     return True
 
 
+def judge_edge_pull(verdict: Verdict, refine, covariance: np.ndarray) -> np.ndarray:
+    """Independent evidence: image edges should agree with the fused answer, not pull it to the bound.
+
+    A network that leans on its prior, or is wrong the same way on every frame, agrees with itself (low
+    spread, PASS) and is still wrong; the edge objective does not use the network at all. Its optimum at
+    or beyond the bound means the answer is off by about the bound or more (degrees, decimetres): FAIL,
+    and the covariance (returned) widened by that pull, so the stated 1-sigma is at least the error the
+    reason names (the bootstrap over frames alone stated 0.15 deg / 7 cm for a rear camera 1.6 deg / 1.5 m
+    off once NID's disagreement no longer widened it: docs/results.md, session 22).
+    """
+    if refine is None or not refine.at_bound:
+        return covariance
+    covariance = widen(covariance, refine.delta)
+    verdict.sigma_rot_deg, verdict.sigma_trans_m = sigmas(covariance)
+    dr, dt = delta_size(refine.delta)
+    verdict.reasons.insert(0,
+        f"image edges pull the answer to the refinement bound ({dr:.2f} deg, {dt:.3f} m): the network's answer "
+        "is off by at least that much, whatever its spread over frames says; check the overlays"
+    )
+    verdict.verdict = "FAIL"
+    return covariance
+
+
 def judge_direction(verdict: Verdict, sweep, heading_err_deg: float, prior_given: bool,
                     min_inliers: int = MIN_FRAME_INLIERS, lead_sigmas: float = SWEEP_LEAD_SIGMAS) -> bool:
     """FAIL where nothing but an undecided start sweep says which way the camera faces. Returns whether it did.
@@ -411,23 +438,6 @@ def judge_direction(verdict: Verdict, sweep, heading_err_deg: float, prior_given
     return True
 
 
-def judge_heading(verdict: Verdict, T_cam_lidar: np.ndarray, pairs: list, notes: list[str],
-                  fail_deg: float = HEADING_FAIL_DEG) -> float:
-    """Check the answer's rotation against the direction of travel (motion_heading.HeadingPair list): a note,
-    and a FAIL reason beyond ``fail_deg``. Returns the error in degrees (nan without pairs)."""
-    err = heading_error_deg(T_cam_lidar, pairs)
-    if not np.isfinite(err):
-        return err
-    notes.append(f"direction of travel: the answer sends the camera {err:.1f} deg from where its images say it "
-                 f"went (median of {len(pairs)} frame pairs; independent of the network and of image edges)")
-    if err > fail_deg:
-        verdict.reasons.insert(0, f"the answer's rotation contradicts the drive: it sends the camera {err:.0f} deg "
-                                  f"from the direction of travel its images show (limit {fail_deg:g}); the "
-                                  "rotation is wrong, whatever the other checks say")
-        verdict.verdict = "FAIL"
-    return err
-
-
 def advise_longer_drive(verdict: Verdict, frames_used: int, max_frames: int) -> bool:
     """Where the answer is short of a PASS with a 1-sigma beyond the advised spread, and fewer frames went in
     than --max-frames would use, say that a longer drive is the remedy (a last reason). Returns whether it did.
@@ -453,8 +463,8 @@ def judge_stated_sigma(verdict: Verdict, rot_fail_deg: float = SIGMA_ROT_FAIL_DE
 
     judge() and judge_prior_refinement() hold the spread over frames or folds to those limits; the bias
     check (calib.intensity_check) then widens the 1-sigma by what LiDAR intensity (NID) says against image
-    edges, and by the move to their joint answer, and the basin check (calib.basin_check) by another optimum
-    of image edges the frames fit as well, without judging again. A run could so state 2 deg and
+    edges, and by the move to their joint answer, the basin check (calib.basin_check) by another optimum
+    of image edges the frames fit as well, and apply_heading by the direction of travel, without judging again. A run could so state 2 deg and
     say WARN: held-out side cameras wrote WARNs 4.8-14.3 deg off that way. A 1-sigma beyond the limit where
     frames "disagree by degrees" means the answer is not determined, whichever part of the evidence made
     it so; the limits are judge()'s own, none set anew. Over the bench it failed 10 WARNs, 8 of them
@@ -463,8 +473,8 @@ def judge_stated_sigma(verdict: Verdict, rot_fail_deg: float = SIGMA_ROT_FAIL_DE
     r_max, t_max = verdict.largest_sigma
     if verdict.verdict == "FAIL" or (r_max <= rot_fail_deg and t_max <= trans_fail_m):
         return False
-    verdict.reasons.insert(0, f"{STATED_SIGMA_REASON}, {r_max:.2f} deg / {t_max:.3f} m with the disagreement of image "
-                              f"edges and LiDAR intensity counted, exceeds the limits of {rot_fail_deg:g} deg / "
+    verdict.reasons.insert(0, f"{STATED_SIGMA_REASON}, {r_max:.2f} deg / {t_max:.3f} m with the disagreements of image "
+                              f"edges, LiDAR intensity and the direction of travel counted, exceeds the limits of {rot_fail_deg:g} deg / "
                               f"{trans_fail_m:g} m: the answer is not determined; compare the overlays in run.rrd, "
                               "and give a closer --init prior or a drive with more structure in view")
     verdict.verdict, verdict.single_source = "FAIL", []

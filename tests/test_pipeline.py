@@ -22,8 +22,8 @@ from calib.geometry.metrics import pose_errors
 from calib.geometry.se3 import invert, make_T, so3_exp, transform_points
 from calib.model.api import Correspondences
 from calib.pipeline import RunConfig, run_camera
-from calib.quality import HEADING_FAIL_DEG
 from calib.runner import build_calibration, write_outputs
+from calib.travel_check import HEADING_FAIL_DEG
 
 
 class GroundTruthMatcher:
@@ -261,18 +261,20 @@ def test_a_prior_the_refinement_cannot_reach_fails_rather_than_passing_the_netwo
 
 
 def test_edges_pulling_to_the_bound_fail_a_self_consistent_answer():
-    from calib.pipeline import _edge_check
-    from calib.quality import Verdict
+    from calib.quality import Verdict, judge_edge_pull
     from calib.refine import RefineResult
 
     v = Verdict("PASS", [])
     res = RefineResult(np.eye(4), False, "ran to its bounds", 0.3, 0.2, 0.3, 0.2, np.r_[0.05, 0, 0, 0, 0, 0],
                        at_bound=True)
-    _edge_check(v, res)
+    folds = np.diag(np.full(6, 1e-8))
+    cov = judge_edge_pull(v, res, folds)
     assert v.verdict == "FAIL" and "refinement bound" in v.reasons[0]
+    # the stated 1-sigma is at least the pull the reason names (the spread over frames said 0.006 deg)
+    assert np.isclose(cov[0, 0], 1e-8 + 0.05 ** 2) and np.isclose(v.sigma_rot_deg[0], np.degrees(0.05), rtol=1e-3)
     ok = Verdict("PASS", [])
-    _edge_check(ok, RefineResult(np.eye(4), True, "", 0.3, 0.2, 0.3, 0.2, np.zeros(6), at_bound=False))
-    assert ok.verdict == "PASS" and not ok.reasons
+    same = judge_edge_pull(ok, RefineResult(np.eye(4), True, "", 0.3, 0.2, 0.3, 0.2, np.zeros(6), at_bound=False), folds)
+    assert ok.verdict == "PASS" and not ok.reasons and same is folds
 
 
 @pytest.fixture(scope="module")

@@ -406,3 +406,33 @@ def test_a_scene_stacked_as_frames_come_equals_one_stacked_at_once(drive):
     score_a = Refinement(at_once, T, objective="edges+nid").score(T_off)
     score_b = Refinement(grown, T, objective="edges+nid").score(T_off)
     assert score_a == score_b and np.isfinite(score_a)
+
+
+def test_a_nid_optimum_the_drive_rules_out_neither_moves_nor_widens_the_answer(drive, monkeypatch):
+    """Where the direction of travel rules NID's optimum out (and not the answer), its disagreement is no pose
+    the truth may be: no joint answer, no FAIL for want of one, the covariance as it was; a WARN reason says
+    why. Heading pairs planted for the answer; the floor lowered to fit this test's 0.5 deg bounds."""
+    from functools import partial
+
+    import calib.intensity_check as ic
+    from calib.geometry.motion_heading import HeadingPair
+    from calib.geometry.se3 import invert, make_T, so3_exp
+    from calib.quality import heading_refutes
+
+    frames, T_gt, _ = drive
+    far = perturb(T_gt, _offset(np.random.default_rng(1), 2.0, 0.15))  # as the test above: NID at its bound
+    refine = RefineResult(far, True, "held-out score 0.5 -> 0.4 (3/3 folds better)", 0.5, 0.4, 0.5, 0.4)
+    config = RunConfig(refine_max_rot_deg=0.5, refine_max_trans_m=0.02)
+    rng = np.random.default_rng(2)
+    pairs = []
+    for k in range(6):  # the rig drives ahead (LiDAR x); the camera directions those of the answer, +-0.02 deg
+        T_lidar = make_T(so3_exp([0.0, 0.0, 0.01 * (k - 3)]), [0.8, 0.03 * (k - 3), 0.0])
+        move = (far @ T_lidar @ invert(far))[:3, 3] + rng.normal(scale=3e-4, size=3)
+        pairs.append(HeadingPair(k, T_lidar, move / np.linalg.norm(move), 500))
+    monkeypatch.setattr(ic, "heading_refutes", partial(heading_refutes, floor_deg=0.05))
+    cov = np.diag(np.full(6, 1e-8))
+    warned = Verdict("WARN", ["the answer is a second start refined on image edges alone"])
+    T, got, verdict, check, joint = bias_stage(frames, refine, far, cov, warned, config, [], heading=pairs)
+    assert check.at_bound and check.refuted and not joint and np.array_equal(T, far)
+    assert np.array_equal(got, cov) and verdict.verdict == "WARN"
+    assert any("rules it out" in r and "does not include it" in r for r in verdict.reasons), verdict.reasons

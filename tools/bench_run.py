@@ -210,7 +210,7 @@ def main() -> None:
     ap.add_argument("--basin-table", action="store_true",
                     help="also a table of each run's basin check (restarts around the edge answer)")
     ap.add_argument("--heading-table", action="store_true",
-                    help="also a table of each answer against the direction of travel (quality.judge_heading)")
+                    help="also a table of each answer against the direction of travel (travel_check.judge_heading)")
     ap.add_argument("--seed-sweep", action="store_true",
                     help="also the drives of SEED_SWEEP (other streets and LiDARs; `calib sim` logs, made on first use)")
     args = ap.parse_args()
@@ -313,7 +313,7 @@ def basin_table(rows: list[dict]) -> str:
 
 
 def heading_table(rows: list[dict]) -> str:
-    """Per run: the answer against the direction of travel (quality.judge_heading; a FAIL beyond
+    """Per run: the answer against the direction of travel (travel_check.judge_heading; a FAIL beyond
     HEADING_FAIL_DEG, a note below it) beside its rotation error and stated 1-sigma."""
     out = ["| log | camera | prior | heading error (deg) | final (deg / m) | stated 1-sigma (deg / m) | verdict |",
            "|---|---|---|---|---|---|---|"]

@@ -136,6 +136,32 @@ def heading_error_deg(T_cam_lidar: np.ndarray, pairs: list[HeadingPair]) -> floa
     return float(_heading_errors_deg(np.asarray(T_cam_lidar, np.float64)[None], pairs)[0])
 
 
+def heading_correction(T_cam_lidar: np.ndarray, pairs: list[HeadingPair]) -> tuple[np.ndarray, float]:
+    """(w, se): the mean over the pairs of the rotation (optical frame, rad; a perturb() rotation) that turns
+    where ``T_cam_lidar`` says the camera went onto where its images say, and the standard error of that mean
+    from the pairs' own scatter (rad; nan with fewer than 2 pairs). Each pair's rotation lies across its
+    direction of travel: the turn about it is not seen (two of the rotation's three degrees of freedom).
+
+    heading_error_deg is a median of angles, never zero where the pairs are noisy; the mean rotation is
+    zero at the truth but for that noise, and its standard error says how large it may come out by chance."""
+    if not pairs:
+        return np.zeros(3), float("nan")
+    R, t = np.asarray(T_cam_lidar, np.float64)[:3, :3], np.asarray(T_cam_lidar, np.float64)[:3, 3]
+    c = -R.T @ t  # the camera centre in the LiDAR frame
+    turns = []
+    for p in pairs:
+        move = R @ (p.T_lidar[:3, :3] @ c + p.T_lidar[:3, 3] - c)
+        move = move / max(np.linalg.norm(move), 1e-12)
+        axis = np.cross(move, p.camera_dir)  # sin(angle) long
+        sin = float(np.linalg.norm(axis))
+        turns.append(axis / sin * np.arctan2(sin, float(move @ p.camera_dir)) if sin > 1e-12 else np.zeros(3))
+    turns = np.asarray(turns)
+    w = turns.mean(axis=0)
+    n = len(turns)
+    se = float(np.sqrt(((turns - w) ** 2).sum() / ((n - 1) * n))) if n > 1 else float("nan")
+    return w, se
+
+
 def heading_yaw_start(pairs: list[HeadingPair], step_deg: float = 0.25) -> tuple[np.ndarray, float]:
     """(T, its heading error in deg): the forward camera turned about the LiDAR's up axis to the yaw that
     best fits the pairs' directions of travel (camera at the LiDAR's origin), by a search over yaw."""
@@ -176,5 +202,5 @@ def heading_frame_indices(num_pairs: int, count: int) -> list[tuple[int, int]]:
     return [(int(i), int(i) + 1) for i in firsts]
 
 
-__all__ = ["HeadingPair", "camera_direction", "heading_error_deg", "heading_frame_indices", "heading_pair",
-           "heading_yaw_start", "turn_to_heading", "usable_pairs"]
+__all__ = ["HeadingPair", "camera_direction", "heading_correction", "heading_error_deg", "heading_frame_indices",
+           "heading_pair", "heading_yaw_start", "turn_to_heading", "usable_pairs"]

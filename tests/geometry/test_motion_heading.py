@@ -10,6 +10,7 @@ import pytest
 
 from calib.geometry.motion_heading import (
     HeadingPair,
+    heading_correction,
     heading_error_deg,
     heading_frame_indices,
     heading_pair,
@@ -18,8 +19,9 @@ from calib.geometry.motion_heading import (
     usable_pairs,
 )
 from calib.geometry.se3 import T_CAM_LIDAR_FORWARD, invert, make_T, so3_exp, so3_log
-from calib.quality import Verdict, judge_heading
+from calib.quality import Verdict
 from calib.start_sweep import start_candidates
+from calib.travel_check import apply_heading, heading_refutes, judge_heading
 
 
 def _turned(T: np.ndarray, yaw_deg: float) -> np.ndarray:
@@ -120,3 +122,52 @@ def test_pairs_that_cannot_give_a_direction_say_why(drive):
     _, notes = usable_pairs([(None, "scans did not register (overlap 14%)"), (None, "scans did not register (overlap 6%)"),
                              (None, "too little texture to track")])
     assert "(overlap 14%) and 1 more like it; too little texture to track" in notes[0], notes
+
+
+def test_a_turn_beyond_the_pairs_scatter_widens_the_1_sigma_and_one_within_it_does_not():
+    T = T_CAM_LIDAR_FORWARD.copy()
+    rng = np.random.default_rng(3)
+    pairs = []
+    for k in range(6):  # each pair's camera direction off by ~1.5 deg of noise
+        p = _planted_pair(T, np.array([0.8, 0.04 * (k - 3), 0.0]))
+        d = so3_exp(rng.normal(scale=np.radians(1.5), size=3))[:3, :3] @ p.camera_dir
+        pairs.append(replace(p, camera_dir=d / np.linalg.norm(d)))
+    w, se = heading_correction(T, pairs)
+    assert np.degrees(np.linalg.norm(w)) < 2.0 and 0.1 < np.degrees(se) < 1.5
+    across = np.array([0.0, 1.0, 0.0])  # the camera's down axis: across its direction of travel (optical z)
+    tilted = make_T(so3_exp(across * np.radians(8.0))[:3, :3] @ T[:3, :3], T[:3, 3])
+    w, _ = heading_correction(tilted, pairs)
+    assert 6.0 < np.degrees(np.linalg.norm(w)) < 10.0 and abs(w[2]) < np.radians(0.5)  # across only
+    cov = np.diag(np.full(6, 1e-8))
+    right, wrong = Verdict("PASS", []), Verdict("PASS", [])
+    assert np.array_equal(apply_heading(right, cov, T, pairs), cov) and right.verdict == "PASS"
+    widened = apply_heading(wrong, cov, tilted, pairs)
+    assert wrong.verdict == "WARN" and "direction of travel turns" in wrong.reasons[0]
+    assert 6.0 < wrong.largest_sigma[0] < 10.0  # the 1-sigma is the turn
+    assert np.allclose(widened[3:, 3:], cov[3:, 3:])  # the translation is not touched
+    # the same turn over noisy pairs is within their scatter: not judged
+    noisy = [replace(p, camera_dir=so3_exp(rng.normal(scale=np.radians(25.0), size=3))[:3, :3] @ p.camera_dir)
+             for p in pairs[:3]]
+    unsure = Verdict("PASS", [])
+    assert np.array_equal(apply_heading(unsure, cov, tilted, noisy), cov) and unsure.verdict == "PASS"
+    assert np.array_equal(apply_heading(unsure, cov, tilted, pairs[:1]), cov)  # one pair: no scatter to judge by
+
+
+def test_the_drive_rules_out_a_pose_turned_across_its_travel_but_not_one_rolled_about_it():
+    T = T_CAM_LIDAR_FORWARD.copy()
+    rng = np.random.default_rng(5)
+    pairs = []
+    for k in range(6):
+        p = _planted_pair(T, np.array([0.8, 0.04 * (k - 3), 0.0]))
+        d = so3_exp(rng.normal(scale=np.radians(1.0), size=3))[:3, :3] @ p.camera_dir
+        pairs.append(replace(p, camera_dir=d / np.linalg.norm(d)))
+
+    def turned(axis: list[float], deg: float) -> np.ndarray:
+        return make_T(so3_exp(np.array(axis) * np.radians(deg))[:3, :3] @ T[:3, :3], T[:3, 3])
+
+    said = heading_refutes(T, turned([0.0, 1.0, 0.0], 4.0), pairs)  # across the travel (optical z)
+    assert "rules it out" in said and 3.0 < float(said.split("turns it ")[1].split(" deg")[0]) < 5.0
+    assert heading_refutes(T, turned([0.0, 0.0, 1.0], 4.0), pairs) == ""  # about the travel: not seen
+    assert heading_refutes(T, turned([0.0, 1.0, 0.0], 1.5), pairs) == ""  # within what a truth may read
+    assert heading_refutes(turned([0.0, 1.0, 0.0], 4.0), turned([0.0, 1.0, 0.0], 8.0), pairs) == ""  # both off
+    assert heading_refutes(T, turned([0.0, 1.0, 0.0], 4.0), pairs[:1]) == ""  # one pair: no scatter to judge by

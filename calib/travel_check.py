@@ -1,0 +1,99 @@
+"""Stage 5's travel check: the answer's rotation against the direction of travel both sensors see.
+
+calib.geometry.motion_heading measures, on consecutive frame pairs, where the LiDAR moved (scan
+registration) and where the camera went (the essential matrix of its two images). A rigid mount maps one
+onto the other, so an answer's rotation predicts where the camera went; this module judges it by that:
+a FAIL beyond HEADING_FAIL_DEG (judge_heading), the 1-sigma widened by a turn beyond what the pairs' own
+scatter allows (apply_heading), and another objective's optimum ruled out as a pose the truth may be
+(heading_refutes, asked by calib.intensity_check of NID's). The pairs pin two of the rotation's three
+degrees of freedom: a turn about the direction of travel is not seen.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from calib.geometry.motion_heading import heading_correction, heading_error_deg
+from calib.quality import Verdict, sigmas, widen
+
+HEADING_FAIL_DEG = 15.0  # the answer's rotation sends the camera this far from where its images say it went
+# (calib/geometry/motion_heading.py): at the truth of synthetic drives 0.8-1.9 deg with a 1242 px camera, but
+# 0.5-6 deg per pair (median 5) with the test rig's 320 x 240 one (1 px = 0.36 deg); facing back: 180
+HEADING_WARN_DEG = 5.0  # the pairs' mean turn of the answer's rotation (motion_heading.heading_correction) beyond
+# this, and beyond HEADING_SIGMAS standard errors of the pairs' scatter, widens the 1-sigma by it. At the truth of
+# the 37 synthetic bench logs (4 pairs each; tools/bench_heading.py) the mean turn is 0.03-2.42 deg (median 0.85),
+# of the test rig's 320 x 240 camera 0.3-3.9 deg (seeds 1-3); per pair up to 5.4 deg (docs/results.md, session 22)
+HEADING_SIGMAS = 3.0  # ... and the scatter alone does not decide it: with 4 pairs 4 of those 37 truths lie 4.2-7.1
+# standard errors out, all within 2.42 deg
+HEADING_REFUTE_DEG = 2.5  # a pose whose mean turn exceeds this and HEADING_SIGMAS standard errors is not the truth
+# (beyond the 2.42 deg of any of those 37 truths; 2.17 deg with 8 pairs; stage 5's NID check, bounded at 3 deg,
+# can reach little beyond 3): heading_refutes
+
+def judge_heading(verdict: Verdict, T_cam_lidar: np.ndarray, pairs: list, notes: list[str],
+                  fail_deg: float = HEADING_FAIL_DEG) -> float:
+    """Check the answer's rotation against the direction of travel (motion_heading.HeadingPair list): a note,
+    and a FAIL reason beyond ``fail_deg``. Returns the error in degrees (nan without pairs)."""
+    err = heading_error_deg(T_cam_lidar, pairs)
+    if not np.isfinite(err):
+        return err
+    notes.append(f"direction of travel: the answer sends the camera {err:.1f} deg from where its images say it "
+                 f"went (median of {len(pairs)} frame pairs; independent of the network and of image edges)")
+    if err > fail_deg:
+        verdict.reasons.insert(0, f"the answer's rotation contradicts the drive: it sends the camera {err:.0f} deg "
+                                  f"from the direction of travel its images show (limit {fail_deg:g}); the "
+                                  "rotation is wrong, whatever the other checks say")
+        verdict.verdict = "FAIL"
+    return err
+
+
+def apply_heading(verdict: Verdict, covariance: np.ndarray, T_cam_lidar: np.ndarray, pairs: list,
+                  warn_deg: float = HEADING_WARN_DEG, n_sigmas: float = HEADING_SIGMAS) -> np.ndarray:
+    """The covariance widened by the turn the direction of travel asks of the answer's rotation
+    (motion_heading.heading_correction, + w w^T), where that turn exceeds ``warn_deg`` and ``n_sigmas``
+    standard errors of the pairs' scatter; the verdict's 1-sigma from it and a WARN reason (PASS becomes
+    WARN). Unchanged otherwise.
+
+    judge_heading FAILs only beyond HEADING_FAIL_DEG, a limit set for the test rig's 320 x 240 camera (~5 deg
+    at the truth, median over pairs); below it a wrong rotation went out as a WARN with a small 1-sigma: a
+    side camera 16 deg off, whose direction of travel read 13.2 deg, stated 0.84 deg (docs/results.md,
+    session 21). Widened, its stated 1-sigma is the disagreement, and judge_stated_sigma holds it to the
+    spread limits."""
+    w, se = heading_correction(T_cam_lidar, pairs)
+    turn = float(np.degrees(np.linalg.norm(w)))
+    if not (turn > warn_deg and turn > n_sigmas * np.degrees(se)):  # (se nan: fewer than 2 pairs, not judged)
+        return covariance
+    covariance = widen(covariance, np.concatenate([w, np.zeros(3)]))
+    verdict.sigma_rot_deg, verdict.sigma_trans_m = sigmas(covariance)
+    verdict.reasons.append(f"the direction of travel turns the answer's rotation {turn:.1f} deg (mean of {len(pairs)} "
+                           f"frame pairs, {turn / np.degrees(se):.1f} x their standard error; {warn_deg:g} deg "
+                           "allowed): an error of that size is possible whatever the spread says, and the 1-sigma "
+                           "includes it; compare the overlays in run.rrd")
+    if verdict.verdict == "PASS":
+        verdict.verdict = "WARN"
+    return covariance
+
+
+def heading_refutes(T_answer: np.ndarray, T_other: np.ndarray, pairs: list, floor_deg: float = HEADING_REFUTE_DEG,
+                    n_sigmas: float = HEADING_SIGMAS) -> str:
+    """Why the direction of travel rules ``T_other`` out as the truth and not ``T_answer``, or "" where it
+    does not: T_other's mean turn (motion_heading.heading_correction) exceeds ``floor_deg`` and ``n_sigmas``
+    standard errors, T_answer's does not, and T_other's exceeds T_answer's by ``n_sigmas`` standard errors.
+
+    Another objective's optimum (stage 5's NID check) widens the 1-sigma as a pose the truth may be; where
+    the drive itself rules that pose out, it is no such pose. On the rear cameras of seed 61 (VLP-32C) NID
+    runs to its bound, 3 deg / 15 cm from answers 0.04-0.09 deg / 0.4-2.4 cm off, preferred there by 14-15
+    of 16 frames, and their runs FAILed on its offset; the direction of travel turns that optimum 2.8-3.4
+    deg (4-11 standard errors) and the answers 0.2-0.6 deg (docs/results.md, session 22)."""
+    if len(pairs) < 2:
+        return ""
+    (w_other, se), (w_answer, _) = heading_correction(T_other, pairs), heading_correction(T_answer, pairs)
+    other, answer, se = (float(np.degrees(x)) for x in (np.linalg.norm(w_other), np.linalg.norm(w_answer), se))
+    if not (other > floor_deg and other > n_sigmas * se and not (answer > floor_deg and answer > n_sigmas * se)
+            and other - answer > n_sigmas * se):
+        return ""
+    return (f"the direction of travel turns it {other:.1f} deg ({other / se:.1f} x the standard error of "
+            f"{len(pairs)} frame pairs; the answer {answer:.1f} deg): the drive rules it out")
+
+
+__all__ = ["HEADING_FAIL_DEG", "HEADING_REFUTE_DEG", "HEADING_SIGMAS", "HEADING_WARN_DEG", "apply_heading",
+           "heading_refutes", "judge_heading"]
