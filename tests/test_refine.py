@@ -417,7 +417,7 @@ def test_a_nid_optimum_the_drive_rules_out_neither_moves_nor_widens_the_answer(d
     import calib.intensity_check as ic
     from calib.geometry.motion_heading import HeadingPair
     from calib.geometry.se3 import invert, make_T, so3_exp
-    from calib.quality import heading_refutes
+    from calib.travel_check import heading_refutes
 
     frames, T_gt, _ = drive
     far = perturb(T_gt, _offset(np.random.default_rng(1), 2.0, 0.15))  # as the test above: NID at its bound
