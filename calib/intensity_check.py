@@ -17,7 +17,10 @@ counted in the covariance too, since the edge answer may be the right one: NID i
 LiDARs, whose intensity follows the 905 nm reflectance far more loosely than the image's grey (on the
 four real KITTI frames NID alone drifts 1.6 deg from the truth where edges stay within 0.07 deg). The move
 is not counted where nothing holds out for the edge answer: NID agrees at the joint answer and the frames'
-image edges do not prefer the edge answer by BASIN_LEAD_SIGMAS (``edges_lead``).
+image edges do not prefer the edge answer by BASIN_LEAD_SIGMAS (``edges_lead``). And NID's optimum is no pose
+the truth may be where the direction of travel rules it out and not the answer (travel_check.heading_refutes):
+then neither the joint answer nor the widening follows (NID runs to its bound on some scenes, consistently over
+their frames, from answers a few hundredths of a degree off).
 """
 
 from __future__ import annotations
