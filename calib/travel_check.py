@@ -26,8 +26,9 @@ HEADING_WARN_DEG = 5.0  # the pairs' mean turn of the answer's rotation (motion_
 HEADING_SIGMAS = 3.0  # ... and the scatter alone does not decide it: with 4 pairs 4 of those 37 truths lie 4.2-7.1
 # standard errors out, all within 2.42 deg
 HEADING_REFUTE_DEG = 2.5  # a pose whose mean turn exceeds this and HEADING_SIGMAS standard errors is not the truth
-# (beyond the 2.42 deg of any of those 37 truths; 2.17 deg with 8 pairs; stage 5's NID check, bounded at 3 deg,
-# can reach little beyond 3): heading_refutes
+# (beyond the 2.42 deg of any of those 37 truths, 2.17 deg with 8 pairs; NID's optimum, within 3 deg of the
+# answer, turns little beyond that): heading_refutes
+
 
 def judge_heading(verdict: Verdict, T_cam_lidar: np.ndarray, pairs: list, notes: list[str],
                   fail_deg: float = HEADING_FAIL_DEG) -> float:
@@ -64,10 +65,11 @@ def apply_heading(verdict: Verdict, covariance: np.ndarray, T_cam_lidar: np.ndar
         return covariance
     covariance = widen(covariance, np.concatenate([w, np.zeros(3)]))
     verdict.sigma_rot_deg, verdict.sigma_trans_m = sigmas(covariance)
+    ses = turn / max(float(np.degrees(se)), 1e-9)
     verdict.reasons.append(f"the direction of travel turns the answer's rotation {turn:.1f} deg (mean of {len(pairs)} "
-                           f"frame pairs, {turn / np.degrees(se):.1f} x their standard error; {warn_deg:g} deg "
-                           "allowed): an error of that size is possible whatever the spread says, and the 1-sigma "
-                           "includes it; compare the overlays in run.rrd")
+                           f"frame pairs, {ses:.1f} x their standard error; {warn_deg:g} deg allowed): an error of "
+                           "that size is possible whatever the spread says, and the 1-sigma includes it; compare "
+                           "the overlays in run.rrd")
     if verdict.verdict == "PASS":
         verdict.verdict = "WARN"
     return covariance
@@ -91,7 +93,7 @@ def heading_refutes(T_answer: np.ndarray, T_other: np.ndarray, pairs: list, floo
     if not (other > floor_deg and other > n_sigmas * se and not (answer > floor_deg and answer > n_sigmas * se)
             and other - answer > n_sigmas * se):
         return ""
-    return (f"the direction of travel turns it {other:.1f} deg ({other / se:.1f} x the standard error of "
+    return (f"the direction of travel turns it {other:.1f} deg ({other / max(se, 1e-9):.1f} x the standard error of "
             f"{len(pairs)} frame pairs; the answer {answer:.1f} deg): the drive rules it out")
 
 
