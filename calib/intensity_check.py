@@ -175,8 +175,9 @@ def bias_stage(scene, refine, T_final: np.ndarray, covariance: np.ndarray, verdi
     joint answer is judged on its own folds (plus the move), not on the edge folds of the answer it replaced.
 
     heading: motion_heading.HeadingPair list. Where the direction of travel rules NID's optimum out and not
-    the answer (travel_check.heading_refutes; the check's ``refuted``), NID's disagreement is no pose the truth may
-    be: no joint answer is made and the covariance is not widened by it, but it stays a WARN reason."""
+    the answer (travel_check.heading_refutes; the check's ``refuted``), NID's disagreement is no pose the
+    truth may be: no joint answer is made and the covariance is not widened by it, but it stays a WARN
+    reason."""
     from calib.geometry.se3 import delta_between
     from calib.quality import jackknife_covariance
 

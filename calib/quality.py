@@ -464,18 +464,19 @@ def judge_stated_sigma(verdict: Verdict, rot_fail_deg: float = SIGMA_ROT_FAIL_DE
     judge() and judge_prior_refinement() hold the spread over frames or folds to those limits; the bias
     check (calib.intensity_check) then widens the 1-sigma by what LiDAR intensity (NID) says against image
     edges, and by the move to their joint answer, the basin check (calib.basin_check) by another optimum
-    of image edges the frames fit as well, and apply_heading by the direction of travel, without judging again. A run could so state 2 deg and
-    say WARN: held-out side cameras wrote WARNs 4.8-14.3 deg off that way. A 1-sigma beyond the limit where
-    frames "disagree by degrees" means the answer is not determined, whichever part of the evidence made
-    it so; the limits are judge()'s own, none set anew. Over the bench it failed 10 WARNs, 8 of them
+    of image edges the frames fit as well, and travel_check.apply_heading by the direction of travel, without
+    judging again. A run could so state 2 deg and say WARN: held-out side cameras wrote WARNs 4.8-14.3 deg
+    off that way. A 1-sigma beyond the limit where frames "disagree by degrees" means the answer is not
+    determined, whichever part of the evidence made it so; the limits are judge()'s own, none set anew. Over the bench it failed 10 WARNs, 8 of them
     0.07-14.3 deg / 3.8-68 cm off, and the real KITTI log's from the 1 deg prior (0.16 deg / 2.9 cm, stated
     1.5 deg / 15 cm): docs/results.md, session 15."""
     r_max, t_max = verdict.largest_sigma
     if verdict.verdict == "FAIL" or (r_max <= rot_fail_deg and t_max <= trans_fail_m):
         return False
-    verdict.reasons.insert(0, f"{STATED_SIGMA_REASON}, {r_max:.2f} deg / {t_max:.3f} m with the disagreements of image "
-                              f"edges, LiDAR intensity and the direction of travel counted, exceeds the limits of {rot_fail_deg:g} deg / "
-                              f"{trans_fail_m:g} m: the answer is not determined; compare the overlays in run.rrd, "
-                              "and give a closer --init prior or a drive with more structure in view")
+    verdict.reasons.insert(0, f"{STATED_SIGMA_REASON}, {r_max:.2f} deg / {t_max:.3f} m with the disagreements of "
+                              "image edges, LiDAR intensity and the direction of travel counted, exceeds the limits "
+                              f"of {rot_fail_deg:g} deg / {trans_fail_m:g} m: the answer is not determined; compare "
+                              "the overlays in run.rrd, and give a closer --init prior or a drive with more "
+                              "structure in view")
     verdict.verdict, verdict.single_source = "FAIL", []
     return True
