@@ -467,7 +467,8 @@ def judge_stated_sigma(verdict: Verdict, rot_fail_deg: float = SIGMA_ROT_FAIL_DE
     of image edges the frames fit as well, and travel_check.apply_heading by the direction of travel, without
     judging again. A run could so state 2 deg and say WARN: held-out side cameras wrote WARNs 4.8-14.3 deg
     off that way. A 1-sigma beyond the limit where frames "disagree by degrees" means the answer is not
-    determined, whichever part of the evidence made it so; the limits are judge()'s own, none set anew. Over the bench it failed 10 WARNs, 8 of them
+    determined, whichever part of the evidence made it so; the limits are judge()'s own, none set anew.
+    Over the bench it failed 10 WARNs, 8 of them
     0.07-14.3 deg / 3.8-68 cm off, and the real KITTI log's from the 1 deg prior (0.16 deg / 2.9 cm, stated
     1.5 deg / 15 cm): docs/results.md, session 15."""
     r_max, t_max = verdict.largest_sigma

@@ -90,8 +90,11 @@ def heading_refutes(T_answer: np.ndarray, T_other: np.ndarray, pairs: list, floo
         return ""
     (w_other, se), (w_answer, _) = heading_correction(T_other, pairs), heading_correction(T_answer, pairs)
     other, answer, se = (float(np.degrees(x)) for x in (np.linalg.norm(w_other), np.linalg.norm(w_answer), se))
-    if not (other > floor_deg and other > n_sigmas * se and not (answer > floor_deg and answer > n_sigmas * se)
-            and other - answer > n_sigmas * se):
+
+    def ruled_out(turn: float) -> bool:
+        return turn > floor_deg and turn > n_sigmas * se
+
+    if not (ruled_out(other) and not ruled_out(answer) and other - answer > n_sigmas * se):
         return ""
     return (f"the direction of travel turns it {other:.1f} deg ({other / max(se, 1e-9):.1f} x the standard error of "
             f"{len(pairs)} frame pairs; the answer {answer:.1f} deg): the drive rules it out")

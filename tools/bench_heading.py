@@ -25,23 +25,17 @@ sys.path.insert(0, str(ROOT / "tools"))
 
 from bench_run import default_logs, ground_truth, seed_sweep_logs  # noqa: E402
 
-from calib.geometry.motion_heading import (  # noqa: E402
-    heading_correction,
-    heading_error_deg,
-    heading_frame_indices,
-    heading_pair,
-)
-from calib.io import iter_frames, open_log, plan_sync  # noqa: E402
+from calib.geometry.motion_heading import heading_correction, heading_error_deg, heading_pair, usable_pairs  # noqa: E402
+from calib.io import open_log, plan_sync  # noqa: E402
+from calib.pipeline import RunConfig, _heading_frames  # noqa: E402
 
 
 def truth_pairs(log_path: Path, topic: str | None, count: int) -> list:
-    """The HeadingPairs `calib run` would measure on ``count`` pairs of the log."""
+    """The HeadingPairs `calib run` would measure on ``count`` pairs of the log (its stage 1c frames)."""
     with open_log(str(log_path)) as log:
         plan = plan_sync(log, camera_topic=topic, lidar_topic=None, intrinsics=None)
-        wanted = heading_frame_indices(len(plan.pairs), count)
-        got = {f.index: f for f in iter_frames(log, plan=plan, frame_indices=sorted({i for p in wanted for i in p}))}
-    found = [heading_pair(got[a], got[b])[0] for a, b in wanted if a in got and b in got]
-    return [p for p in found if p is not None]
+        frames = _heading_frames(log, plan, RunConfig(heading_pairs=count))
+    return usable_pairs([heading_pair(a, b) for a, b in frames])[0]
 
 
 def main(argv: list[str] | None = None) -> int:

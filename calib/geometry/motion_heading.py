@@ -113,13 +113,18 @@ def usable_pairs(results: list[tuple[HeadingPair | None, str]]) -> tuple[list[He
                    + (f"; not on the others: {'; '.join(why)}" if why else "")]
 
 
-def _heading_errors_deg(Ts: np.ndarray, pairs: list[HeadingPair]) -> np.ndarray:
-    """heading_error_deg of each of (N, 4, 4) extrinsics ``Ts`` at once: (N,) median angles in degrees."""
+def _predicted_moves(Ts: np.ndarray, pairs: list[HeadingPair]) -> list[np.ndarray]:
+    """Per pair, (N, 3): where each of (N, 4, 4) extrinsics ``Ts`` says the camera went, in its optical frame
+    (the camera centre c, LiDAR frame, moves to T_lidar @ c; that move rotated by R; not normalised)."""
     R, t = Ts[:, :3, :3], Ts[:, :3, 3]
     c = -np.einsum("nji,nj->ni", R, t)  # each camera centre in the LiDAR frame
+    return [np.einsum("nij,nj->ni", R, c @ p.T_lidar[:3, :3].T + p.T_lidar[:3, 3] - c) for p in pairs]
+
+
+def _heading_errors_deg(Ts: np.ndarray, pairs: list[HeadingPair]) -> np.ndarray:
+    """heading_error_deg of each of (N, 4, 4) extrinsics ``Ts`` at once: (N,) median angles in degrees."""
     angles = []
-    for p in pairs:
-        move = np.einsum("nij,nj->ni", R, c @ p.T_lidar[:3, :3].T + p.T_lidar[:3, 3] - c)
+    for move, p in zip(_predicted_moves(Ts, pairs), pairs):
         cos = move @ p.camera_dir / np.maximum(np.linalg.norm(move, axis=1), 1e-12)
         angles.append(np.degrees(np.arccos(np.clip(cos, -1.0, 1.0))))
     return np.median(np.stack(angles, axis=1), axis=1)
@@ -146,16 +151,13 @@ def heading_correction(T_cam_lidar: np.ndarray, pairs: list[HeadingPair]) -> tup
     zero at the truth but for that noise, and its standard error says how large it may come out by chance."""
     if not pairs:
         return np.zeros(3), float("nan")
-    R, t = np.asarray(T_cam_lidar, np.float64)[:3, :3], np.asarray(T_cam_lidar, np.float64)[:3, 3]
-    c = -R.T @ t  # the camera centre in the LiDAR frame
-    turns = []
-    for p in pairs:
-        move = R @ (p.T_lidar[:3, :3] @ c + p.T_lidar[:3, 3] - c)
-        move = move / max(np.linalg.norm(move), 1e-12)
-        axis = np.cross(move, p.camera_dir)  # sin(angle) long
-        sin = float(np.linalg.norm(axis))
-        turns.append(axis / sin * np.arctan2(sin, float(move @ p.camera_dir)) if sin > 1e-12 else np.zeros(3))
-    turns = np.asarray(turns)
+    moves = np.concatenate(_predicted_moves(np.asarray(T_cam_lidar, np.float64)[None], pairs))
+    moves /= np.maximum(np.linalg.norm(moves, axis=1), 1e-12)[:, None]
+    seen = np.stack([p.camera_dir for p in pairs])
+    axes = np.cross(moves, seen)  # sin(angle) long
+    sin = np.linalg.norm(axes, axis=1)
+    angle = np.arctan2(sin, np.einsum("pk,pk->p", moves, seen))
+    turns = np.where(sin[:, None] > 1e-12, axes / np.maximum(sin, 1e-12)[:, None] * angle[:, None], 0.0)
     w = turns.mean(axis=0)
     n = len(turns)
     se = float(np.sqrt(((turns - w) ** 2).sum() / ((n - 1) * n))) if n > 1 else float("nan")
