@@ -50,3 +50,44 @@ def _prefetch_intrinsic():
 
 
 prefetch = _prefetch_intrinsic()
+
+
+
+def _float_intrinsics():
+    """``fma(x, y, z)`` and ``libm_pow(x, y)`` for compiled code that must give numpy's bits.
+
+    fma: x * y + z rounded once (LLVM's llvm.fma.f64: the CPU's fused multiply-add where it has one, a
+    correctly rounded library call where not; the same value either way). numpy's 3 x 3 matmul goes to
+    OpenBLAS, whose kernels here sum each element as fma(a2, b2, fma(a1, b1, a0 * b0)).
+    libm_pow: the C library's pow, as numpy's ``np.float64 ** 2`` calls it. LLVM would rewrite
+    ``pow(x, 2.0)`` to ``x * x``, which differs from glibc's pow in the last bit about once in a thousand;
+    the declaration's ``nobuiltin`` keeps the call.
+    """
+    from llvmlite import ir
+    from numba import types
+    from numba.core import cgutils
+    from numba.extending import intrinsic
+
+    f64 = ir.DoubleType()
+
+    @intrinsic
+    def fma(typingctx, x, y, z):
+        def codegen(context, builder, signature, args):
+            fn = cgutils.get_or_insert_function(builder.module, ir.FunctionType(f64, [f64] * 3), "llvm.fma.f64")
+            return builder.call(fn, args)
+
+        return types.float64(types.float64, types.float64, types.float64), codegen
+
+    @intrinsic
+    def libm_pow(typingctx, x, y):
+        def codegen(context, builder, signature, args):
+            fn = cgutils.get_or_insert_function(builder.module, ir.FunctionType(f64, [f64] * 2), "pow")
+            fn.attributes.add("nobuiltin")
+            return builder.call(fn, args)
+
+        return types.float64(types.float64, types.float64), codegen
+
+    return fma, libm_pow
+
+
+fma, libm_pow = _float_intrinsics()

@@ -36,6 +36,7 @@ from calib.refine_kernel import (
     edge_cost_sums,
     nid_histogram,
     nid_of_histogram,
+    perturbed_edge_means,
 )
 from calib.refine_points import MAX_EDGE_POINTS, MAX_NID_POINTS, FramePoints, frame_points, visible_mask
 from calib.refine_scene import (
@@ -58,7 +59,7 @@ NID_WEIGHT = 0.5  # the NID term is weaker evidence than edges (intensity and gr
 # 0.3 deg / 4.5 cm (tools/bench_refine.py --synthetic).
 POWELL_XTOL = (0.1, 0.1)  # per scale, line-search tolerance in the solve's units (0.1 deg, 1 cm); (1.0, 0.3) with
 # POWELL_FTOL 1e-4 made 41 % fewer evaluations but lost seed 3 (HDL-64E) to 0.40 deg / 10.7 cm (docs/results.md, s. 9)
-POWELL_FTOL = 1e-5  # relative drop of the objective per Powell iteration below which it stops
+POWELL_FTOL = (1e-5, 1e-5)  # per scale, relative drop of the objective per Powell iteration below which it stops
 FOLDS_SMALL, FOLDS_LARGE = 2, 3  # cross-validation folds below / from 6 frames
 MIN_IMPROVEMENT = 1e-4  # held-out score must drop by at least this (relative) to accept the refinement
 AT_BOUND = 0.9  # a move this close to a bound means the objective's minimum lies at or beyond it
@@ -186,6 +187,25 @@ def _edge_sums(T: np.ndarray, groups: list[_Group], scale: int) -> tuple[np.ndar
     return np.concatenate(sums), np.concatenate(counts), np.concatenate(ids)
 
 
+def _step_objective(groups: list[_Group], T0: np.ndarray, unit: np.ndarray, lim: np.ndarray, scale: int,
+                    nid_weight: float):
+    """z -> _objective at perturb(T0, clip(z, -lim, lim) * unit): the function _optimise's Powell steps on.
+    One camera on image edges alone (every solve but NID's) in one compiled call, refine_kernel's
+    perturbed_edge_means: the same bits, ~0.1 ms sooner of ~0.7 per evaluation (docs/results.md, session 23)."""
+    g = groups[0]
+    if len(groups) > 1 or not len(g.edge_xyz) or (nid_weight > 0 and len(g.nid_xyz)):
+        return lambda z: _objective(perturb(T0, np.clip(z, -lim, lim) * unit), groups, scale, nid_weight)
+    c = g.camera
+    args = (lim, unit, T0, g.edge_xyz, g.edge_fid, g.edge_ch, g.edge_gsize, g.maps[scale], c.K, c.width, c.height,
+            *g.camera_code, g.n_frames, ORIENTED_WEIGHT)
+
+    def edges_alone(z: np.ndarray) -> float:
+        means = perturbed_edge_means(z, *args)
+        return float(np.mean(means)) if means.size else 1.0
+
+    return edges_alone
+
+
 def _optimise(frames: list[_Group], T0: np.ndarray, max_rot: float, max_trans: float, nid_weight: float
               ) -> np.ndarray:
     """Coarse-to-fine bounded Powell over the perturb() tangent at T0. Returns delta (6,) [rad, m]."""
@@ -195,12 +215,12 @@ def _optimise(frames: list[_Group], T0: np.ndarray, max_rot: float, max_trans: f
     x = np.zeros(6)
     for scale in range(len(frames[0].maps)):
         best = [np.inf, x]
+        objective = _step_objective(frames, T0, unit, lim, scale, nid_weight)
 
-        def fun(z: np.ndarray, scale: int = scale, best: list = best) -> float:
-            z = np.clip(z, -lim, lim)
-            f = _objective(perturb(T0, z * unit), frames, scale, nid_weight)
+        def fun(z: np.ndarray, best: list = best, objective=objective) -> float:
+            f = objective(z)
             if f < best[0]:
-                best[0], best[1] = f, z.copy()
+                best[0], best[1] = f, np.clip(z, -lim, lim)
             return f
 
         # A coarse stage can settle in a wide false basin (a horizon or a roof line ~20 px off); each finer
@@ -208,7 +228,7 @@ def _optimise(frames: list[_Group], T0: np.ndarray, max_rot: float, max_trans: f
         if scale > 0 and fun(np.zeros(6)) < fun(x):
             x = np.zeros(6)
         minimize(fun, x, method="Powell", bounds=list(zip(-lim, lim)),
-                 options={"xtol": POWELL_XTOL[scale], "ftol": POWELL_FTOL, "maxfev": 1500})
+                 options={"xtol": POWELL_XTOL[scale], "ftol": POWELL_FTOL[scale], "maxfev": 1500})
         # keep the best point evaluated: scipy's bounded Powell can return a worse point than it visited
         x = best[1]
     d = x * unit

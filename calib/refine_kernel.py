@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from calib._jit import compiled, prefetch
+from calib._jit import compiled, fma, libm_pow, prefetch
 from calib.geometry.visibility import RADIUS_PX, REL_TOL, zbuffer_put, zbuffer_sees
 from calib.refine_scene import CHANNELS, MAP_LEVELS
 from calib.types import CameraModel
@@ -230,6 +230,60 @@ def edge_cost_sums(T, xyz, fid, ch, gsize, flat, K, width, height, model, D, n_f
         sums[cur] += acc
         counts[cur] += cnt
     return sums, counts
+
+
+@compiled
+def _matmul3(A, B, out):  # pragma: no cover (compiled)
+    """out[:3, :3] = A[:3, :3] @ B[:3, :3] with numpy's bits (its matmul's OpenBLAS order: calib._jit.fma)."""
+    for i in range(3):
+        for j in range(3):
+            out[i, j] = fma(A[i, 2], B[2, j], fma(A[i, 1], B[1, j], A[i, 0] * B[0, j]))
+
+
+@compiled
+def perturb_pose(T, d):  # pragma: no cover (compiled)
+    """geometry.se3.perturb(T, d) in its own arithmetic, step by step (Rodrigues as se3.so3_exp, then
+    exp(w) @ R and t + v): the same bits where numpy's 3 x 3 products use OpenBLAS' fused order, as here
+    (tests/test_refine_kernel.py), without ~20 us of numpy calls on 3 x 3 arrays."""
+    w0, w1, w2 = d[0], d[1], d[2]
+    theta = np.sqrt(w0 * w0 + w1 * w1 + w2 * w2)
+    W = np.array([[0.0, -w2, w1], [w2, 0.0, -w0], [-w1, w0, 0.0]])
+    if theta < 1e-8:
+        a, b = 1.0, 0.5
+    else:
+        a, b = np.sin(theta) / theta, (1 - np.cos(theta)) / libm_pow(theta, 2.0)
+    bWW = np.empty((3, 3))
+    _matmul3(b * W, W, bWW)
+    E = np.empty((3, 3))
+    for i in range(3):
+        for j in range(3):
+            E[i, j] = ((1.0 if i == j else 0.0) + a * W[i, j]) + bWW[i, j]
+    out = np.zeros((4, 4))
+    _matmul3(E, T, out)
+    for i in range(3):
+        out[i, 3] = T[i, 3] + d[3 + i]
+    out[3, 3] = 1.0
+    return out
+
+
+@compiled
+def perturbed_edge_means(z, lim, unit, T0, xyz, fid, ch, gsize, flat, K, width, height, model, D, n_frames,
+                         oriented):  # pragma: no cover (compiled)
+    """The mean edge cost of each frame that has points in view, at perturb(T0, clip(z, -lim, lim) * unit):
+    refine._optimise's step (its solve's units) and edge_cost_sums in one call. The objective of one
+    camera's frames on image edges alone is their mean (refine._objective: the same bits)."""
+    d = np.empty(6)
+    for i in range(6):
+        d[i] = min(max(z[i], -lim[i]), lim[i]) * unit[i]
+    sums, counts = edge_cost_sums(perturb_pose(T0, d), xyz, fid, ch, gsize, flat, K, width, height, model, D,
+                                  n_frames, oriented)
+    out = np.empty(n_frames)
+    k = 0
+    for f in range(n_frames):
+        if counts[f] > 0:
+            out[k] = sums[f] / counts[f]
+            k += 1
+    return out[:k]
 
 
 @compiled

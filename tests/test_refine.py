@@ -436,3 +436,21 @@ def test_a_nid_optimum_the_drive_rules_out_neither_moves_nor_widens_the_answer(d
     assert check.at_bound and check.refuted and not joint and np.array_equal(T, far)
     assert np.array_equal(got, cov) and verdict.verdict == "WARN"
     assert any("rules it out" in r and "does not include it" in r for r in verdict.reasons), verdict.reasons
+
+
+def test_the_compiled_step_objective_scores_as_the_objective(drive):
+    """Powell's objective on image edges alone (refine._step_objective: one compiled call) gives
+    _objective's score at the same clipped step, inside and beyond the bounds; with NID it is _objective."""
+    from calib.refine import Refinement, _objective, _step_objective
+
+    frames, T, _ = drive
+    unit = np.r_[[np.deg2rad(0.1)] * 3, [0.01] * 3]
+    lim = np.r_[[3.0] * 3, [0.2] * 3] / unit
+    rng = np.random.default_rng(5)
+    for objective, weight in (("edges", 0.0), ("edges+nid", 0.25)):
+        groups = Refinement(frames, T, objective=objective).groups
+        for scale in range(len(groups[0].maps)):
+            step = _step_objective(groups, T, unit, lim, scale, weight)
+            for z in [np.zeros(6), *rng.normal(0, 5, (6, 6)), 3 * lim * np.sign(rng.normal(size=6))]:
+                want = _objective(perturb(T, np.clip(z, -lim, lim) * unit), groups, scale, weight)
+                assert step(z) == pytest.approx(want, rel=1e-12, abs=1e-15)

@@ -238,3 +238,18 @@ def test_one_pass_culling_matches_projection_then_zbuffer(name, answer_b):
                   & (uv[:, 1] < camera.height - 1 - margin) & (depth > min_depth))
     np.testing.assert_array_equal(got, vis & inside)
     assert got.sum() > 100 and (inside & ~vis).sum() > 100  # some seen, some hidden behind the post
+
+
+def test_compiled_perturb_is_se3_perturb():
+    """refine_kernel.perturb_pose, Powell's step in one compiled call, is geometry.se3.perturb: rotations
+    from zero (the small-angle branch) to past pi, translations of any size (bit for bit where numpy's 3 x 3
+    products use OpenBLAS' fused order, as on the bench machine; within rounding anywhere)."""
+    from calib.geometry.se3 import perturb
+    from calib.refine_kernel import perturb_pose
+
+    rng = np.random.default_rng(7)
+    for scale in (0.0, 1e-12, 1e-9, 1e-6, 1e-3, 0.05, 1.0, 3.5):
+        for _ in range(50):
+            T = make_T(so3_exp(rng.normal(size=3)), rng.normal(size=3))
+            d = np.r_[scale * rng.normal(size=3), rng.normal(size=3)]
+            np.testing.assert_allclose(perturb_pose(T, d), perturb(T, d), rtol=0, atol=4e-16 * max(1.0, np.abs(d).max()))
