@@ -6,7 +6,8 @@ read-only install, no HOME), numba refuses to cache at decoration time: compile 
 
 A cached kernel is recompiled when its own file changes, not when a compiled helper it calls from another
 file does (numba's cache looks at the kernel's file only: numba/numba#9563). refine_kernel's culling calls
-geometry.visibility's z-buffer helpers: after editing those, delete calib/__pycache__/refine_kernel.*.nb[ic].
+geometry.visibility's z-buffer helpers, and its kernels this file's intrinsics (prefetch, fma, libm_pow):
+after editing those, delete calib/__pycache__/refine_kernel.*.nb[ic].
 """
 
 from __future__ import annotations

@@ -57,9 +57,12 @@ NID_WEIGHT = 0.5  # the NID term is weaker evidence than edges (intensity and gr
 # Default objective "edges": on synthetic drives (8 frames, 3 scenes) edges alone reach 0.01-0.08 deg /
 # 0.5-1.2 cm from a 1 deg / 5 cm start, "edges+nid" the same within noise at 3-4x the time, "nid" alone
 # 0.3 deg / 4.5 cm (tools/bench_refine.py --synthetic).
-POWELL_XTOL = (0.1, 0.1)  # per scale, line-search tolerance in the solve's units (0.1 deg, 1 cm); (1.0, 0.3) with
-# POWELL_FTOL 1e-4 made 41 % fewer evaluations but lost seed 3 (HDL-64E) to 0.40 deg / 10.7 cm (docs/results.md, s. 9)
-POWELL_FTOL = (1e-5, 1e-5)  # per scale, relative drop of the objective per Powell iteration below which it stops
+POWELL_XTOL = (1.0, 0.1)  # per scale, line-search tolerance in the solve's units (0.1 deg, 1 cm), and
+POWELL_FTOL = (1e-4, 1e-5)  # the relative drop of the objective per Powell iteration below which it stops. The
+# coarse scale only has to bring the fine one into its basin: (1.0, 1e-4) there took a 50-frame run's solves from
+# ~22000 evaluations to ~13700 and its refinement from 9-10 to 5-6 s; over the 111 synthetic bench runs 90 -> 89
+# within 0.2 deg / 3 cm, PASS beyond it 3 -> 0 (docs/results.md, session 23). Loosening the fine scale as well
+# ((1.0, 0.3) with ftol 1e-4) lost seed 3 (HDL-64E) to 0.40 deg / 10.7 cm (session 9).
 FOLDS_SMALL, FOLDS_LARGE = 2, 3  # cross-validation folds below / from 6 frames
 MIN_IMPROVEMENT = 1e-4  # held-out score must drop by at least this (relative) to accept the refinement
 AT_BOUND = 0.9  # a move this close to a bound means the objective's minimum lies at or beyond it

@@ -52,6 +52,20 @@ def _pole_frame(poles_y: list[float], T_cam_lidar: np.ndarray, camera: CameraMod
     return image, camera, xyz[np.isfinite(xyz).all(1)], None
 
 
+def _pole_shift_px(frames: list, T_a: np.ndarray, T_b: np.ndarray) -> tuple[float, float]:
+    """Median image shift (px) of the poles' LiDAR points from T_a to T_b: (across the poles, along them)."""
+    from calib.geometry.camera import project_points
+
+    across, along = [], []
+    for _, camera, xyz, _ in frames:
+        pole = xyz[np.abs(xyz[:, 0] - POLE_X) < 1e-6]
+        (a, _), (b, _) = (project_points(pole @ T[:3, :3].T + T[:3, 3], camera) for T in (T_a, T_b))
+        seen = np.isfinite(a).all(1) & np.isfinite(b).all(1)
+        across.append(np.abs(b[seen, 0] - a[seen, 0]))
+        along.append(np.abs(b[seen, 1] - a[seen, 1]))
+    return float(np.median(np.concatenate(across))), float(np.median(np.concatenate(along)))
+
+
 def _cast(origin: np.ndarray, d: np.ndarray, poles_y: list[float]) -> np.ndarray:
     """Where rays from ``origin`` along ``d`` (N, 3) first hit the poles' front faces, the wall or the ground."""
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -113,11 +127,12 @@ def test_poles_taller_than_the_view_leave_height_open_and_the_one_sigma_says_so(
     assert verdict.verdict == "WARN" and "another optimum" in verdict.reasons[0]
     assert np.all(np.deg2rad(verdict.sigma_rot_deg) >= np.abs(basin.delta[:3]) - 1e-9)
     assert np.all(np.sqrt(np.diag(cov)[3:]) >= np.abs(basin.delta[3:]) - 1e-9)
-    # by default the answer moves where the frames clearly prefer, along the same valley, and what still
-    # ties with it there is in the 1-sigma too
+    # by default the answer moves where the frames clearly prefer: a pixel or two across the poles (what they
+    # see: 0.8-0.9 px), and along them wherever the restarts stopped in the valley (2.5 -> 5.9 px as Powell's
+    # coarse tolerance went 0.1 -> 1.0); what still ties with it there is in the 1-sigma too
     _, moved, basin = basin_check(frames, _accepted(T_gt), T_gt, RunConfig(), [])
     assert basin.moved is not None and basin.moved_lead > BASIN_LEAD_SIGMAS, basin
-    assert abs(basin.moved[4]) > 2 * max(abs(basin.moved[3]), abs(basin.moved[5])), basin.moved
+    assert _pole_shift_px(frames, T_gt, moved)[0] < 3.0, basin.moved
     np.testing.assert_allclose(moved, perturb(T_gt, basin.moved), atol=1e-12)
     assert basin.delta is not None, basin
 

@@ -13,7 +13,7 @@ from calib.geometry.se3 import delta_between, perturb
 from calib.intensity_check import apply_check, bias_stage, disagrees, intensity_check, joint_answer, widen
 from calib.pipeline import RunConfig
 from calib.quality import Verdict, judge_prior_refinement
-from calib.refine import RefineResult, prepare_frames, refine_extrinsic
+from calib.refine import RefineResult, edge_score, prepare_frames, refine_extrinsic
 from calib.sim.rig import Rig, kitti_like
 from calib.sim.sampler import SimSampler
 
@@ -260,7 +260,8 @@ def test_restarts_keep_the_best_optimum_inside_the_bounds(drive):
     start = perturb(T_gt, _offset(np.random.default_rng(8), 1.5, 0.15))
     plain = refine_extrinsic(frames, start, max_trans_m=0.3)
     multi = refine_extrinsic(frames, start, max_trans_m=0.3, restarts=2, restart_jitter=(0.5, 0.15))
-    assert multi.score_after <= plain.score_after + 1e-12
+    # the restarts' candidates include the plain optimum, ranked as set_optimum ranks them (each culled at itself)
+    assert edge_score(frames, perturb(start, multi.delta)) <= edge_score(frames, perturb(start, plain.delta)) + 1e-12
     assert np.linalg.norm(multi.delta[3:]) <= 0.3 * 1.001 and np.degrees(np.linalg.norm(multi.delta[:3])) <= 3.0 * 1.001
     e = pose_errors(T_gt, perturb(start, multi.delta))
     assert e["rot_deg"] < 0.3 and e["trans_m"] < 0.05, e
