@@ -53,7 +53,6 @@ def _prefetch_intrinsic():
 prefetch = _prefetch_intrinsic()
 
 
-
 def _float_intrinsics():
     """``fma(x, y, z)`` and ``libm_pow(x, y)`` for compiled code that must give numpy's bits.
 

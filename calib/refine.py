@@ -194,7 +194,7 @@ def _step_objective(groups: list[_Group], T0: np.ndarray, unit: np.ndarray, lim:
                     nid_weight: float):
     """z -> _objective at perturb(T0, clip(z, -lim, lim) * unit): the function _optimise's Powell steps on.
     One camera on image edges alone (every solve but NID's) in one compiled call, refine_kernel's
-    perturbed_edge_means: the same bits, ~0.1 ms sooner of ~0.7 per evaluation (docs/results.md, session 23)."""
+    perturbed_edge_means: the same bits, 0.625 -> 0.541 ms a step on 50 frames (docs/results.md, session 23)."""
     g = groups[0]
     if len(groups) > 1 or not len(g.edge_xyz) or (nid_weight > 0 and len(g.nid_xyz)):
         return lambda z: _objective(perturb(T0, np.clip(z, -lim, lim) * unit), groups, scale, nid_weight)
