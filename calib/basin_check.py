@@ -27,10 +27,12 @@ the move follows image edges where they are biased too (docs/results.md, session
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
+from functools import partial
 from typing import TYPE_CHECKING
 
 import numpy as np
 
+from calib.frame_workers import run_tasks
 from calib.geometry.se3 import delta_between, delta_size, deviation, perturb
 from calib.quality import SIGMA_ROT_WARN_DEG, SIGMA_TRANS_WARN_M, Verdict, sigmas, widen
 
@@ -102,7 +104,8 @@ def basin_check(scene, refine, T_answer: np.ndarray, config: RunConfig, notes: l
     found = solve_all(run.optimum_jobs()[1:], config.workers)  # the restarts only: the answer is the optimum
     optima = [T_answer] + [T for T in (perturb(T_s, d) for T_s, d in zip(run.starts, found))
                            if _inside(T, T_answer, refine, config)]
-    scores = [frame_edge_scores(scene, T, seed=config.seed) for T in optima]
+    # each optimum's per-frame scores on the workers (the same numbers as in series; ~0.1 s each on 50 frames)
+    scores = run_tasks([partial(frame_edge_scores, scene, T, seed=config.seed) for T in optima], config.workers)
     out = BasinCheck(starts=len(run.starts), compared=len(optima) - 1)
     best = 0
     if config.basin_move:  # the restart the frames prefer most, where they prefer it clearly
