@@ -34,7 +34,7 @@ import numpy as np
 
 from calib.frame_workers import run_tasks
 from calib.geometry.se3 import delta_between, delta_size, deviation, perturb
-from calib.quality import SIGMA_ROT_WARN_DEG, SIGMA_TRANS_WARN_M, Verdict, sigmas, widen
+from calib.quality import SIGMA_ROT_WARN_DEG, SIGMA_TRANS_WARN_M, Verdict, widen_stated
 
 if TYPE_CHECKING:
     from calib.pipeline import RunConfig
@@ -222,8 +222,7 @@ def apply_basin(verdict: Verdict, covariance: np.ndarray, basin: BasinCheck | No
     1-sigma from it, and a WARN reason naming it (PASS becomes WARN). Unchanged where there is none."""
     if basin is None or basin.delta is None:
         return covariance
-    covariance = widen(covariance, basin.delta)
-    verdict.sigma_rot_deg, verdict.sigma_trans_m = sigmas(covariance)
+    covariance = widen_stated(verdict, covariance, basin.delta)
     verdict.reasons.append(basin.describe())
     if verdict.verdict == "PASS":
         verdict.verdict = "WARN"

@@ -174,6 +174,14 @@ def widen(covariance: np.ndarray, delta: np.ndarray | None) -> np.ndarray:
     return cov + np.outer(delta, delta)
 
 
+def widen_stated(verdict: Verdict, covariance: np.ndarray, delta: np.ndarray) -> np.ndarray:
+    """widen(covariance, delta), with the verdict's stated 1-sigma taken from the result (the checks of stage 5
+    that count a possible error in the 1-sigma: basin_check, travel_check, judge_edge_pull)."""
+    covariance = widen(covariance, delta)
+    verdict.sigma_rot_deg, verdict.sigma_trans_m = sigmas(covariance)
+    return covariance
+
+
 def from_prior(prior_T: np.ndarray, T: np.ndarray, rot_warn_deg: float = PRIOR_ROT_WARN_DEG,
                trans_warn_m: float = PRIOR_TRANS_WARN_M) -> tuple[float, float, bool]:
     """(degrees, metres, far): how far T lies from the user's prior, and whether beyond the distance a
@@ -390,8 +398,7 @@ def judge_edge_pull(verdict: Verdict, refine, covariance: np.ndarray) -> np.ndar
     """
     if refine is None or not refine.at_bound:
         return covariance
-    covariance = widen(covariance, refine.delta)
-    verdict.sigma_rot_deg, verdict.sigma_trans_m = sigmas(covariance)
+    covariance = widen_stated(verdict, covariance, refine.delta)
     dr, dt = delta_size(refine.delta)
     verdict.reasons.insert(0,
         f"image edges pull the answer to the refinement bound ({dr:.2f} deg, {dt:.3f} m): the network's answer "

@@ -14,7 +14,7 @@ from __future__ import annotations
 import numpy as np
 
 from calib.geometry.motion_heading import heading_correction, heading_error_deg
-from calib.quality import Verdict, sigmas, widen
+from calib.quality import Verdict, widen_stated
 
 HEADING_FAIL_DEG = 15.0  # the answer's rotation sends the camera this far from where its images say it went
 # (calib/geometry/motion_heading.py): at the truth of synthetic drives 0.8-1.9 deg with a 1242 px camera, but
@@ -47,6 +47,13 @@ def judge_heading(verdict: Verdict, T_cam_lidar: np.ndarray, pairs: list, notes:
     return err
 
 
+def mean_turn_deg(T_cam_lidar: np.ndarray, pairs: list) -> tuple[np.ndarray, float, float]:
+    """(w rad, |w| deg, its standard error deg): motion_heading.heading_correction with the turn's size and
+    scatter in degrees, as the thresholds below are stated (se nan with fewer than 2 pairs)."""
+    w, se = heading_correction(T_cam_lidar, pairs)
+    return w, float(np.degrees(np.linalg.norm(w))), float(np.degrees(se))
+
+
 def apply_heading(verdict: Verdict, covariance: np.ndarray, T_cam_lidar: np.ndarray, pairs: list,
                   warn_deg: float = HEADING_WARN_DEG, n_sigmas: float = HEADING_SIGMAS) -> np.ndarray:
     """The covariance widened by the turn the direction of travel asks of the answer's rotation
@@ -59,13 +66,11 @@ def apply_heading(verdict: Verdict, covariance: np.ndarray, T_cam_lidar: np.ndar
     side camera 16 deg off, whose direction of travel read 13.2 deg, stated 0.84 deg (docs/results.md,
     session 21). Widened, its stated 1-sigma is the disagreement, and judge_stated_sigma holds it to the
     spread limits."""
-    w, se = heading_correction(T_cam_lidar, pairs)
-    turn = float(np.degrees(np.linalg.norm(w)))
-    if not (turn > warn_deg and turn > n_sigmas * np.degrees(se)):  # (se nan: fewer than 2 pairs, not judged)
+    w, turn, se = mean_turn_deg(T_cam_lidar, pairs)
+    if not (turn > warn_deg and turn > n_sigmas * se):  # (se nan: fewer than 2 pairs, not judged)
         return covariance
-    covariance = widen(covariance, np.concatenate([w, np.zeros(3)]))
-    verdict.sigma_rot_deg, verdict.sigma_trans_m = sigmas(covariance)
-    ses = turn / max(float(np.degrees(se)), 1e-9)
+    covariance = widen_stated(verdict, covariance, np.concatenate([w, np.zeros(3)]))
+    ses = turn / max(se, 1e-9)
     verdict.reasons.append(f"the direction of travel turns the answer's rotation {turn:.1f} deg (mean of {len(pairs)} "
                            f"frame pairs, {ses:.1f} x their standard error; {warn_deg:g} deg allowed): an error of "
                            "that size is possible whatever the spread says, and the 1-sigma includes it; compare "
@@ -88,8 +93,7 @@ def heading_refutes(T_answer: np.ndarray, T_other: np.ndarray, pairs: list, floo
     deg (4-11 standard errors) and the answers 0.2-0.6 deg (docs/results.md, session 22)."""
     if len(pairs) < 2:
         return ""
-    (w_other, se), (w_answer, _) = heading_correction(T_other, pairs), heading_correction(T_answer, pairs)
-    other, answer, se = (float(np.degrees(x)) for x in (np.linalg.norm(w_other), np.linalg.norm(w_answer), se))
+    (_, other, se), (_, answer, _) = mean_turn_deg(T_other, pairs), mean_turn_deg(T_answer, pairs)
 
     def ruled_out(turn: float) -> bool:
         return turn > floor_deg and turn > n_sigmas * se
@@ -101,4 +105,4 @@ def heading_refutes(T_answer: np.ndarray, T_other: np.ndarray, pairs: list, floo
 
 
 __all__ = ["HEADING_FAIL_DEG", "HEADING_REFUTE_DEG", "HEADING_SIGMAS", "HEADING_WARN_DEG", "apply_heading",
-           "heading_refutes", "judge_heading"]
+           "heading_refutes", "judge_heading", "mean_turn_deg"]

@@ -25,9 +25,10 @@ sys.path.insert(0, str(ROOT / "tools"))
 
 from bench_run import default_logs, ground_truth, seed_sweep_logs  # noqa: E402
 
-from calib.geometry.motion_heading import heading_correction, heading_error_deg, heading_pair, usable_pairs  # noqa: E402
+from calib.geometry.motion_heading import heading_error_deg, heading_pair, usable_pairs  # noqa: E402
 from calib.io import open_log, plan_sync  # noqa: E402
 from calib.pipeline import RunConfig, _heading_frames  # noqa: E402
+from calib.travel_check import mean_turn_deg  # noqa: E402
 
 
 def truth_pairs(log_path: Path, topic: str | None, count: int) -> list:
@@ -58,10 +59,9 @@ def main(argv: list[str] | None = None) -> int:
             print(f"| {log_path.stem} | {len(pairs)} | (fewer than 2 pairs) | | | |")
             continue
         angles = [heading_error_deg(T, [p]) for p in pairs]
-        w, se = heading_correction(T, pairs)
-        turn = float(np.degrees(np.linalg.norm(w)))
+        _, turn, se = mean_turn_deg(T, pairs)
         turns.append(turn)
-        errors.append(turn / float(np.degrees(se)))
+        errors.append(turn / se)
         print(f"| {log_path.stem} | {len(pairs)} | {' '.join(f'{a:.1f}' for a in angles)} | {np.median(angles):.2f} | "
               f"{turn:.2f} | {errors[-1]:.1f} |", flush=True)
     if turns:
