@@ -24,8 +24,10 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from calib._jit import compiled
 from calib.errors import InputError
 from calib.geometry.lidar_edges import MIN_RANGE_M, scan_edges
+from calib.geometry.point_kernels import row_norms
 from calib.types import CameraModel
 
 # Defaults, each with why (tuned on synthetic drives only; never on the real validation frames).
@@ -70,26 +72,108 @@ def edge_cost_maps(image_rgb: np.ndarray, scales: tuple = SCALES) -> list[np.nda
     grey = cv2.GaussianBlur(grey, (0, 0), max(EDGE_BLUR_PX * s, 0.5))
     gx = cv2.Sobel(grey, cv2.CV_32F, 1, 0)
     gy = cv2.Sobel(grey, cv2.CV_32F, 0, 1)
-    mag = np.hypot(gx, gy)
-    hi = float(np.percentile(mag, CANNY_PERCENTILE)) + 1e-3
+    hi = _percentile_of_magnitude(gx, gy, CANNY_PERCENTILE) + 1e-3
     edges = cv2.Canny(np.ascontiguousarray(gx).astype(np.int16), np.ascontiguousarray(gy).astype(np.int16),
                       0.4 * hi, hi, L2gradient=True)
-    tan = np.tan(np.radians(90.0 - ORIENTATION_SLACK_DEG))
-    channels = [(edges > 0) & (np.abs(gx) >= tan * np.abs(gy)), (edges > 0) & (np.abs(gy) >= tan * np.abs(gx))]
-    dists = [cv2.distanceTransform((~c).astype(np.uint8), cv2.DIST_L2, 5) for c in channels]
+    tan = np.tan(np.radians(90.0 - ORIENTATION_SLACK_DEG))  # a numpy float64: the comparisons are in float64
+    dists = [cv2.distanceTransform(c, cv2.DIST_L2, 5) for c in _not_oriented_edges(edges, gx, gy, float(tan))]
     maps = []
     for trunc, sigma in scales:
         t = trunc * s
         per = []
         for dist in dists:
-            m = np.minimum(dist, t) / t
+            m = _truncated(dist, np.float32(t))
             m = cv2.GaussianBlur(m, (0, 0), max(sigma * s, 0.3)) if sigma > 0 else m
+            box = None
             if TEXTURE_WINDOW > 0:
                 k = 2 * int(round(TEXTURE_WINDOW * t)) + 1
-                m = 0.5 + m - cv2.boxFilter(m, -1, (k, k), borderType=cv2.BORDER_REFLECT)
-            per.append(np.round(np.clip(m, 0.0, 1.0) * MAP_LEVELS).astype(np.uint16))
+                box = cv2.boxFilter(m, -1, (k, k), borderType=cv2.BORDER_REFLECT)
+            per.append(_quantised(m, m if box is None else box, box is not None))
         maps.append(np.stack(per))
     return maps
+
+
+# The per-pixel steps of edge_cost_maps between OpenCV's, compiled: each gives the numpy expression's bits
+# (named in its comment; tests/test_refine.py holds them to it), in one pass instead of several.
+@compiled
+def _magnitude_bits(gx, gy):  # pragma: no cover (compiled)
+    out = np.empty(gx.size, np.float32)
+    fx, fy = gx.ravel(), gy.ravel()
+    for i in range(fx.shape[0]):  # np.hypot(gx, gy) in float32
+        out[i] = np.hypot(fx[i], fy[i])
+    return out.view(np.uint32)  # the bits of non-negative floats order as their values do
+
+
+@compiled
+def _kth_smallest(bits, k):  # pragma: no cover (compiled)
+    """The k-th smallest (from 0) of unsigned integers: counts of the top 16 bits, then the low 16 of its bin."""
+    counts = np.zeros(65536, np.int64)
+    for v in bits:
+        counts[v >> 16] += 1
+    top, seen = 0, 0
+    while seen + counts[top] <= k:
+        seen += counts[top]
+        top += 1
+    counts[:] = 0
+    for v in bits:
+        if (v >> 16) == top:
+            counts[v & 0xFFFF] += 1
+    low = 0
+    while seen + counts[low] <= k:
+        seen += counts[low]
+        low += 1
+    return np.uint32((top << 16) | low)
+
+
+def _percentile_of_magnitude(gx: np.ndarray, gy: np.ndarray, q: float) -> float:
+    """``float(np.percentile(np.hypot(gx, gy), q))`` of float32 gradients, without sorting: the two order
+    statistics np.percentile interpolates between, by counting, then numpy's own interpolation between
+    them (np.quantile of the pair at the same weight takes the same steps)."""
+    bits = _magnitude_bits(np.ascontiguousarray(gx, np.float32), np.ascontiguousarray(gy, np.float32))
+    n = bits.shape[0]
+    virtual = (n - 1) * np.true_divide(q, 100)  # as numpy's "linear" method
+    below = int(np.floor(virtual))
+    pair = np.array([_kth_smallest(bits, below), _kth_smallest(bits, min(below + 1, n - 1))], np.uint32)
+    return float(np.quantile(pair.view(np.float32), float(virtual - below)))  # (a Python float: float32 steps)
+
+
+@compiled
+def _not_oriented_edges(edges, gx, gy, tan):  # pragma: no cover (compiled)
+    """(~c).astype(np.uint8) of both channels c: edges > 0 & |gx| >= tan |gy| (UP_DOWN), and with gx and gy
+    swapped (SIDEWAYS), compared in float64 as numpy does with a float64 ``tan``."""
+    up_down = np.empty(edges.shape, np.uint8)
+    sideways = np.empty(edges.shape, np.uint8)
+    for i in range(edges.shape[0]):
+        for j in range(edges.shape[1]):
+            ax, ay = abs(np.float64(gx[i, j])), abs(np.float64(gy[i, j]))
+            e = edges[i, j] > 0
+            up_down[i, j] = 0 if e and ax >= tan * ay else 1
+            sideways[i, j] = 0 if e and ay >= tan * ax else 1
+    return up_down, sideways
+
+
+@compiled
+def _truncated(dist, t):  # pragma: no cover (compiled)
+    """np.minimum(dist, t) / t in float32 (``t`` a float32)."""
+    out = np.empty_like(dist)
+    for i in range(dist.shape[0]):
+        for j in range(dist.shape[1]):
+            out[i, j] = min(dist[i, j], t) / t
+    return out
+
+
+@compiled
+def _quantised(m, box, relative):  # pragma: no cover (compiled)
+    """np.round(np.clip(0.5 + m - box, 0, 1) * MAP_LEVELS).astype(np.uint16) in float32 (without ``relative``:
+    of m itself)."""
+    out = np.empty(m.shape, np.uint16)
+    half, levels = np.float32(0.5), np.float32(MAP_LEVELS)
+    for i in range(m.shape[0]):
+        for j in range(m.shape[1]):
+            v = half + m[i, j] - box[i, j] if relative else m[i, j]
+            v = min(max(v, np.float32(0.0)), np.float32(1.0))
+            out[i, j] = np.uint16(np.rint(v * levels))
+    return out
 
 
 @dataclass
@@ -204,7 +288,7 @@ def prepare_frames(frames: list, intensity_steps: bool = False) -> Scene:
                              f"{camera.height}x{camera.width}: pass the camera model of this image")
         given = _as_float(xyz, 3)  # kept as given (float32 from a scan: half the memory, the same values to the
         xyz = given.astype(np.float64, copy=False)  # compiled kernels, which widen them exactly)
-        ok = np.all(np.isfinite(xyz), axis=1) & (np.linalg.norm(xyz, axis=1) > MIN_RANGE_M)
+        ok = np.all(np.isfinite(xyz), axis=1) & (row_norms(xyz) > MIN_RANGE_M)
         inten = None if intensity is None else _kept(_as_float(intensity), ok)
         grey = cv2.cvtColor(np.asarray(image).astype(np.uint8), cv2.COLOR_RGB2GRAY)
         if edges is None:

@@ -17,6 +17,7 @@ import numpy as np
 
 from calib.errors import InputError
 from calib.geometry.camera import project_points
+from calib.geometry.point_kernels import row_norms
 from calib.types import CameraModel, Frame
 
 MAX_FRAMES = 50  # enough frames for a stable median and bootstrap; the network costs ~1 s a frame on CPU
@@ -152,7 +153,7 @@ def frame_quality(
     """
     xyz = np.asarray(xyz_prior_cam, dtype=np.float64).reshape(-1, 3)
     grey = _grey01(image_rgb)
-    rng = np.linalg.norm(xyz, axis=1)
+    rng = row_norms(xyz)
     ok = np.isfinite(rng) & (rng > MIN_DEPTH_M) & (rng < MAX_RANGE_M)
     valid = int(ok.sum())
     front = ok & (xyz[:, 2] > MIN_DEPTH_M)

@@ -23,6 +23,7 @@ import numpy as np
 
 from calib.geometry.lidar_edges import MIN_RANGE_M as MIN_EDGE_RANGE_M
 from calib.geometry.lidar_edges import scan_edges, scan_lines
+from calib.geometry.point_kernels import row_norms
 from calib.geometry.se3 import se3_log
 from calib.types import Frame
 
@@ -79,7 +80,7 @@ def _o3d_cloud(xyz: np.ndarray, normals: bool):
     from calib._open3d import open3d
 
     o3d = open3d()
-    r = np.linalg.norm(xyz, axis=1)
+    r = row_norms(xyz)
     pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(xyz[(r > MIN_RANGE_M) & (r < MAX_RANGE_M)]))
     pc = pc.voxel_down_sample(VOXEL_M)
     if normals:  # point-to-plane needs them on the target only
@@ -174,7 +175,7 @@ def deskew_frame(frame: Frame, intensity_steps: bool = False) -> tuple[Frame, Eg
     # scan lines from the raw scan: deskewing moves points across the azimuth seam the storage order shows
     ring = cloud.ring if cloud.ring is not None else scan_lines(cloud.xyz).astype(np.int16)
     raw = np.asarray(cloud.xyz, np.float64)
-    near = np.linalg.norm(raw, axis=1) > MIN_EDGE_RANGE_M  # as calib.refine_scene.prepare_frames
+    near = row_norms(raw) > MIN_EDGE_RANGE_M  # as calib.refine_scene.prepare_frames
     inten = None if cloud.intensity is None else cloud.intensity[near]
     edges, idx, kinds, spans = scan_edges(raw[near], ring[near], inten, intensity_steps)
     times = cloud.time_s[near][idx]

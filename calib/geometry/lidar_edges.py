@@ -11,6 +11,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from calib._jit import compiled
+from calib.geometry.point_kernels import row_norms
+
 JUMP_MIN_M = 0.3  # a range jump smaller than this is surface relief or noise, not an occlusion
 JUMP_REL = 0.1  # ... or smaller than 10 % of the near range (grazing surfaces step by r * dtheta / tan)
 MIN_RANGE_M = 1.0  # returns nearer than this are the vehicle itself (not scene edges)
@@ -74,25 +77,83 @@ def range_image(xyz: np.ndarray, ring: np.ndarray) -> tuple[np.ndarray, float]:
     med = np.bincount(ri, elev[ok], minlength=len(ids)) / np.maximum(np.bincount(ri, minlength=len(ids)), 1)
     row_of = np.full(int(ids.max()) + 1, -1)
     row_of[ids[np.argsort(-med)]] = np.arange(len(ids))  # row 0 = highest beam
-    order = np.lexsort((az, ring))
-    same = np.diff(ring[order]) == 0  # (mean elevation above: rows only need the beams' order)
-    daz = np.diff(az[order])[same]
-    daz = daz[daz > 1e-6]
+    daz = _ring_azimuth_steps(np.asarray(ring, np.int64), az)  # (mean elevation above: rows only need the beams' order)
     step = float(np.median(daz)) if len(daz) else np.deg2rad(0.2)
     w = max(int(round(2 * np.pi / step)), 1)
     rows = row_of[ring[ok]]
-    u = (az[ok] + np.pi) / (2 * np.pi) * w  # azimuth in bins
-    turn = 2 * np.pi * (u - np.floor(u))  # modulo one bin first: sin/cos of 2 pi u lose the last bits (real
+    u, turn = _azimuth_bins(az[ok], w)  # turn: modulo one bin first: sin/cos of 2 pi u lose the last bits (real
     # scans' weak phase then lands some returns a cell over)
     phase = np.arctan2(np.bincount(ri, np.sin(turn), minlength=len(ids)),
                        np.bincount(ri, np.cos(turn), minlength=len(ids))) / (2 * np.pi)  # (-0.5, 0.5] bin
-    cols = np.floor(u - phase[ri] + 0.5).astype(np.int64) % w
-    r = np.linalg.norm(xyz[ok], axis=1)
-    grid = np.full((len(ids), w), -1, dtype=np.int64)
+    r = row_norms(xyz[ok])
     pts = np.flatnonzero(ok)
-    far_first = np.argsort(-r)  # later writes win: the nearest return of a cell is written last
-    grid[rows[far_first], cols[far_first]] = pts[far_first]
+    grid, tied = _nearest_per_cell(rows, u, phase[ri], r, pts, len(ids), w)
+    if tied:  # two returns at one range in one cell (duplicated points): numpy's order decides, as it always did
+        cols = np.floor(u - phase[ri] + 0.5).astype(np.int64) % w
+        grid = np.full((len(ids), w), -1, dtype=np.int64)
+        far_first = np.argsort(-r)  # later writes win: the nearest return of a cell is written last
+        grid[rows[far_first], cols[far_first]] = pts[far_first]
     return grid, 2 * np.pi / w
+
+
+# range_image's per-point passes, compiled (a lexsort of the scan and an argsort of its ranges were two
+# thirds of its time); each gives what the numpy it replaced gave (tests/geometry/test_lidar_edges.py).
+@compiled
+def _ring_azimuth_steps(ring, az):  # pragma: no cover (compiled)
+    """The positive (> 1e-6 rad) azimuth steps between a ring's returns in azimuth order, every ring (-1
+    too) in turn: the steps np.diff(az[np.lexsort((az, ring))]) gives within rings, in some order."""
+    lo, hi = ring.min(), ring.max()
+    start = np.zeros(hi - lo + 2, np.int64)
+    for q in ring:
+        start[q - lo + 1] += 1
+    for k in range(1, start.shape[0]):
+        start[k] += start[k - 1]
+    fill = start.copy()
+    grouped = np.empty(az.shape[0])
+    for i in range(az.shape[0]):
+        g = ring[i] - lo
+        grouped[fill[g]] = az[i]
+        fill[g] += 1
+    steps = np.empty(az.shape[0])
+    n = 0
+    for g in range(start.shape[0] - 1):
+        seg = np.sort(grouped[start[g]:start[g + 1]])
+        for k in range(1, seg.shape[0]):
+            d = seg[k] - seg[k - 1]
+            if d > 1e-6:
+                steps[n] = d
+                n += 1
+    return steps[:n]
+
+
+@compiled
+def _azimuth_bins(az, w):  # pragma: no cover (compiled)
+    """u = (az + pi) / (2 pi) * w (azimuth in bins) and 2 pi (u - floor(u)), as numpy computes them."""
+    u = np.empty_like(az)
+    turn = np.empty_like(az)
+    for i in range(az.shape[0]):
+        u[i] = (az[i] + np.pi) / (2 * np.pi) * w
+        turn[i] = 2 * np.pi * (u[i] - np.floor(u[i]))
+    return u, turn
+
+
+@compiled
+def _nearest_per_cell(rows, u, phase, r, pts, height, w):  # pragma: no cover (compiled)
+    """The grid of the nearest return per cell, column floor(u - phase + 0.5) mod w; and whether any cell
+    had two nearest returns at exactly one range, or any range was NaN (the caller then lets numpy's sort
+    order decide)."""
+    grid = np.full((height, w), -1, np.int64)
+    best = np.full((height, w), np.inf)
+    tied = False
+    for i in range(u.shape[0]):
+        col = np.int64(np.floor(u[i] - phase[i] + 0.5)) % w
+        row = rows[i]
+        if r[i] < best[row, col]:
+            best[row, col] = r[i]
+            grid[row, col] = pts[i]
+        elif r[i] == best[row, col] or r[i] != r[i]:  # (a NaN range: numpy's sort puts it last)
+            tied = True
+    return grid, tied
 
 
 ALONG_RING, ACROSS_RINGS = 0, 1  # depth_edges' kinds: where the jump was found (see there)
@@ -143,7 +204,7 @@ def depth_edges(xyz: np.ndarray, ring: np.ndarray | None = None, return_near_ind
         grid, _ = range_image(xyz, ring)
     if grid.size == 0:
         return empty
-    rng = np.linalg.norm(xyz, axis=1)
+    rng = row_norms(xyz)
     R = np.where(grid >= 0, rng[np.maximum(grid, 0)], np.nan)
     unit = xyz / np.maximum(rng, 1e-9)[:, None]
     # The cell behind the near one only predicts where the near surface continues; an empty one (a
@@ -222,26 +283,46 @@ def intensity_edges(xyz: np.ndarray, intensity: np.ndarray, ring: np.ndarray | N
     scale = float(np.percentile(inten[np.isfinite(inten)], 99)) if np.isfinite(inten).any() else 0.0
     if not scale > 0:
         return empty
-    filled = grid >= 0
-    at = np.maximum(grid, 0)
-    R = np.where(filled, np.linalg.norm(xyz, axis=1)[at], np.nan)
-    V = np.where(filled, inten[at], np.nan)
-    shifts = (-1, 0, 1, 2)  # two cells before the step (between cells 0 and 1), two after; azimuth wraps
-    r = np.stack([np.roll(R, -k, axis=1) for k in shifts])
-    v = np.stack([np.roll(V, -k, axis=1) for k in shifts])
-    with np.errstate(invalid="ignore"):  # empty cells are nan: never valid
-        valid = ~np.isnan(r).any(axis=0) & ~np.isnan(v).any(axis=0)
-        one_surface = r.max(axis=0) - r.min(axis=0) <= np.maximum(0.15, SAME_SURFACE_REL * r.min(axis=0))
-        up = v[2:].mean(axis=0) > v[:2].mean(axis=0)  # the far side is the bright one
-        lo = np.where(up, v[:2].max(axis=0), v[2:].max(axis=0))  # the dark side's brightest ...
-        hi = np.where(up, v[2:].min(axis=0), v[:2].min(axis=0))  # ... below the bright side's darkest, by the margins
-        step = np.where(valid & one_surface & (hi - lo >= STEP_MIN * scale) & (hi >= STEP_RATIO * lo),
-                        (hi - lo) / scale, 0.0)
-    peak = (step > 0) & (step >= np.roll(step, 1, axis=1)) & (step > np.roll(step, -1, axis=1))
-    i, j = np.nonzero(peak)
+    i, j = np.nonzero(_step_peaks(grid, row_norms(xyz), inten, scale))
     pa, pb = grid[i, j], grid[i, (j + 1) % grid.shape[1]]
     points = 0.5 * (xyz[pa] + xyz[pb])
     return (points, pa.astype(np.int64)) if return_near_index else points
+
+
+@compiled
+def _step_peaks(grid, rng, inten, scale):  # pragma: no cover (compiled)
+    """(H, W) bool: the cells after which intensity_edges finds a step (a loop per cell over its four
+    neighbours along the ring, azimuth wrapping, in the float64 steps the numpy version took over stacked
+    rolled copies of the grid: the same cells, tests/geometry/test_point_kernels.py)."""
+    height, width = grid.shape
+    step = np.zeros((height, width))
+    r, v = np.empty(4), np.empty(4)
+    for a in range(height):
+        for b in range(width):
+            valid = True
+            for k in range(4):  # cells b-1, b, b+1, b+2: two before the step (between b and b+1), two after
+                g = grid[a, (b + k - 1) % width]
+                if g < 0 or np.isnan(rng[g]) or np.isnan(inten[g]):
+                    valid = False
+                    break
+                r[k], v[k] = rng[g], inten[g]
+            if not valid:
+                continue
+            r_min, r_max = min(min(r[0], r[1]), min(r[2], r[3])), max(max(r[0], r[1]), max(r[2], r[3]))
+            if not r_max - r_min <= max(0.15, SAME_SURFACE_REL * r_min):  # one surface
+                continue
+            if (v[2] + v[3]) / 2 > (v[0] + v[1]) / 2:  # the far side is the bright one
+                lo, hi = max(v[0], v[1]), min(v[2], v[3])  # the dark side's brightest, the bright side's darkest
+            else:
+                lo, hi = max(v[2], v[3]), min(v[0], v[1])
+            if hi - lo >= STEP_MIN * scale and hi >= STEP_RATIO * lo:
+                step[a, b] = (hi - lo) / scale
+    peak = np.zeros((height, width), np.bool_)
+    for a in range(height):
+        for b in range(width):
+            s = step[a, b]
+            peak[a, b] = s > 0 and s >= step[a, (b - 1) % width] and s > step[a, (b + 1) % width]
+    return peak
 
 
 def scan_edges(xyz: np.ndarray, ring: np.ndarray | None, intensity: np.ndarray | None = None, steps: bool = True

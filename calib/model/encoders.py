@@ -10,32 +10,41 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from calib._jit import compiled
+
 
 # ----------------------------------------------------------------------------------------------- points
-def farthest_point_sample(xyz: torch.Tensor, m: int, start: int = 0) -> torch.Tensor:
-    """Indices (m,) of farthest point sampling over (N, 3); deterministic from ``start``.
-
-    Runs in numpy on one contiguous array per coordinate with preallocated buffers: each of the m steps
-    is a few small in-place ufuncs (6x faster than an (N, 3) temporary and einsum, the same indices)."""
-    p = xyz.detach().cpu().numpy().astype(np.float32, copy=False)
-    n = p.shape[0]
-    m = min(m, n)
-    x, y, z = (np.ascontiguousarray(p[:, k]) for k in range(3))
-    idx = np.empty(m, dtype=np.int64)
+@compiled
+def _farthest_point_sample(x, y, z, m, start):  # pragma: no cover (compiled)
+    n = x.shape[0]
+    idx = np.empty(m, np.int64)
     dist = np.full(n, np.inf, np.float32)
-    d2, tmp = np.empty(n, np.float32), np.empty(n, np.float32)
     cur = start
     for i in range(m):
         idx[i] = cur
-        np.subtract(x, x[cur], out=d2)
-        np.multiply(d2, d2, out=d2)
-        for c in (y, z):
-            np.subtract(c, c[cur], out=tmp)
-            np.multiply(tmp, tmp, out=tmp)
-            np.add(d2, tmp, out=d2)
-        np.minimum(dist, d2, out=dist)
-        cur = int(np.argmax(dist))
-    return torch.from_numpy(idx).to(xyz.device)
+        cx, cy, cz = x[cur], y[cur], z[cur]
+        for j in range(n):  # (a loop of its own, vectorised)
+            dx, dy, dz = x[j] - cx, y[j] - cy, z[j] - cz
+            d = dx * dx + dy * dy + dz * dz  # float32, summed left to right (no fused multiply-add)
+            dist[j] = min(dist[j], d)
+        best, arg = dist[0], 0
+        for j in range(1, n):
+            if dist[j] > best:  # the first index of the largest, as np.argmax
+                best, arg = dist[j], j
+        cur = arg
+    return idx
+
+
+def farthest_point_sample(xyz: torch.Tensor, m: int, start: int = 0) -> torch.Tensor:
+    """Indices (m,) of farthest point sampling over (N, 3); deterministic from ``start``.
+
+    Compiled, in float32 on one contiguous array per coordinate: each step updates every point's distance
+    to the chosen set and finds the farthest in one pass (the numpy version, a few in-place ufuncs and an
+    argmax per step, took ~6 ms for a scan's 4096 points; the same indices: tests/model/test_encoders.py)."""
+    p = xyz.detach().cpu().numpy().astype(np.float32, copy=False)
+    m = min(m, p.shape[0])
+    x, y, z = (np.ascontiguousarray(p[:, k]) for k in range(3))
+    return torch.from_numpy(_farthest_point_sample(x, y, z, m, start)).to(xyz.device)
 
 
 def knn(query: torch.Tensor, ref: torch.Tensor, k: int, chunk: int = 2048) -> tuple[torch.Tensor, torch.Tensor]:

@@ -11,6 +11,7 @@ import cv2
 import numpy as np
 
 from calib.geometry.camera import resize_camera
+from calib.geometry.point_kernels import first_per_key, row_norms, stable_ranks
 from calib.types import CameraModel
 
 # ImageNet statistics: a common, fixed normalisation (no pretrained weights are used).
@@ -61,9 +62,7 @@ def normalize_intensity(intensity: np.ndarray | None, n: int) -> np.ndarray:
     x = np.asarray(intensity, np.float64).reshape(-1)
     if x.shape[0] != n or n == 0 or not np.all(np.isfinite(x)) or np.ptp(x) <= 0:
         return np.full(n, 0.5, np.float32)
-    ranks = np.empty(n, np.int64)
-    ranks[np.argsort(x, kind="stable")] = np.arange(n)  # the inverse permutation: each value's stable rank
-    return (ranks / max(n - 1, 1)).astype(np.float32)
+    return (stable_ranks(x) / max(n - 1, 1)).astype(np.float32)
 
 
 def voxel_downsample_indices(xyz: np.ndarray, voxel_m: float, rng: np.random.Generator) -> np.ndarray:
@@ -76,7 +75,7 @@ def voxel_downsample_indices(xyz: np.ndarray, voxel_m: float, rng: np.random.Gen
     span = cells.max(axis=0) + 1
     # one int64 key per voxel (row-major over the occupied box): 1-D unique is ~10x faster than axis=0
     keys = (cells[:, 0] * span[1] + cells[:, 1]) * span[2] + cells[:, 2]
-    _, first = np.unique(keys, return_index=True)  # first occurrence in perm order, as before
+    first = first_per_key(keys)  # first occurrence in perm order, as before
     return np.sort(perm[first])
 
 
@@ -91,7 +90,7 @@ def sample_points(
     """
     xyz = np.asarray(xyz, np.float32).reshape(-1, 3)
     inten = normalize_intensity(intensity, xyz.shape[0])
-    r = np.linalg.norm(xyz, axis=1)
+    r = row_norms(xyz)
     ok = np.flatnonzero(np.isfinite(xyz).all(axis=1) & (r > 0.5) & (r < max_range_m))
     if ok.shape[0] == 0:
         raise ValueError("the cloud has no finite points between 0.5 m and the maximum range")
