@@ -5,8 +5,17 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from calib.refine_scene import (CANNY_PERCENTILE, EDGE_BLUR_PX, MAP_LEVELS, ORIENTATION_SLACK_DEG, REF_WIDTH, SCALES,
-                                TEXTURE_WINDOW, _percentile_of_magnitude, edge_cost_maps)
+from calib.refine_scene import (
+    CANNY_PERCENTILE,
+    EDGE_BLUR_PX,
+    MAP_LEVELS,
+    ORIENTATION_SLACK_DEG,
+    REF_WIDTH,
+    SCALES,
+    TEXTURE_WINDOW,
+    _percentile_of_magnitude,
+    edge_cost_maps,
+)
 
 
 def _numpy_edge_cost_maps(img):
