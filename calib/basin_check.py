@@ -85,14 +85,17 @@ class BasinCheck:
                 "1-sigma includes that distance; compare the overlays in run.rrd")
 
 
-def basin_check(scene, refine, T_answer: np.ndarray, config: RunConfig, notes: list[str]
+def basin_check(scene, refine, T_answer: np.ndarray, config: RunConfig, notes: list[str], refold: bool = False
                 ) -> tuple[object, np.ndarray, BasinCheck | None]:
     """(refine, T_answer, BasinCheck): restart the edge refinement around the edge answer ``T_answer``
     (``refine``, an accepted RefineResult; ``scene``: prepare_frames' Scene). With config.basin_move, a
     restart's optimum that the frames prefer by more than BASIN_LEAD_SIGMAS and that lies inside the
     refinement's bounds around its own start becomes the answer (``refine`` updated to it, noted); ties are
-    then judged against the answer that stands. The check is None where it does not apply (no accepted edge
-    refinement, fewer than 3 frames to compare) or is switched off (basin_starts 0)."""
+    then judged against the answer that stands. ``refold``: the answer is judged on its refinement folds (a
+    second start's jittered folds, the jackknife 1-sigma): after a move they are solved again around the new
+    answer (folds_at), since those of the edge answer measured the spread about a pose that is not the answer
+    any more. The check is None where it does not apply (no accepted edge refinement, fewer than 3 frames to
+    compare) or is switched off (basin_starts 0)."""
     from calib.refine import Refinement, frame_edge_scores, solve_all
 
     if (config.basin_starts < 1 or not config.refine or refine is None or not refine.accepted
@@ -124,11 +127,24 @@ def basin_check(scene, refine, T_answer: np.ndarray, config: RunConfig, notes: l
         refine = replace(refine, T_cam_lidar=T_new, delta=refine.delta if refine.T_start is None else
                          delta_between(refine.T_start, T_new),
                          reason=refine.reason + f"; then {dr:.2f} deg, {dt:.3f} m to a better optimum nearby")
+        if refold:
+            refine = replace(refine, fold_deltas=folds_at(scene, T_new, config))
         T_answer = T_new
     elif out.delta is None:
         notes.append(f"basin check: image edges restarted {out.starts} times {config.basin_jitter_deg:g} deg / "
                      f"{config.basin_jitter_m:g} m off the answer found no other optimum the frames fit as well")
     return refine, T_answer, out
+
+
+def folds_at(scene, T: np.ndarray, config: RunConfig) -> np.ndarray:
+    """(k, 6) the refinement's jittered folds solved around ``T``: each fold's frames, started fold_jitter_deg /
+    fold_jitter_m off T (as a second start's folds are off its optimum), bounded around T; their optima as
+    tangents at T (quality.jackknife_covariance reads their spread)."""
+    from calib.refine import Refinement, solve_all
+
+    run = Refinement(scene, T, max_rot_deg=config.refine_max_rot_deg, max_trans_m=config.refine_max_trans_m,
+                     seed=config.seed, fold_jitter=(config.fold_jitter_deg, config.fold_jitter_m))
+    return run.jittered_fold_deltas(solve_all(run.folds_around(T), config.workers))
 
 
 def _tally(basin: BasinCheck, T_answer: np.ndarray, answer_scores: np.ndarray, others: list[np.ndarray],
@@ -229,5 +245,5 @@ def apply_basin(verdict: Verdict, covariance: np.ndarray, basin: BasinCheck | No
     return covariance
 
 
-__all__ = ["BASIN_LEAD_SIGMAS", "BasinCheck", "apply_basin", "basin_check", "edges_lead", "measured_from",
-           "paired_lead"]
+__all__ = ["BASIN_LEAD_SIGMAS", "BasinCheck", "apply_basin", "basin_check", "edges_lead", "folds_at",
+           "measured_from", "paired_lead"]

@@ -413,7 +413,7 @@ def run_camera(log_path: str, camera_topic: str | None, lidar_topic: str | None,
     refine, T_final, start, why = refine_stage(scene, fusion, prior_T, config, got.notes, got.heading, no_pose)
     if config.refine and config.basin_starts:
         progress(n, n, "looking for other optima of image edges around the answer")
-    refine, T_final, basin = basin_check(scene, refine, T_final, config, got.notes)
+    refine, T_final, basin = basin_check(scene, refine, T_final, config, got.notes, refold=start != "fused")
     t_refine = time.perf_counter()
 
     # 5. Judge: spread over frames, held-out reprojection, verdict with reasons.

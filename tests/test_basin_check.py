@@ -153,6 +153,23 @@ def test_a_refinement_stopped_short_of_a_better_optimum_moves_there_unless_told_
     assert basin.moved_lead > BASIN_LEAD_SIGMAS
 
 
+def test_after_a_move_the_folds_are_solved_again_around_the_new_answer(drive):  # noqa: F811
+    frames, T_gt, _ = drive
+    T_short = perturb(T_gt, _offset(np.random.default_rng(3), 1.0, 0.05))
+    stale = np.tile(_offset(np.random.default_rng(4), 1.5, 0.1), (3, 1))  # the folds of the edge answer
+    given = replace(_accepted(T_short), fold_deltas=stale)
+    kept_folds, moved, basin = basin_check(frames, given, T_short, RunConfig(), [])
+    assert basin.moved is not None
+    np.testing.assert_array_equal(kept_folds.fold_deltas, stale)  # an answer judged otherwise keeps them
+    refolded, moved_again, _ = basin_check(frames, given, T_short, RunConfig(), [], refold=True)
+    np.testing.assert_array_equal(moved_again, moved)  # the same answer, only its folds are new
+    folds = refolded.fold_deltas
+    assert folds.shape == (3, 6) and not np.array_equal(folds, stale)
+    for d in folds:  # tangents at the moved answer: each fold's optimum near it on this well-posed drive
+        rot_deg, trans_m = np.degrees(np.linalg.norm(d[:3])), np.linalg.norm(d[3:])
+        assert rot_deg < 0.5 and trans_m < 0.1, (rot_deg, trans_m)
+
+
 def test_the_basin_check_runs_only_on_an_accepted_edge_refinement(drive):  # noqa: F811
     frames, T_gt, _ = drive
     rejected = RefineResult(T_gt, False, "kept the start", 0.5, 0.5, 0.5, 0.5)
