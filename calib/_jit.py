@@ -91,3 +91,16 @@ def _float_intrinsics():
 
 
 fma, libm_pow = _float_intrinsics()
+
+
+@compiled
+def _identity(x):  # pragma: no cover (compiled)
+    return x
+
+
+def initialise() -> None:
+    """numba's one-time set-up in this process: ~0.35-0.45 s (LLVM, its target machine, the first kernel's
+    load from the cache), paid at the first compiled call. Called before forking workers (calib.frame_workers),
+    so they inherit it instead of each paying it again (stage 2's workers call compiled kernels from their
+    first frame on: calib/geometry/point_kernels.py)."""
+    _identity(0)

@@ -98,9 +98,11 @@ class TaskPool:
     def __enter__(self) -> TaskPool:
         global _FUNCTIONS
         if self.workers > 1:
+            from calib._jit import initialise
             from calib._threads import one_thread_libraries
 
             one_thread_libraries()  # before the fork: a worker must not inherit OpenCV's or BLAS' pools
+            initialise()  # numba's one-time set-up, once here rather than in every worker
             _FUNCTIONS = self.functions
             self._pool = multiprocessing.get_context("fork").Pool(self.workers, initializer=_init_worker)
         elif self.torch_threads_one:
