@@ -94,7 +94,7 @@ def edge_cost_maps(image_rgb: np.ndarray, scales: tuple = SCALES) -> list[np.nda
 
 
 # The per-pixel steps of edge_cost_maps between OpenCV's, compiled: each gives the numpy expression's bits
-# (named in its comment; tests/test_refine.py holds them to it), in one pass instead of several.
+# (named in its docstring or comment; tests/test_refine_scene.py holds them to it), in one pass instead of several.
 @compiled
 def _magnitude_bits(gx, gy):  # pragma: no cover (compiled)
     out = np.empty(gx.size, np.float32)
