@@ -97,7 +97,7 @@ def range_image(xyz: np.ndarray, ring: np.ndarray) -> tuple[np.ndarray, float]:
 
 
 # range_image's per-point passes, compiled (a lexsort of the scan and an argsort of its ranges were two
-# thirds of its time); each gives what the numpy it replaced gave (tests/geometry/test_lidar_edges.py).
+# thirds of its time); each gives what the numpy it replaced gave (tests/geometry/test_point_kernels.py).
 @compiled
 def _ring_azimuth_steps(ring, az):  # pragma: no cover (compiled)
     """The positive (> 1e-6 rad) azimuth steps between a ring's returns in azimuth order, every ring (-1

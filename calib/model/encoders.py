@@ -40,7 +40,7 @@ def farthest_point_sample(xyz: torch.Tensor, m: int, start: int = 0) -> torch.Te
 
     Compiled, in float32 on one contiguous array per coordinate: each step updates every point's distance
     to the chosen set and finds the farthest in one pass (the numpy version, a few in-place ufuncs and an
-    argmax per step, took ~6 ms for a scan's 4096 points; the same indices: tests/model/test_encoders.py)."""
+    argmax per step, took ~6 ms for a scan's 4096 points; the same indices: tests/geometry/test_point_kernels.py)."""
     p = xyz.detach().cpu().numpy().astype(np.float32, copy=False)
     m = min(m, p.shape[0])
     x, y, z = (np.ascontiguousarray(p[:, k]) for k in range(3))
