@@ -1,7 +1,9 @@
 """numba's njit with its on-disk cache where one can be written.
 
-The compiled kernels (calib/refine_kernel.py, calib/geometry/visibility.py) take ~3 s to compile once;
-numba caches them beside the module or in the user's cache folder. Where neither is writable (a
+The compiled kernels take ~10 s to compile once (the refinement's, calib/refine_kernel.py and
+calib/geometry/visibility.py, ~3 s; stage 2's, calib/geometry/point_kernels.py and beside range_image,
+edge_cost_maps and farthest point sampling, ~7 s, on the workers at their first frame: a fresh install's
+first run takes that much longer); numba caches them beside the module or in the user's cache folder. Where neither is writable (a
 read-only install, no HOME), numba refuses to cache at decoration time: compile in memory instead.
 
 A cached kernel is recompiled when its own file changes, not when a compiled helper it calls from another
