@@ -21,6 +21,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from calib._jit import compiled
 from calib.geometry.lidar_edges import MIN_RANGE_M as MIN_EDGE_RANGE_M
 from calib.geometry.lidar_edges import scan_edges, scan_lines
 from calib.geometry.point_kernels import row_norms
@@ -68,12 +69,25 @@ def deskew(xyz: np.ndarray, time_s: np.ndarray, twist: np.ndarray, t_ref_s: floa
     # exp(dt w) turns every point about the same axis k, by its own angle dt |w| (Rodrigues, no 3x3 per point)
     speed = float(np.linalg.norm(twist[:3]))
     k = twist[:3] / speed if speed > 0 else np.zeros(3)
-    angle = dt * speed
-    c, s = np.cos(angle)[:, None], np.sin(angle)[:, None]
     K = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])  # k x p = K p
-    rotated = xyz * c + (xyz @ K.T) * s + np.outer(xyz @ k, k) * (1 - c)
-    # translation: dt v + (dt w) x (dt v) / 2
-    return rotated + dt[:, None] * twist[3:] + 0.5 * (dt * dt)[:, None] * np.cross(twist[:3], twist[3:])
+    # rotated = xyz cos + (k x xyz) sin + k (k . xyz)(1 - cos); translation: dt v + (dt w) x (dt v) / 2. The two
+    # products go to BLAS as before; the rest is one compiled pass in numpy's order of operations (the same bits)
+    return _moved(xyz, xyz @ K.T, xyz @ k, dt, speed, k, twist[3:].copy(), np.cross(twist[:3], twist[3:]))
+
+
+@compiled
+def _moved(xyz, k_cross, k_dot, dt, speed, k, v, w_cross_v):  # pragma: no cover (compiled)
+    """xyz * c + k_cross * s + outer(k_dot, k) * (1 - c) + dt v + 0.5 dt^2 (w x v), c and s the cos and sin of
+    dt * speed, summed as numpy sums the expression written so."""
+    out = np.empty_like(xyz)
+    for i in range(xyz.shape[0]):
+        angle = dt[i] * speed
+        c, s = np.cos(angle), np.sin(angle)
+        half_dt2 = 0.5 * (dt[i] * dt[i])
+        for j in range(3):
+            rotated = xyz[i, j] * c + k_cross[i, j] * s + k_dot[i] * k[j] * (1 - c)
+            out[i, j] = rotated + dt[i] * v[j] + half_dt2 * w_cross_v[j]
+    return out
 
 
 def _o3d_cloud(xyz: np.ndarray, normals: bool):

@@ -170,3 +170,31 @@ def test_intensity_steps_are_the_numpy_ones():
         assert np.array_equal(_step_peaks(grid, row_norms(xyz), inten, scale),
                               _numpy_step_peaks(grid, xyz, inten, scale)), trial
         assert _numpy_step_peaks(grid, xyz, inten, scale).sum() > 0 or trial == 5
+
+
+def _numpy_deskew(xyz, time_s, twist, t_ref_s):
+    """ego_motion.deskew as it was written in numpy before its elementwise pass was compiled (session 23)."""
+    xyz = np.asarray(xyz, dtype=np.float64).reshape(-1, 3)
+    dt = np.asarray(time_s, dtype=np.float64).reshape(-1) - float(t_ref_s)
+    speed = float(np.linalg.norm(twist[:3]))
+    k = twist[:3] / speed if speed > 0 else np.zeros(3)
+    angle = dt * speed
+    c, s = np.cos(angle)[:, None], np.sin(angle)[:, None]
+    K = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
+    rotated = xyz * c + (xyz @ K.T) * s + np.outer(xyz @ k, k) * (1 - c)
+    return rotated + dt[:, None] * twist[3:] + 0.5 * (dt * dt)[:, None] * np.cross(twist[:3], twist[3:])
+
+
+def test_deskew_is_the_numpy_one():
+    from calib.geometry.ego_motion import deskew
+
+    rng = np.random.default_rng(6)
+    for trial in range(12):
+        n = int(rng.integers(1, 30000))
+        xyz = (rng.normal(size=(n, 3)) * 30).astype(np.float32 if trial % 2 else np.float64)
+        time_s = rng.uniform(-0.1, 0.1, n).astype(np.float32)
+        twist = rng.normal(size=6) * [0.3, 0.3, 0.3, 8, 8, 1]
+        if trial == 4:
+            twist[:3] = 0  # no rotation: k is zero
+        got, want = deskew(xyz, time_s, twist, 0.03), _numpy_deskew(xyz, time_s, twist, 0.03)
+        assert got.dtype == want.dtype and np.array_equal(got, want), trial
