@@ -2,9 +2,10 @@
 
 The compiled kernels take ~10 s to compile once (the refinement's, calib/refine_kernel.py and
 calib/geometry/visibility.py, ~3 s; stage 2's, calib/geometry/point_kernels.py and beside range_image,
-edge_cost_maps and farthest point sampling, ~7 s, on the workers at their first frame: a fresh install's
-first run takes that much longer); numba caches them beside the module or in the user's cache folder. Where neither is writable (a
-read-only install, no HOME), numba refuses to cache at decoration time: compile in memory instead.
+edge_cost_maps, deskew and farthest point sampling, ~7 s, on the workers at their first frame: a fresh
+install's first run takes that much longer); numba caches them beside the module or in the user's cache
+folder. Where neither is writable (a read-only install, no HOME), numba refuses to cache at decoration
+time: compile in memory instead.
 
 A cached kernel is recompiled when its own file changes, not when a compiled helper it calls from another
 file does (numba's cache looks at the kernel's file only: numba/numba#9563). refine_kernel's culling calls
