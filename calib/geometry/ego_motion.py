@@ -72,7 +72,7 @@ def deskew(xyz: np.ndarray, time_s: np.ndarray, twist: np.ndarray, t_ref_s: floa
     K = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])  # k x p = K p
     # rotated = xyz cos + (k x xyz) sin + k (k . xyz)(1 - cos); translation: dt v + (dt w) x (dt v) / 2. The two
     # products go to BLAS as before; the rest is one compiled pass in numpy's order of operations (the same bits)
-    return _moved(xyz, xyz @ K.T, xyz @ k, dt, speed, k, twist[3:].copy(), np.cross(twist[:3], twist[3:]))
+    return _moved(xyz, xyz @ K.T, xyz @ k, dt, speed, k, twist[3:], np.cross(twist[:3], twist[3:]))
 
 
 @compiled

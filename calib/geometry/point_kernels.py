@@ -42,40 +42,47 @@ def row_norms(x: np.ndarray) -> np.ndarray:
     return _row_norms(x, np.empty(x.shape[0], x.dtype))
 
 
+def _stable_order(keys: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+    """(the int64 keys sorted, each one's position), equal keys in position order: what a stable argsort
+    gives, from one plain sort of each key packed with its position into one integer (numpy's plain integer
+    sort is several times faster than its stable argsort). None where the packing would overflow int64."""
+    n = keys.shape[0]
+    shift = max(n - 1, 1).bit_length()
+    limit = 1 << (62 - shift)
+    if n == 0 or int(keys.min()) < -limit or int(keys.max()) >= limit:
+        return None
+    packed = np.sort((keys << shift) + np.arange(n))
+    return packed >> shift, packed & ((1 << shift) - 1)
+
+
 def first_per_key(keys: np.ndarray) -> np.ndarray:
     """Position of the first occurrence of each distinct int64 key, in ascending key order:
-    ``np.unique(keys, return_index=True)[1]``. One sort of (key, position) packed into one integer
-    where it fits (the stable argsort np.unique uses costs ~3x more); np.unique where it does not."""
+    ``np.unique(keys, return_index=True)[1]`` (through _stable_order where it fits: the stable argsort
+    np.unique uses costs ~3x more; np.unique where it does not)."""
     keys = np.asarray(keys, np.int64).reshape(-1)
-    n = keys.shape[0]
-    if n == 0:
+    if keys.shape[0] == 0:
         return np.zeros(0, np.int64)
-    lo, hi = int(keys.min()), int(keys.max())
-    if lo < 0 or (hi + 1) * n >= 2**62:
+    order = _stable_order(keys)
+    if order is None:
         return np.unique(keys, return_index=True)[1]
-    packed = np.sort(keys * n + np.arange(n))
-    key = packed // n
-    first = np.r_[True, key[1:] != key[:-1]]
-    return packed[first] % n
+    key, position = order
+    return position[np.r_[True, key[1:] != key[:-1]]]
 
 
 def stable_ranks(x: np.ndarray) -> np.ndarray:
     """(N,) int64: each value's position in the stable sort of the finite float array ``x`` (equal values
     keep their order): ``ranks[np.argsort(x, kind="stable")] = np.arange(n)``. Values that float32 holds
-    exactly (a scan's intensities) are sorted as their float32 bits packed with their positions (the bits
-    of a float, as an integer, order as the float does once negative ones are mirrored; -0 and 0 tie)."""
+    exactly (a scan's intensities) are sorted as their float32 bits (_stable_order: the bits of a float, as
+    an integer, order as the float does once negative ones are mirrored; -0 and 0 tie)."""
     x = np.asarray(x).reshape(-1)
     n = x.shape[0]
     ranks = np.empty(n, np.int64)
     x32 = x.astype(np.float32)
-    if n >= 2**30 or not np.array_equal(x32, x):
-        ranks[np.argsort(x, kind="stable")] = np.arange(n)
-        return ranks
-    bits = x32.view(np.int32).astype(np.int64)
-    key = np.where(bits < 0, -(bits & 0x7FFFFFFF), bits)
-    shift = max(n - 1, 1).bit_length()
-    order = np.sort((key << shift) + np.arange(n)) & ((1 << shift) - 1)
-    ranks[order] = np.arange(n)
+    order = None
+    if np.array_equal(x32, x):
+        bits = x32.view(np.int32).astype(np.int64)
+        order = _stable_order(np.where(bits < 0, -(bits & 0x7FFFFFFF), bits))
+    ranks[np.argsort(x, kind="stable") if order is None else order[1]] = np.arange(n)
     return ranks
 
 
