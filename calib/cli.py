@@ -88,6 +88,9 @@ def topics(log: str, intrinsics: str | None, as_json: bool) -> None:
 @click.option("--config", "config_path", type=click.Path(), help="YAML overriding pipeline defaults.")
 @click.option("--receive-time", is_flag=True, help="Sync on log receive time instead of header stamps.")
 @click.option("--sync-tolerance-ms", type=float, default=None, help="Max scan-image gap (default: half the LiDAR period).")
+@click.option("--camera-latency-ms", type=float, default=None,
+              help="The camera's stamps minus its exposures, on the LiDAR's clock (default 0; measured where the "
+                   "drive's speeds differ).")
 @_handle_errors
 def run(**kwargs) -> None:
     """Calibrate the LiDAR against the camera(s) of LOG. Exit 0 PASS/WARN, 2 FAIL."""
@@ -176,15 +179,20 @@ def eval_cmd(data, protocol, weights, noise, occlusion, methods, out_dir, max_sa
 @click.option("--format", "fmt", default="mcap-ros2", show_default=True,
               help="mcap-ros2 | mcap-ros1 | ros1-bag | ros2-db3 | ros2-mcap")
 @click.option("--time-offset-ms", default=0.0, show_default=True, help="Camera minus LiDAR time offset.")
+@click.option("--stamp-latency-ms", default=0.0, show_default=True,
+              help="The camera's stamps this much after its exposures (a hidden latency).")
+@click.option("--speed-swing", default=0.0, show_default=True, help="Speed swing either side of 8 m/s (m/s).")
 @click.option("--image-encoding", default="jpeg", show_default=True, help="rgb8, jpeg, png, ...")
 @click.option("--tf/--no-tf", "write_tf", default=False, help="Write the true mounts to /tf_static.")
 @_handle_errors
-def sim(output, seed, frames, camera, lidar_model, fmt, time_offset_ms, image_encoding, write_tf) -> None:
+def sim(output, seed, frames, camera, lidar_model, fmt, time_offset_ms, stamp_latency_ms, speed_swing, image_encoding,
+        write_tf) -> None:
     """Write a synthetic drive log with exact ground truth (OUTPUT plus OUTPUT's .gt.yaml)."""
     from calib.sim.writers import make_log
 
     paths = make_log(output, seed=seed, frames=frames, lidar_model=lidar_model, camera=camera, fmt=fmt,
-                     time_offset_ms=time_offset_ms, image_encoding=image_encoding, write_tf=write_tf)
+                     time_offset_ms=time_offset_ms, image_encoding=image_encoding, write_tf=write_tf,
+                     stamp_latency_ms=stamp_latency_ms, speed_swing_mps=speed_swing)
     click.echo(f"wrote {paths['log']} and {paths['ground_truth']}")
 
 

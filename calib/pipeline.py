@@ -22,6 +22,7 @@ from calib.geometry.motion_heading import heading_frame_indices, heading_pair, u
 from calib.geometry.pnp import solve_pnp_ransac
 from calib.geometry.se3 import T_CAM_LIDAR_FORWARD, invert, transform_points
 from calib.intensity_check import bias_stage
+from calib.latency_check import LatencyResult, judge_latency, latency_check
 from calib.quality import (
     Verdict,
     advise_longer_drive,
@@ -97,6 +98,11 @@ class RunConfig:
     basin_jitter_m: float = 0.05  # ... the starts lie a good prior's error off (the bench's 1 deg / 5 cm prior)
     basin_move: bool = True  # ... and an optimum among them the frames clearly prefer becomes the answer (108 bench
     # runs: 72 within 0.2 deg / 3 cm against 69 without, 3 PASS beyond it against 4; docs/results.md, session 16)
+    camera_latency_ms: float = 0.0  # the camera's stamps minus its exposures, on the LiDAR's clock
+    # (--camera-latency-ms): images are paired with scans, and scans deskewed, at stamp - latency
+    latency_check: bool = True  # stage 5: the latency solved with the extrinsic where the frames' speeds differ;
+    # where it matters the camera is calibrated again at it (calib/latency_check.py: a simulated 30 ms at ~9 m/s
+    # gave a PASS 32 cm off without; docs/results.md, session 25)
     seed: int = 0
 
     @classmethod
@@ -151,6 +157,8 @@ class CameraRun:
     basin: object = None  # basin_check.BasinCheck of the edge answer, or None where it did not run
     sweep: SweepOutcome | None = None  # what picked the network's start, with no prior (start_sweep.py)
     heading_err_deg: float = float("nan")  # the answer against the direction of travel (travel_check.judge_heading)
+    latency: LatencyResult | None = None  # the camera's latency solved for at the answer (calib.latency_check)
+    camera_latency_ms: float = 0.0  # the latency its images were paired and its scans deskewed at
 
 
 # ------------------------------------------------------------------------------------------ stage 2
@@ -237,6 +245,8 @@ def process_frame(frame: Frame, T_init: np.ndarray, estimator, config: RunConfig
         scene = prepare_frames([(thin.image.pixels, thin.camera, c.xyz, c.intensity, c.ring,
                                  thin.meta.get("depth_edges"), thin.meta.get("depth_edge_kinds"),
                                  thin.meta.get("depth_edge_spans"))], config.intensity_steps)[0]
+        if motion is not None and motion.ok and not why:  # what calib.time_offset_check moves the scan by
+            scene = replace(scene, twist=np.asarray(motion.twist, np.float64))
     rec.seconds = time.perf_counter() - t
     return FrameOutcome(thin, rec, est, f"scans not deskewed ({why})" if why else "", scene)
 
@@ -368,7 +378,26 @@ def _deskew(frame: Frame, config: RunConfig):
 def run_camera(log_path: str, camera_topic: str | None, lidar_topic: str | None, intrinsics,
                prior_T: np.ndarray | None, estimator, config: RunConfig, progress, use_receive_time: bool = False,
                tolerance_ns: int | None = None) -> CameraRun:
-    """Calibrate one camera against the LiDAR. ``progress(done, total, note)`` is called per frame."""
+    """Calibrate one camera against the LiDAR. ``progress(done, total, note)`` is called per frame. Where the
+    camera's latency matters (calib.latency_check), the camera is calibrated once more, its images paired and
+    its scans deskewed at the estimate (``CameraRun.camera_latency_ms`` says what the answer used)."""
+    args = (log_path, camera_topic, lidar_topic, intrinsics, prior_T, estimator)
+    run = _run_camera_once(*args, config, progress, use_receive_time, tolerance_ns)
+    first = run.latency
+    if first is not None and first.matters:
+        config = replace(config, camera_latency_ms=config.camera_latency_ms + first.latency_ms)
+        del run  # its frames go before the second run reads them again
+        run = _run_camera_once(*args, config, lambda done, total, note: progress(
+            done, total, f"again at a {config.camera_latency_ms:.0f} ms latency: {note}"), use_receive_time, tolerance_ns)
+    else:
+        first = None
+    judge_latency(run.verdict, run.latency, config.camera_latency_ms, first, run.notes)
+    return run
+
+
+def _run_camera_once(log_path: str, camera_topic: str | None, lidar_topic: str | None, intrinsics,
+                     prior_T: np.ndarray | None, estimator, config: RunConfig, progress, use_receive_time: bool,
+                     tolerance_ns: int | None) -> CameraRun:
     from calib._memory import return_freed_memory
     from calib._threads import one_thread_libraries
     from calib.io import open_log, plan_sync
@@ -379,7 +408,8 @@ def run_camera(log_path: str, camera_topic: str | None, lidar_topic: str | None,
     with open_log(log_path) as log:
         # 1. Select candidates from stamps alone, spread over the drive; content gates come per frame.
         plan = plan_sync(log, camera_topic=camera_topic, lidar_topic=lidar_topic, intrinsics=intrinsics,
-                         use_receive_time=use_receive_time, tolerance_ns=tolerance_ns)
+                         use_receive_time=use_receive_time, tolerance_ns=tolerance_ns,
+                         latency_ns=int(round(config.camera_latency_ms * 1e6)))
         skipped: list[int] = []  # filled by the content gates as the frames stream past
         # 2. Per frame: network -> correspondences -> RANSAC PnP (first, the direction of travel).
         got = collect_estimates(spread_frames(log, plan, config.max_frames, config.candidate_factor, config.deskew,
@@ -446,6 +476,10 @@ def run_camera(log_path: str, camera_topic: str | None, lidar_topic: str | None,
     if start != "fused":  # WARN at best so far: lifted where evidence independent of image edges agrees
         confirm_second_start(verdict, refine, check, heading_err, prior_T, T_final, fusion is not None, got.notes)
     advise_longer_drive(verdict, len(got.frames), config.max_frames)
+    latency = None
+    if config.refine and config.latency_check:
+        progress(n, n, "solving for the camera's latency")
+        latency = latency_check(scene, T_final, config.workers, config.seed)
     t_judge = time.perf_counter()
     return CameraRun(
         camera_topic=plan.camera_topic,
@@ -470,6 +504,8 @@ def run_camera(log_path: str, camera_topic: str | None, lidar_topic: str | None,
         joint=joint,
         sweep=got.sweep,
         heading_err_deg=heading_err,
+        latency=latency,
+        camera_latency_ms=config.camera_latency_ms,
         timings={"network_s": t_net - t0, "fuse_s": t_fuse - t_net, "refine_s": t_refine - t_fuse,
                  "judge_s": t_judge - t_refine, "total_s": t_judge - t0, "frames": len(got.frames)},
     )

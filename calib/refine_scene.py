@@ -189,6 +189,7 @@ class SceneFrame:
     edge_xyz: np.ndarray  # (E, 3) every depth-edge point, before occlusion culling
     edge_kind: np.ndarray  # (E,) lidar_edges.ALONG_RING / ACROSS_RINGS, or -1 (unknown: any edge)
     edge_span: np.ndarray | None = None  # (E, 3) half-span of each (the contour lies on edge_xyz +- it), or None
+    twist: np.ndarray | None = None  # (6,) the LiDAR's body twist [w rad/s, v m/s] at its scan (ego_motion), or None
 
 
 def camera_key(camera: CameraModel) -> tuple:

@@ -19,6 +19,7 @@ from calib.export.atomic import atomic_write_text
 from calib.pipeline import START_LABELS, CameraRun, RunConfig, deviation, run_camera
 
 EXIT_FAIL_VERDICT = 2
+MAX_GIVEN_LATENCY_MS = 1000.0  # a --camera-latency-ms beyond this is a unit mistake (seconds, microseconds)
 
 
 def _progress_factory(console):
@@ -44,7 +45,8 @@ def _camera_name(topic: str) -> str:
     return "_".join(parts) or "camera"
 
 
-def load_config(path: str | None, max_frames: int) -> RunConfig:
+def load_config(path: str | None, max_frames: int, camera_latency_ms: float | None = None) -> RunConfig:
+    """--config's settings, with the flags that set one (--max-frames; --camera-latency-ms where given)."""
     values = {}
     if path:
         try:
@@ -54,6 +56,11 @@ def load_config(path: str | None, max_frames: int) -> RunConfig:
         if not isinstance(values, dict):
             raise InputError(f"--config {path}: expected a YAML mapping of pipeline settings")
     values.setdefault("max_frames", max_frames)
+    if camera_latency_ms is not None:
+        if not np.isfinite(camera_latency_ms) or abs(camera_latency_ms) > MAX_GIVEN_LATENCY_MS:
+            raise InputError(f"--camera-latency-ms {camera_latency_ms:g}: give the camera's stamps minus its exposures "
+                             f"in milliseconds, within +-{MAX_GIVEN_LATENCY_MS:g}")
+        values["camera_latency_ms"] = float(camera_latency_ms)
     return RunConfig.from_dict(values)
 
 
@@ -149,7 +156,7 @@ def _prior(spec, log_path, camera_topic, lidar_topic):
 
 
 def run_from_cli(log: str, camera, lidar, intrinsics, init, max_frames, weights, device, out_dir, write_rerun,
-                 spawn, config_path, receive_time, sync_tolerance_ms=None) -> int:
+                 spawn, config_path, receive_time, sync_tolerance_ms=None, camera_latency_ms=None) -> int:
     """`calib run`; returns the exit code (0 PASS/WARN, 2 FAIL)."""
     import sys
 
@@ -163,7 +170,7 @@ def run_from_cli(log: str, camera, lidar, intrinsics, init, max_frames, weights,
     log_name = Path(log_path.rstrip("/")).name
     base_out = Path(out_dir) if out_dir else Path("calib_out") / Path(log_name).stem
     _check_writable(base_out)
-    config = load_config(config_path, max_frames)
+    config = load_config(config_path, max_frames, camera_latency_ms)
     if init not in (None, "tf"):  # a bad prior should fail before the network loads
         _prior(init, log_path, None, lidar)
 
@@ -171,7 +178,6 @@ def run_from_cli(log: str, camera, lidar, intrinsics, init, max_frames, weights,
 
     t0 = time.perf_counter()
     estimator = load_estimator(weights, device=device)
-    method = method_record(estimator, weights, config)
     topics = _camera_topics(log_path, camera)
     results, failed = [], []
     for topic in topics:
@@ -199,8 +205,10 @@ def run_from_cli(log: str, camera, lidar, intrinsics, init, max_frames, weights,
         if prior_T is not None:
             dr, dt = deviation(prior_T, run.T_final)
             run.notes.append(f"distance from the --init prior: {dr:.2f} deg, {dt:.3f} m")
-        calibration = build_calibration(run, log_name, method)
-        write_outputs(cam_out, run, calibration, config, write_rerun, name, log_name)
+        used = config if run.camera_latency_ms == config.camera_latency_ms else \
+            dataclasses.replace(config, camera_latency_ms=run.camera_latency_ms)  # measured and applied: recorded
+        calibration = build_calibration(run, log_name, method_record(estimator, weights, used))
+        write_outputs(cam_out, run, calibration, used, write_rerun, name, log_name)
         # the summary needs the answer only: the run's frames (images, clouds) go now, not after every camera
         results.append((SimpleNamespace(camera_topic=run.camera_topic, T_final=run.T_final,
                                         confirmation=run.verdict.confirmation), calibration, cam_out, prior_T))

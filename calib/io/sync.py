@@ -46,8 +46,8 @@ class SyncPair:
     scan_seq: int
     image_seq: int
     scan_stamp_ns: int
-    image_stamp_ns: int
-    gap_ns: int  # image stamp minus scan stamp (on the clock chosen for sync)
+    image_stamp_ns: int  # less the camera's latency, where one is given (plan_sync): the exposure
+    gap_ns: int  # image stamp minus scan stamp (on the clock chosen for sync; the exposure's, with a latency)
 
 
 @dataclass
@@ -174,15 +174,18 @@ def plan_sync(
     intrinsics: CameraModel | str | Path | None = None,
     use_receive_time: bool = False,
     tolerance_ns: int | None = None,
+    latency_ns: int = 0,
 ) -> SyncPlan:
     """First pass over stamps only; see the module docstring. Raises LogError / SyncError.
 
     ``camera`` in the plan is the given intrinsics, else the camera's first CameraInfo, else None (the
-    error is raised by ``iter_frames``, so ``calib topics`` can still report the log).
+    error is raised by ``iter_frames``, so ``calib topics`` can still report the log). ``latency_ns``: the
+    camera's stamps minus its exposures (calib.latency_check): images are paired, and their gaps taken, at
+    stamp - latency.
     """
     if not isinstance(log, Log):
         with open_log(log) as opened:
-            return plan_sync(opened, camera_topic, lidar_topic, intrinsics, use_receive_time, tolerance_ns)
+            return plan_sync(opened, camera_topic, lidar_topic, intrinsics, use_receive_time, tolerance_ns, latency_ns)
     camera_topic, lidar_topic = choose_topics(log, camera_topic, lidar_topic)
     info_topic = find_camera_info_topic(log, camera_topic)
     camera, source = _resolve_intrinsics(intrinsics)
@@ -193,7 +196,8 @@ def plan_sync(
         if isinstance(info, Exception):
             raise info
         camera, source = info, info_topic
-    plan = plan_from_stamps(stamps[camera_topic], stamps[lidar_topic], camera_topic, lidar_topic, info_topic, camera,
+    image_ns = stamps[camera_topic] - np.int64(latency_ns) if latency_ns else stamps[camera_topic]
+    plan = plan_from_stamps(image_ns, stamps[lidar_topic], camera_topic, lidar_topic, info_topic, camera,
                             source, use_receive_time, tolerance_ns)
     plan.camera_frame_id, plan.lidar_frame_id = frame_ids.get(camera_topic, ""), frame_ids.get(lidar_topic, "")
     plan.image_log_ns, plan.scan_log_ns, plan.indexed = log_ns[camera_topic], log_ns[lidar_topic], indexed

@@ -3,7 +3,9 @@
 Timing: a sweep starts facing backwards and lasts ``period_s``; the camera is triggered when the LiDAR
 faces forward (half a sweep in, like KITTI) plus ``time_offset_ms``. The scan's ``stamp_ns`` is that
 forward-facing instant, so per-point ``time_s`` runs from -period/2 to +period/2 and ``gap_ns`` (image stamp
-minus scan stamp) is exactly the time offset: nearest-stamp sync pairs them without ambiguity. Each point is
+minus scan stamp) is exactly the time offset: nearest-stamp sync pairs them without ambiguity. A camera whose
+stamps lie (``stamp_latency_ms``: a driver that stamps on receipt, an unsynchronised clock) is stamped that much
+after its exposure; nothing in the log shows it. Each point is
 measured from the pose at its own time (motion distortion, switch off with ``motion_distortion=False``);
 moving actors are placed at the sweep's middle for the scan and at the exposure time for the image.
 """
@@ -26,21 +28,35 @@ from calib.types import Frame, Image, PointCloud
 
 @dataclass
 class Trajectory:
-    """Vehicle driving +x along a lane at ``speed`` m/s with a gentle weave (amplitude m, period s)."""
+    """Vehicle driving +x along a lane at ``speed`` m/s with a gentle weave (amplitude m, period s); with
+    ``speed_swing`` the speed is ``speed + speed_swing * sin(2 pi t / swing_period_s)`` (braking and speeding
+    up, as a real drive does: what tells a camera's time offset from its mount, calib.time_offset_check)."""
 
     x0: float
     y0: float
     speed: float
     weave_m: float = 0.3
     weave_period_s: float = 9.0
+    speed_swing: float = 0.0
+    swing_period_s: float = 8.0
+
+    def speed_at(self, t: np.ndarray | float) -> np.ndarray:
+        """Forward speed (m/s) at time t (s)."""
+        t = np.asarray(t, dtype=np.float64)
+        return self.speed + self.speed_swing * np.sin(2 * np.pi * t / self.swing_period_s)
 
     def pose(self, t: np.ndarray | float) -> np.ndarray:
         """T_world_vehicle (4, 4) at time t (s), or (N, 4, 4) for an array of times."""
         t = np.atleast_1d(np.asarray(t, dtype=np.float64))
         w = 2 * np.pi / self.weave_period_s
         x = self.x0 + self.speed * t
+        speed = self.speed
+        if self.speed_swing:
+            ws = 2 * np.pi / self.swing_period_s
+            x = x + self.speed_swing * (1 - np.cos(ws * t)) / ws
+            speed = self.speed_at(t)
         y = self.y0 + self.weave_m * np.sin(w * t)
-        yaw = np.arctan2(self.weave_m * w * np.cos(w * t), self.speed)
+        yaw = np.arctan2(self.weave_m * w * np.cos(w * t), speed)
         c, s = np.cos(yaw), np.sin(yaw)
         T = np.tile(np.eye(4), (len(t), 1, 1))
         T[:, 0, 0], T[:, 0, 1], T[:, 1, 0], T[:, 1, 1] = c, -s, s, c
@@ -51,12 +67,14 @@ class Trajectory:
 def simulate_drive(seed: int, num_frames: int, rig: Rig, time_offset_ms: float = 0.0, speed_mps: float = 8.0,
                    rate_hz: float = 10.0, motion_distortion: bool = True, start_stamp_ns: int = 1_700_000_000_000_000_000,
                    column_scale: float = 1.0, camera_frame_id: str = "camera_optical",
-                   lidar_frame_id: str = "lidar", nthreads: int = 0, keep_depth: bool = False) -> Iterator[Frame]:
+                   lidar_frame_id: str = "lidar", nthreads: int = 0, keep_depth: bool = False,
+                   speed_swing_mps: float = 0.0, stamp_latency_ms: float = 0.0) -> Iterator[Frame]:
     """Yield ``num_frames`` synchronized Frames of one drive; ``Frame.meta`` holds the world poses.
 
     Deterministic per seed. ``T_cam_lidar_gt`` is the rig's ground truth on every frame; ``gap_ns`` is the
-    image stamp minus the scan stamp (the offset). ``keep_depth`` adds the camera's
-    z-depth image (H, W) f32 (m, inf = sky) as ``meta["depth"]``.
+    image stamp minus the scan stamp (the offset, plus ``stamp_latency_ms``: the camera's stamps that much
+    after its exposures). ``speed_swing_mps``: the speed swings that far either side of ``speed_mps``
+    (Trajectory). ``keep_depth`` adds the camera's z-depth image (H, W) f32 (m, inf = sky) as ``meta["depth"]``.
     """
     if num_frames < 1:
         raise InputError(f"num_frames must be >= 1, got {num_frames}")
@@ -65,7 +83,9 @@ def simulate_drive(seed: int, num_frames: int, rig: Rig, time_offset_ms: float =
     world = make_world(seed, length_m=max(240.0, speed_mps * duration + 80.0))
     lane = min(world.lanes_y)  # rightmost lane driving +x
     weave = float(rng.uniform(0.0, 0.5)) if speed_mps > 0.5 else 0.0  # a parked car does not weave
-    traj = Trajectory(20.0, lane, speed_mps, weave_m=weave)
+    if speed_swing_mps < 0 or speed_swing_mps > speed_mps:
+        raise InputError(f"speed_swing_mps must lie in [0, speed_mps] (the car never reverses), got {speed_swing_mps}")
+    traj = Trajectory(20.0, lane, speed_mps, weave_m=weave, speed_swing=speed_swing_mps)
     ts = np.arange(0.0, duration + 0.2, 0.05)
     world.drop_actors_near(traj.pose(np.r_[ts, ts[-1] + 0.05])[:, :2, 3], np.r_[ts, ts[-1] + 0.05], radius=5.0)
     model = get_lidar_model(rig.lidar_model, column_scale)
@@ -87,7 +107,7 @@ def simulate_drive(seed: int, num_frames: int, rig: Rig, time_offset_ms: float =
         pixels = develop(radiance, imaging, rng, meter_mask=np.isfinite(depth))
         extra = {"depth": depth.astype(np.float32)} if keep_depth else {}
         stamp = start_stamp_ns + int(round((t0 + model.period_s / 2) * 1e9))
-        cam_stamp = start_stamp_ns + int(round(t_cam * 1e9))
+        cam_stamp = start_stamp_ns + int(round((t_cam + stamp_latency_ms * 1e-3) * 1e9))
         time_s = (scan.time_s - model.period_s / 2).astype(np.float32)
         cloud = PointCloud(scan.xyz, scan.intensity, time_s, stamp, lidar_frame_id)
         yield Frame(i, cloud, Image(pixels, cam_stamp, camera_frame_id), rig.camera, cam_stamp - stamp,

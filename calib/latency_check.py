@@ -1,0 +1,224 @@
+"""The camera's latency: how far its stamps lag its exposures, against the LiDAR's clock.
+
+A camera stamped late (a driver that stamps on receipt, a clock that is not synchronised) has every scan
+deskewed to the wrong instant: moved by the car's motion over the latency, ``v * latency`` along the direction
+of travel. At one speed that is a shifted mount, and no frame can tell the two apart: a simulated 30 ms at
+~9 m/s gave a PASS 32 cm off stating 0.7 cm (docs/results.md, session 25). Where the frames' speeds differ,
+frames moving fast and slow agree only at the right latency, so it is solved for with the extrinsic: each
+frame's edge points moved by its own twist over the latency, ``exp(latency * xi_f) p`` (the scan at the
+exposure, ``latency`` before the stamp: geometry.ego_motion.deskew's convention), on image edges.
+
+``latency_check`` gives the estimate, its spread over folds of frames and whether it matters; the pipeline runs
+the camera again with the scans deskewed to the corrected times where it does (``calib.pipeline.run_camera``),
+and ``judge_latency`` says so in the verdict.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from functools import partial
+
+import numpy as np
+from scipy.optimize import minimize
+
+from calib._jit import compiled
+from calib.frame_workers import run_tasks
+from calib.geometry.se3 import perturb
+from calib.quality import Verdict
+from calib.refine import ORIENTED_WEIGHT, POWELL_FTOL, POWELL_XTOL, Refinement
+from calib.refine_kernel import edge_cost_sums, perturb_pose
+from calib.refine_scene import camera_key
+
+# Defaults, each with why (synthetic drives only: tools/bench_latency.py).
+MIN_FRAMES = 6  # frames with a measured twist; fewer cannot split into folds that each still tell speeds apart
+MIN_SPEED_SPREAD_MPS = 1.0  # standard deviation of the frames' speeds below which the latency is not told from the
+# translation along the direction of travel (a drive at one speed: every frame moved alike)
+MAX_LATENCY_MS = 150.0  # the solve's bound either way: beyond it nearest-stamp sync pairs the wrong scan anyway
+MIN_EFFECT_M = 0.02  # a latency whose move (latency x mean speed) is below this is left alone, however well measured
+SIGNIFICANT_SIGMAS = 3.0  # and one within this many fold standard errors of zero too
+FOLDS = 3
+ROT_BOUND_DEG, TRANS_BOUND_M = 1.0, 0.4  # the joint solve's bounds around the answer: the latency moves the
+# translation (0.4 m: 150 ms at 2.7 m/s; faster drives with larger latencies run to the bound and say so)
+_UNIT = np.r_[[np.deg2rad(0.1)] * 3, [0.01] * 3, 1e-3]  # the solve's units: 0.1 deg, 1 cm, 1 ms (8 mm at 8 m/s)
+
+
+@dataclass
+class LatencyResult:
+    """What latency_check found. ``latency_ms``: the camera's stamps minus its exposures (positive: stamped
+    late); ``sigma_ms`` from the folds' spread (jackknife). ``measured``: whether the frames could tell it
+    (``why_not`` otherwise, and nothing else is set); ``matters``: beyond MIN_EFFECT_M and SIGNIFICANT_SIGMAS."""
+
+    measured: bool
+    why_not: str = ""
+    latency_ms: float = 0.0
+    sigma_ms: float = np.inf
+    fold_ms: list[float] = field(default_factory=list)
+    T_joint: np.ndarray | None = None  # (4, 4) the extrinsic solved with it
+    T_at: np.ndarray | None = None  # (4, 4) the answer it was solved around
+    speeds_mps: tuple[float, float] = (np.nan, np.nan)  # the frames' slowest and fastest
+    mean_speed_mps: float = np.nan
+    frames: int = 0
+    at_bound: bool = False
+
+    @property
+    def effect_m(self) -> float:
+        """How far the latency moves the scans at the frames' mean speed."""
+        return abs(self.latency_ms) * 1e-3 * self.mean_speed_mps if self.measured else 0.0
+
+    @property
+    def moved_m(self) -> float:
+        """How far the joint solve moved the camera from the answer it started at."""
+        return float(np.linalg.norm(self.T_joint[:3, 3] - self.T_at[:3, 3])) if self.measured else 0.0
+
+    @property
+    def matters(self) -> bool:
+        return (self.measured and not self.at_bound and self.effect_m > MIN_EFFECT_M
+                and abs(self.latency_ms) > SIGNIFICANT_SIGMAS * self.sigma_ms)
+
+    def describe(self) -> str:
+        lo, hi = self.speeds_mps
+        return f"{self.latency_ms:.1f} +- {self.sigma_ms:.1f} ms (from {self.frames} frames at {lo:.1f}-{hi:.1f} m/s)"
+
+
+@compiled
+def latency_edge_means(z, lim, unit, T0, twists, xyz, fid, ch, gsize, flat, K, width, height, model, D, n_frames,
+                       oriented):  # pragma: no cover (compiled)
+    """refine_kernel.perturbed_edge_means with the latency as z[6]: each point first moved by its frame's twist
+    over it, exp(latency * xi_f) p (Rodrigues, the translation's V to first order, as ego_motion.deskew)."""
+    d = np.empty(6)
+    for i in range(6):
+        d[i] = min(max(z[i], -lim[i]), lim[i]) * unit[i]
+    dt = min(max(z[6], -lim[6]), lim[6]) * unit[6]
+    moves = np.zeros((n_frames, 3, 4))
+    for f in range(n_frames):
+        w0, w1, w2 = twists[f, 0] * dt, twists[f, 1] * dt, twists[f, 2] * dt
+        v0, v1, v2 = twists[f, 3] * dt, twists[f, 4] * dt, twists[f, 5] * dt
+        theta = np.sqrt(w0 * w0 + w1 * w1 + w2 * w2)
+        a, b = (1.0, 0.5) if theta < 1e-8 else (np.sin(theta) / theta, (1 - np.cos(theta)) / (theta * theta))
+        W = np.array([[0.0, -w2, w1], [w2, 0.0, -w0], [-w1, w0, 0.0]])
+        WW = W @ W
+        for r in range(3):
+            for c in range(3):
+                moves[f, r, c] = (1.0 if r == c else 0.0) + a * W[r, c] + b * WW[r, c]
+        moves[f, 0, 3] = v0 + 0.5 * (w1 * v2 - w2 * v1)
+        moves[f, 1, 3] = v1 + 0.5 * (w2 * v0 - w0 * v2)
+        moves[f, 2, 3] = v2 + 0.5 * (w0 * v1 - w1 * v0)
+    moved = np.empty((xyz.shape[0], 3))
+    for i in range(xyz.shape[0]):
+        M = moves[fid[i]]
+        X, Y, Z = xyz[i, 0], xyz[i, 1], xyz[i, 2]
+        for r in range(3):
+            moved[i, r] = M[r, 0] * X + M[r, 1] * Y + M[r, 2] * Z + M[r, 3]
+    sums, counts = edge_cost_sums(perturb_pose(T0, d), moved, fid, ch, gsize, flat, K, width, height, model, D,
+                                  n_frames, oriented)
+    out = np.empty(n_frames)
+    k = 0
+    for f in range(n_frames):
+        if counts[f] > 0:
+            out[k] = sums[f] / counts[f]
+            k += 1
+    return out[:k]
+
+
+def solve_latency(group, twists: np.ndarray, T0: np.ndarray) -> np.ndarray:
+    """Coarse-to-fine bounded Powell over [perturb() tangent (rad, m), latency (s)] at T0 on one refine._Group's
+    image edges: (7,). ``twists``: (group frames, 6), zero for a frame without one."""
+    c = group.camera
+    lim = np.r_[[ROT_BOUND_DEG * 10] * 3, [TRANS_BOUND_M * 100] * 3, MAX_LATENCY_MS]
+    twists = np.ascontiguousarray(twists, np.float64)
+    x = np.zeros(7)
+    for scale in range(len(group.maps)):
+        args = (lim, _UNIT, T0, twists, group.edge_xyz, group.edge_fid, group.edge_ch, group.edge_gsize,
+                group.maps[scale], c.K, c.width, c.height, *group.camera_code, group.n_frames, ORIENTED_WEIGHT)
+        best = [np.inf, x]
+
+        def fun(z: np.ndarray, best: list = best, args=args) -> float:
+            means = latency_edge_means(z, *args)
+            f = float(np.mean(means)) if means.size else 1.0
+            if f < best[0]:
+                best[0], best[1] = f, np.clip(z, -lim, lim)
+            return f
+
+        minimize(fun, x, method="Powell", bounds=list(zip(-lim, lim)),
+                 options={"xtol": POWELL_XTOL[scale], "ftol": POWELL_FTOL[scale], "maxfev": 3000})
+        x = best[1]
+    return x * _UNIT
+
+
+def frame_twists(scene, frame_ids: list[int]) -> np.ndarray:
+    """(len(frame_ids), 6) each scene frame's twist (refine_scene.SceneFrame.twist), NaN where it has none."""
+    return np.array([scene[i].twist if scene[i].twist is not None else np.full(6, np.nan) for i in frame_ids])
+
+
+def latency_check(scene, T: np.ndarray, workers: int = 0, seed: int = 0) -> LatencyResult:
+    """The camera's latency, solved with the extrinsic around ``T`` on the frames with a measured twist (all
+    of them and FOLDS folds, in parallel), where their speeds differ enough to tell it."""
+    twists = frame_twists(scene, list(range(len(scene))))
+    has = np.flatnonzero(np.all(np.isfinite(twists), axis=1))
+    speeds = np.linalg.norm(twists[has, 3:], axis=1)
+    lo_hi = (float(speeds.min()), float(speeds.max())) if len(has) else (np.nan, np.nan)
+    common = dict(speeds_mps=lo_hi, mean_speed_mps=float(np.mean(speeds)) if len(has) else np.nan, frames=len(has))
+    if len(has) < MIN_FRAMES:
+        why = (f"{len(has)} frames with a measured ego-motion (scans with per-point times and a neighbouring "
+               f"scan; {MIN_FRAMES} needed)")
+        return LatencyResult(False, why, **common)
+    if len({camera_key(scene[i].camera) for i in has}) > 1:
+        return LatencyResult(False, "the frames have several camera models", **common)
+    if float(np.std(speeds)) < MIN_SPEED_SPREAD_MPS:
+        lo, hi = lo_hi
+        why = (f"the frames' speeds ({lo:.1f}-{hi:.1f} m/s) are too alike to tell a latency from the mount: each 10 ms "
+               f"the camera's stamps lag its exposures moves the answer {100 * 0.01 * np.mean(speeds):.0f} cm along "
+               "the direction of travel, unseen")
+        return LatencyResult(False, why, **common)
+    ref = Refinement(scene, T, seed=seed)  # culled and drawn at the answer, on the scene's own stacked maps
+    (group,) = [g for g in ref.groups if set(has) <= set(g.frame_ids)]
+    tw = np.nan_to_num(twists[np.asarray(group.frame_ids)])  # a frame without one is left out below anyway
+    subsets = [set(has)] + [{int(i) for j, i in enumerate(has) if j % FOLDS != k} for k in range(FOLDS)]
+    found = run_tasks([partial(solve_latency, group.subset(keep), tw, T) for keep in subsets], workers)
+    d, fold_s = found[0], np.array([f[6] for f in found[1:]])
+    sigma = float(np.sqrt((FOLDS - 1) / FOLDS * np.sum((fold_s - fold_s.mean()) ** 2)))
+    at_bound = bool(abs(d[6]) * 1e3 > 0.95 * MAX_LATENCY_MS or np.linalg.norm(d[3:6]) > 0.95 * TRANS_BOUND_M)
+    return LatencyResult(True, "", float(d[6] * 1e3), 1e3 * sigma, [float(f * 1e3) for f in fold_s],
+                         perturb(T, d[:6]), T, at_bound=at_bound, **common)
+
+
+LATENCY_REASON = "the camera's stamps lag its exposures"  # (the start of judge_latency's reason: tests, the bench)
+
+
+def judge_latency(verdict: Verdict, found: LatencyResult | None, applied_ms: float, first: LatencyResult | None,
+                  notes: list[str]) -> None:
+    """The verdict and notes on the camera's latency. ``applied_ms``: the latency this run's scans were deskewed
+    with (the user's --camera-latency-ms, plus ``first``'s estimate where the run was repeated at it)."""
+    if first is not None:  # this run was repeated at an estimate: the stamps need the same correction downstream
+        verdict.reasons.append(
+            f"{LATENCY_REASON} by {first.describe()}: with the stamps as they are the answer lay "
+            f"{100 * first.moved_m:.0f} cm away (along the direction of travel), so the scans were deskewed "
+            f"{applied_ms:.1f} ms earlier and the camera calibrated again. Correct the camera's stamps in your "
+            f"stack by as much (or LiDAR points land off their image as the car moves); `calib run "
+            f"--camera-latency-ms {applied_ms:.1f}` gives this answer directly")
+        _at_best_warn(verdict)
+    if found is None:
+        return
+    if not found.measured:
+        notes.append(f"the camera's latency was not measured: {found.why_not}"
+                     + ("" if applied_ms == 0 else f" (the scans were deskewed {applied_ms:.1f} ms before the stamps)"))
+        return
+    if found.at_bound:
+        notes.append(f"the camera's latency ran to the solve's bounds ({found.describe()}): check the camera's "
+                     "stamps against the LiDAR's")
+        return
+    if found.matters and first is not None:  # still there after one correction: said, not chased further
+        verdict.reasons.append(f"{LATENCY_REASON} by a further {found.describe()} after that correction")
+        _at_best_warn(verdict)
+        return
+    what = "the stamps' remaining latency" if applied_ms else "the camera's latency"
+    notes.append(f"{what}: {found.describe()}, within what the frames tell apart from none"
+                 if not found.matters else f"{what}: {found.describe()}")
+
+
+def _at_best_warn(verdict: Verdict) -> None:
+    if verdict.verdict == "PASS":
+        verdict.verdict, verdict.confirmation = "WARN", ""
+
+
+__all__ = ["LatencyResult", "latency_check", "judge_latency", "solve_latency", "LATENCY_REASON"]
