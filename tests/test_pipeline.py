@@ -153,8 +153,8 @@ def test_a_good_prior_refined_on_edges_beats_a_confidently_wrong_network(small_l
     run = run_camera(str(log), None, None, None, prior, matcher, RunConfig(max_frames=8, bootstrap=5, sweep_with_prior=False),
                      lambda done, total, note: seen.append(note))
     assert run.refine_start == "prior", run.notes
-    assert seen[-3:] == ["refining on image edges over 8 frames", "looking for other optima of image edges around "
-                         "the answer", "checking the answer against LiDAR intensity (NID)"]
+    assert seen[-4:] == ["refining on image edges over 8 frames", "looking for other optima of image edges around "
+                         "the answer", "checking the answer against LiDAR intensity (NID)", "solving for the camera's latency"]
     assert run.basin is not None and run.basin.starts == 4  # the edge answer's restarts ran
     # the network's answer is 8 deg off; the answer is the prior (0.8 deg / 4 cm) refined: closer in
     # translation, and in rotation within a third of a pixel of it (320x240 images with a 160 px focal: one
