@@ -35,10 +35,14 @@ MIN_SPEED_SPREAD_MPS = 1.0  # standard deviation of the frames' speeds below whi
 # translation along the direction of travel (a drive at one speed: every frame moved alike)
 MAX_LATENCY_MS = 150.0  # the solve's bound either way: beyond it nearest-stamp sync pairs the wrong scan anyway
 MIN_EFFECT_M = 0.02  # a latency whose move (latency x mean speed) is below this is left alone, however well measured
-SIGNIFICANT_SIGMAS = 3.0  # and one within this many fold standard errors of zero too
+SIGNIFICANT_SIGMAS = 2.0  # and one within this many fold standard errors of zero too. Where it is beyond them the
+# camera is calibrated again at it, and that run measures what is left: on the bench's drives (tools/bench_latency.py)
+# a camera on time gave |latency| <= 0.5 ms; two side cameras 20 and 45 ms late, whose first answers were 2 m and
+# 47 cm off, gave 21 +- 8 and 45 +- 19 ms (2.8 and 2.4 sigma), and calibrated again at those, 1.9 and 1.4 cm off
 FOLDS = 3
-ROT_BOUND_DEG, TRANS_BOUND_M = 1.0, 0.4  # the joint solve's bounds around the answer: the latency moves the
-# translation (0.4 m: 150 ms at 2.7 m/s; faster drives with larger latencies run to the bound and say so)
+ROT_BOUND_DEG, TRANS_BOUND_M = 2.0, 1.0  # the joint solve's bounds around where it starts: the latency moves the
+# translation (1 m: 100 ms at 10 m/s; 0.4 m held the bench's 45 ms at ~9 m/s at the bound: a PASS 50 cm off), and
+# from a prior 1 deg off the rotation too
 _UNIT = np.r_[[np.deg2rad(0.1)] * 3, [0.01] * 3, 1e-3]  # the solve's units: 0.1 deg, 1 cm, 1 ms (8 mm at 8 m/s)
 
 
@@ -58,7 +62,8 @@ class LatencyResult:
     speeds_mps: tuple[float, float] = (np.nan, np.nan)  # the frames' slowest and fastest
     mean_speed_mps: float = np.nan
     frames: int = 0
-    at_bound: bool = False
+    at_bound: bool = False  # the joint solve ended at one of its bounds
+    around: str = "the answer"  # what T_at is: the run's answer, or the --init prior where the answer FAILed
 
     @property
     def effect_m(self) -> float:
@@ -72,7 +77,9 @@ class LatencyResult:
 
     @property
     def matters(self) -> bool:
-        return (self.measured and not self.at_bound and self.effect_m > MIN_EFFECT_M
+        """Worth calibrating again at: beyond MIN_EFFECT_M and SIGNIFICANT_SIGMAS, not at the latency's bound
+        (at the translation's, the estimate still points the right way: the second run measures what is left)."""
+        return (self.measured and abs(self.latency_ms) < 0.95 * MAX_LATENCY_MS and self.effect_m > MIN_EFFECT_M
                 and abs(self.latency_ms) > SIGNIFICANT_SIGMAS * self.sigma_ms)
 
     def describe(self) -> str:
@@ -120,9 +127,10 @@ def latency_edge_means(z, lim, unit, T0, twists, xyz, fid, ch, gsize, flat, K, w
     return out[:k]
 
 
-def solve_latency(group, twists: np.ndarray, T0: np.ndarray) -> np.ndarray:
+def solve_latency(group, twists: np.ndarray, T0: np.ndarray) -> tuple[np.ndarray, float]:
     """Coarse-to-fine bounded Powell over [perturb() tangent (rad, m), latency (s)] at T0 on one refine._Group's
-    image edges: (7,). ``twists``: (group frames, 6), zero for a frame without one."""
+    image edges: the optimum (7,) and its objective (the frames' mean edge cost, fine scale). ``twists``:
+    (group frames, 6), zero for a frame without one."""
     c = group.camera
     lim = np.r_[[ROT_BOUND_DEG * 10] * 3, [TRANS_BOUND_M * 100] * 3, MAX_LATENCY_MS]
     twists = np.ascontiguousarray(twists, np.float64)
@@ -142,7 +150,7 @@ def solve_latency(group, twists: np.ndarray, T0: np.ndarray) -> np.ndarray:
         minimize(fun, x, method="Powell", bounds=list(zip(-lim, lim)),
                  options={"xtol": POWELL_XTOL[scale], "ftol": POWELL_FTOL[scale], "maxfev": 3000})
         x = best[1]
-    return x * _UNIT
+    return x * _UNIT, best[0]
 
 
 def frame_twists(scene, frame_ids: list[int]) -> np.ndarray:
@@ -150,9 +158,10 @@ def frame_twists(scene, frame_ids: list[int]) -> np.ndarray:
     return np.array([scene[i].twist if scene[i].twist is not None else np.full(6, np.nan) for i in frame_ids])
 
 
-def latency_check(scene, T: np.ndarray, workers: int = 0, seed: int = 0) -> LatencyResult:
-    """The camera's latency, solved with the extrinsic around ``T`` on the frames with a measured twist (all
-    of them and FOLDS folds, in parallel), where their speeds differ enough to tell it."""
+def latency_check(scene, starts: list[tuple[str, np.ndarray]], workers: int = 0, seed: int = 0) -> LatencyResult:
+    """The camera's latency, solved with the extrinsic on the frames with a measured twist, where their speeds
+    differ enough to tell it: from each of ``starts`` ((what it is, T); the frames culled at the first), the one
+    whose optimum fits image edges best then solved again on FOLDS folds of the frames (in parallel)."""
     twists = frame_twists(scene, list(range(len(scene))))
     has = np.flatnonzero(np.all(np.isfinite(twists), axis=1))
     speeds = np.linalg.norm(twists[has, 3:], axis=1)
@@ -170,16 +179,25 @@ def latency_check(scene, T: np.ndarray, workers: int = 0, seed: int = 0) -> Late
                f"the camera's stamps lag its exposures moves the answer {100 * 0.01 * np.mean(speeds):.0f} cm along "
                "the direction of travel, unseen")
         return LatencyResult(False, why, **common)
-    ref = Refinement(scene, T, seed=seed)  # culled and drawn at the answer, on the scene's own stacked maps
+    ref = Refinement(scene, starts[0][1], seed=seed)  # culled and drawn at the answer, on the scene's own maps
     (group,) = [g for g in ref.groups if set(has) <= set(g.frame_ids)]
     tw = np.nan_to_num(twists[np.asarray(group.frame_ids)])  # a frame without one is left out below anyway
     subsets = [set(has)] + [{int(i) for j, i in enumerate(has) if j % FOLDS != k} for k in range(FOLDS)]
-    found = run_tasks([partial(solve_latency, group.subset(keep), tw, T) for keep in subsets], workers)
-    d, fold_s = found[0], np.array([f[6] for f in found[1:]])
+    if len(starts) == 1:  # the solve and its folds in one batch
+        around, T = starts[0]
+        found = run_tasks([partial(solve_latency, group.subset(keep), tw, T) for keep in subsets], workers)
+    else:
+        tried = run_tasks([partial(solve_latency, group.subset(subsets[0]), tw, T) for _, T in starts], workers)
+        k = int(np.argmin([f for _, f in tried]))
+        around, T = starts[k]
+        found = [tried[k]] + run_tasks([partial(solve_latency, group.subset(keep), tw, T) for keep in subsets[1:]],
+                                       workers)
+    d, fold_s = found[0][0], np.array([x[6] for x, _ in found[1:]])
     sigma = float(np.sqrt((FOLDS - 1) / FOLDS * np.sum((fold_s - fold_s.mean()) ** 2)))
-    at_bound = bool(abs(d[6]) * 1e3 > 0.95 * MAX_LATENCY_MS or np.linalg.norm(d[3:6]) > 0.95 * TRANS_BOUND_M)
+    at_bound = bool(abs(d[6]) * 1e3 > 0.95 * MAX_LATENCY_MS or np.linalg.norm(d[3:6]) > 0.95 * TRANS_BOUND_M
+                    or np.degrees(np.linalg.norm(d[:3])) > 0.95 * ROT_BOUND_DEG)
     return LatencyResult(True, "", float(d[6] * 1e3), 1e3 * sigma, [float(f * 1e3) for f in fold_s],
-                         perturb(T, d[:6]), T, at_bound=at_bound, **common)
+                         perturb(T, d[:6]), T, at_bound=at_bound, around=around, **common)
 
 
 LATENCY_REASON = "the camera's stamps lag its exposures"  # (the start of judge_latency's reason: tests, the bench)
@@ -191,11 +209,11 @@ def judge_latency(verdict: Verdict, found: LatencyResult | None, applied_ms: flo
     with (the user's --camera-latency-ms, plus ``first``'s estimate where the run was repeated at it)."""
     if first is not None:  # this run was repeated at an estimate: the stamps need the same correction downstream
         verdict.reasons.append(
-            f"{LATENCY_REASON} by {first.describe()}: with the stamps as they are the answer lay "
-            f"{100 * first.moved_m:.0f} cm away (along the direction of travel), so the scans were deskewed "
-            f"{applied_ms:.1f} ms earlier and the camera calibrated again. Correct the camera's stamps in your "
-            f"stack by as much (or LiDAR points land off their image as the car moves); `calib run "
-            f"--camera-latency-ms {applied_ms:.1f}` gives this answer directly")
+            f"{LATENCY_REASON} by {first.describe()}: solved with the extrinsic around {first.around} of a first run, "
+            f"which it moved {100 * first.moved_m:.0f} cm (along the direction of travel), so the images were "
+            f"paired and the scans deskewed {applied_ms:.1f} ms before each image's stamp and the camera "
+            "calibrated again. Correct the camera's stamps in your stack by as much (or LiDAR points land off "
+            f"their image as the car moves); `calib run --camera-latency-ms {applied_ms:.1f}` gives this answer directly")
         _at_best_warn(verdict)
     if found is None:
         return
@@ -203,9 +221,9 @@ def judge_latency(verdict: Verdict, found: LatencyResult | None, applied_ms: flo
         notes.append(f"the camera's latency was not measured: {found.why_not}"
                      + ("" if applied_ms == 0 else f" (the scans were deskewed {applied_ms:.1f} ms before the stamps)"))
         return
-    if found.at_bound:
-        notes.append(f"the camera's latency ran to the solve's bounds ({found.describe()}): check the camera's "
-                     "stamps against the LiDAR's")
+    if found.at_bound and not found.matters:
+        notes.append(f"the camera's latency ran to the solve's bounds ({found.describe()}, around {found.around}): "
+                     "check the camera's stamps against the LiDAR's")
         return
     if found.matters and first is not None:  # still there after one correction: said, not chased further
         verdict.reasons.append(f"{LATENCY_REASON} by a further {found.describe()} after that correction")

@@ -130,6 +130,8 @@ def bench_one(log: Path, topic: str | None, T_gt: np.ndarray, prior, label: str,
         "basin": run.basin,
         "heading_deg": run.heading_err_deg,
         "stated_sigma_fail": any(r.startswith(STATED_SIGMA_REASON) for r in run.verdict.reasons),
+        "latency": run.latency,
+        "latency_applied_ms": run.camera_latency_ms,
     }
     return row
 
@@ -245,6 +247,8 @@ def main() -> None:
         print(_fmt(r))
     print()
     print(verdict_table(rows))
+    print()
+    print(latency_summary(rows))
     if args.sweep_table:
         print()
         print(sweep_table(rows))
@@ -278,6 +282,17 @@ def end_to_end(log: Path, max_frames: int, weights: str | None) -> str:
         n = yaml.safe_load((Path(tmp) / "calibration.yaml").read_text())["quality"]["frames_total"]
     return (f"end to end (`calib run {log.name}`, a fresh process, launch to exit): {dt:.1f} s for {n} frames, "
             f"{dt / max(n, 1):.2f} s per frame, {log.stat().st_size / 1e6:.0f} MB log")
+
+
+def latency_summary(rows: list[dict]) -> str:
+    """Where calib.latency_check measured the camera's latency (the frames' speeds differ) and where it applied
+    one: elsewhere it only added a note, and the run's answer and verdict are what they would be without it."""
+    ran = [r for r in rows if "error" not in r and r.get("latency") is not None]
+    measured = [r for r in ran if r["latency"].measured]
+    applied = [r for r in ran if r["latency_applied_ms"]]
+    line = f"camera latency (calib/latency_check.py): measured on {len(measured)} of {len(ran)} runs, applied on {len(applied)}"
+    return line + "".join(f"\n- {r['log']} ({r['prior']}): {r['latency'].describe()}, applied "
+                          f"{r['latency_applied_ms']:.1f} ms" for r in measured)
 
 
 def sweep_table(rows: list[dict]) -> str:
