@@ -23,7 +23,7 @@ from scipy.optimize import minimize
 
 from calib._jit import compiled
 from calib.frame_workers import run_tasks
-from calib.geometry.se3 import perturb
+from calib.geometry.se3 import delta_between, perturb
 from calib.quality import Verdict
 from calib.refine import ORIENTED_WEIGHT, POWELL_FTOL, POWELL_XTOL, Refinement
 from calib.refine_kernel import edge_cost_sums, perturb_pose
@@ -40,9 +40,10 @@ SIGNIFICANT_SIGMAS = 2.0  # and one within this many fold standard errors of zer
 # a camera on time gave |latency| <= 0.5 ms; two side cameras 20 and 45 ms late, whose first answers were 2 m and
 # 47 cm off, gave 21 +- 8 and 45 +- 19 ms (2.8 and 2.4 sigma), and calibrated again at those, 1.9 and 1.4 cm off
 FOLDS = 3
-ROT_BOUND_DEG, TRANS_BOUND_M = 2.0, 1.0  # the joint solve's bounds around where it starts: the latency moves the
-# translation (1 m: 100 ms at 10 m/s; 0.4 m held the bench's 45 ms at ~9 m/s at the bound: a PASS 50 cm off), and
-# from a prior 1 deg off the rotation too
+BOX_DEG, BOX_M = 1.5, 0.4  # the joint solve's box around where it starts, and again around where it ended (up to
+ROUNDS = 3  # this many boxes) while it ends on the translation's side of it: a latency moves the translation by the
+# speed times it (a 45 ms latency at ~9 m/s held at one 0.4 m box's side gave a PASS 50 cm off); one box as wide
+# as three left scipy's bounded line searches sampling so far out that the solve stopped where it started
 _UNIT = np.r_[[np.deg2rad(0.1)] * 3, [0.01] * 3, 1e-3]  # the solve's units: 0.1 deg, 1 cm, 1 ms (8 mm at 8 m/s)
 
 
@@ -127,30 +128,37 @@ def latency_edge_means(z, lim, unit, T0, twists, xyz, fid, ch, gsize, flat, K, w
     return out[:k]
 
 
-def solve_latency(group, twists: np.ndarray, T0: np.ndarray) -> tuple[np.ndarray, float]:
-    """Coarse-to-fine bounded Powell over [perturb() tangent (rad, m), latency (s)] at T0 on one refine._Group's
-    image edges: the optimum (7,) and its objective (the frames' mean edge cost, fine scale). ``twists``:
-    (group frames, 6), zero for a frame without one."""
+def solve_latency(group, twists: np.ndarray, T0: np.ndarray) -> tuple[np.ndarray, float, bool]:
+    """Coarse-to-fine bounded Powell over [perturb() tangent (rad, m), latency (s)] on one refine._Group's image
+    edges, in up to ROUNDS boxes (each around where the last ended): the optimum as (7,) [delta_between(T0, T),
+    latency], its objective (the frames' mean edge cost, fine scale) and whether it still ended on a box's side.
+    ``twists``: (group frames, 6), zero for a frame without one."""
     c = group.camera
-    lim = np.r_[[ROT_BOUND_DEG * 10] * 3, [TRANS_BOUND_M * 100] * 3, MAX_LATENCY_MS]
+    lim = np.r_[[BOX_DEG * 10] * 3, [BOX_M * 100] * 3, MAX_LATENCY_MS]
     twists = np.ascontiguousarray(twists, np.float64)
-    x = np.zeros(7)
-    for scale in range(len(group.maps)):
-        args = (lim, _UNIT, T0, twists, group.edge_xyz, group.edge_fid, group.edge_ch, group.edge_gsize,
-                group.maps[scale], c.K, c.width, c.height, *group.camera_code, group.n_frames, ORIENTED_WEIGHT)
-        best = [np.inf, x]
+    T, latency, f_best, edge = T0, 0.0, 1.0, False
+    for _ in range(ROUNDS):
+        x = np.r_[np.zeros(6), latency]
+        for scale in range(len(group.maps)):
+            args = (lim, _UNIT, T, twists, group.edge_xyz, group.edge_fid, group.edge_ch, group.edge_gsize,
+                    group.maps[scale], c.K, c.width, c.height, *group.camera_code, group.n_frames, ORIENTED_WEIGHT)
+            best = [np.inf, x]
 
-        def fun(z: np.ndarray, best: list = best, args=args) -> float:
-            means = latency_edge_means(z, *args)
-            f = float(np.mean(means)) if means.size else 1.0
-            if f < best[0]:
-                best[0], best[1] = f, np.clip(z, -lim, lim)
-            return f
+            def fun(z: np.ndarray, best: list = best, args=args) -> float:
+                means = latency_edge_means(z, *args)
+                f = float(np.mean(means)) if means.size else 1.0
+                if f < best[0]:
+                    best[0], best[1] = f, np.clip(z, -lim, lim)
+                return f
 
-        minimize(fun, x, method="Powell", bounds=list(zip(-lim, lim)),
-                 options={"xtol": POWELL_XTOL[scale], "ftol": POWELL_FTOL[scale], "maxfev": 3000})
-        x = best[1]
-    return x * _UNIT, best[0]
+            minimize(fun, x, method="Powell", bounds=list(zip(-lim, lim)),
+                     options={"xtol": POWELL_XTOL[scale], "ftol": POWELL_FTOL[scale], "maxfev": 3000})
+            x = best[1]
+        T, latency, f_best = perturb(T, x[:6] * _UNIT[:6]), x[6], best[0]
+        edge = bool(np.any(np.abs(x[3:6]) > 0.9 * lim[3:6]))
+        if not edge:
+            break
+    return np.r_[delta_between(T0, T), latency * _UNIT[6]], f_best, edge
 
 
 def frame_twists(scene, frame_ids: list[int]) -> np.ndarray:
@@ -188,14 +196,13 @@ def latency_check(scene, starts: list[tuple[str, np.ndarray]], workers: int = 0,
         found = run_tasks([partial(solve_latency, group.subset(keep), tw, T) for keep in subsets], workers)
     else:
         tried = run_tasks([partial(solve_latency, group.subset(subsets[0]), tw, T) for _, T in starts], workers)
-        k = int(np.argmin([f for _, f in tried]))
+        k = int(np.argmin([f for _, f, _ in tried]))
         around, T = starts[k]
         found = [tried[k]] + run_tasks([partial(solve_latency, group.subset(keep), tw, T) for keep in subsets[1:]],
                                        workers)
-    d, fold_s = found[0][0], np.array([x[6] for x, _ in found[1:]])
+    (d, _, edge), fold_s = found[0], np.array([x[6] for x, _, _ in found[1:]])
     sigma = float(np.sqrt((FOLDS - 1) / FOLDS * np.sum((fold_s - fold_s.mean()) ** 2)))
-    at_bound = bool(abs(d[6]) * 1e3 > 0.95 * MAX_LATENCY_MS or np.linalg.norm(d[3:6]) > 0.95 * TRANS_BOUND_M
-                    or np.degrees(np.linalg.norm(d[:3])) > 0.95 * ROT_BOUND_DEG)
+    at_bound = bool(abs(d[6]) * 1e3 > 0.95 * MAX_LATENCY_MS or edge)
     return LatencyResult(True, "", float(d[6] * 1e3), 1e3 * sigma, [float(f * 1e3) for f in fold_s],
                          perturb(T, d[:6]), T, at_bound=at_bound, around=around, **common)
 

@@ -61,13 +61,15 @@ def test_the_kernel_moves_each_frame_as_deskewing_to_the_exposure_does(latency_m
 
 @pytest.fixture(scope="module")
 def speed_changing_logs(tmp_path_factory):
-    """The same 16-frame drive speeding up from 8 to ~12.5 m/s, its camera stamped on time and LATENCY_MS late."""
+    """The same 16-frame drive (a 32-beam LiDAR: the 16-beam one of "small" measures the latency 17-41 ms over
+    folds) speeding up from 8 to ~12.5 m/s, its camera stamped on time and LATENCY_MS late."""
     from calib.sim.writers import make_log
 
     out = tmp_path_factory.mktemp("latency")
     logs = {}
     for latency in (0.0, LATENCY_MS):
-        paths = make_log(out / f"late{latency:g}.mcap", seed=1, frames=16, camera="small", image_encoding="jpeg",
+        paths = make_log(out / f"late{latency:g}.mcap", seed=1, frames=16, camera="small", lidar_model="vlp32c",
+                         image_encoding="jpeg",
                          speed_swing_mps=5.0, stamp_latency_ms=latency)
         gt = yaml.safe_load(Path(paths["ground_truth"]).read_text())
         logs[latency] = (paths["log"], np.array(gt["T_cam_lidar"]["matrix"]), gt)
