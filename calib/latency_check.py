@@ -56,7 +56,7 @@ class LatencyResult:
     measured: bool
     why_not: str = ""
     latency_ms: float = 0.0
-    sigma_ms: float = np.inf
+    sigma_ms: float = np.nan  # (nan: no folds solved, where it moves the scans MIN_EFFECT_M or less)
     fold_ms: list[float] = field(default_factory=list)
     T_joint: np.ndarray | None = None  # (4, 4) the extrinsic solved with it
     T_at: np.ndarray | None = None  # (4, 4) the answer it was solved around
@@ -85,7 +85,8 @@ class LatencyResult:
 
     def describe(self) -> str:
         lo, hi = self.speeds_mps
-        return f"{self.latency_ms:.1f} +- {self.sigma_ms:.1f} ms (from {self.frames} frames at {lo:.1f}-{hi:.1f} m/s)"
+        spread = f" +- {self.sigma_ms:.1f}" if np.isfinite(self.sigma_ms) else ""
+        return f"{self.latency_ms:.1f}{spread} ms (from {self.frames} frames at {lo:.1f}-{hi:.1f} m/s)"
 
 
 @compiled
@@ -191,20 +192,18 @@ def latency_check(scene, starts: list[tuple[str, np.ndarray]], workers: int = 0,
     (group,) = [g for g in ref.groups if set(has) <= set(g.frame_ids)]
     tw = np.nan_to_num(twists[np.asarray(group.frame_ids)])  # a frame without one is left out below anyway
     subsets = [set(has)] + [{int(i) for j, i in enumerate(has) if j % FOLDS != k} for k in range(FOLDS)]
-    if len(starts) == 1:  # the solve and its folds in one batch
-        around, T = starts[0]
-        found = run_tasks([partial(solve_latency, group.subset(keep), tw, T) for keep in subsets], workers)
-    else:
-        tried = run_tasks([partial(solve_latency, group.subset(subsets[0]), tw, T) for _, T in starts], workers)
-        k = int(np.argmin([f for _, f, _ in tried]))
-        around, T = starts[k]
-        found = [tried[k]] + run_tasks([partial(solve_latency, group.subset(keep), tw, T) for keep in subsets[1:]],
-                                       workers)
-    (d, _, edge), fold_s = found[0], np.array([x[6] for x, _, _ in found[1:]])
-    sigma = float(np.sqrt((FOLDS - 1) / FOLDS * np.sum((fold_s - fold_s.mean()) ** 2)))
-    at_bound = bool(abs(d[6]) * 1e3 > 0.95 * MAX_LATENCY_MS or edge)
-    return LatencyResult(True, "", float(d[6] * 1e3), 1e3 * sigma, [float(f * 1e3) for f in fold_s],
-                         perturb(T, d[:6]), T, at_bound=at_bound, around=around, **common)
+    tried = run_tasks([partial(solve_latency, group.subset(subsets[0]), tw, T) for _, T in starts], workers)
+    k = int(np.argmin([f for _, f, _ in tried]))
+    (around, T), (d, _, edge) = starts[k], tried[k]
+    result = LatencyResult(True, "", float(d[6] * 1e3), np.nan, [], perturb(T, d[:6]), T,
+                           at_bound=bool(abs(d[6]) * 1e3 > 0.95 * MAX_LATENCY_MS or edge), around=around, **common)
+    if result.effect_m <= MIN_EFFECT_M:  # it cannot matter, however well measured: no folds (~1 s saved)
+        return result
+    result.fold_ms = [1e3 * x[6] for x, _, _ in
+                      run_tasks([partial(solve_latency, group.subset(keep), tw, T) for keep in subsets[1:]], workers)]
+    fold_s = np.array(result.fold_ms)
+    result.sigma_ms = float(np.sqrt((FOLDS - 1) / FOLDS * np.sum((fold_s - fold_s.mean()) ** 2)))
+    return result
 
 
 LATENCY_REASON = "the camera's stamps lag its exposures"  # (the start of judge_latency's reason: tests, the bench)
@@ -237,8 +236,9 @@ def judge_latency(verdict: Verdict, found: LatencyResult | None, applied_ms: flo
         _at_best_warn(verdict)
         return
     what = "the stamps' remaining latency" if applied_ms else "the camera's latency"
-    notes.append(f"{what}: {found.describe()}, within what the frames tell apart from none"
-                 if not found.matters else f"{what}: {found.describe()}")
+    why = (f"it moves the scans {100 * found.effect_m:.1f} cm at the mean speed: not worth a second run"
+           if found.effect_m <= MIN_EFFECT_M else "within what the frames tell apart from none")
+    notes.append(f"{what}: {found.describe()}, {why}")
 
 
 def _at_best_warn(verdict: Verdict) -> None:

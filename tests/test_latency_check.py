@@ -110,7 +110,8 @@ def test_a_camera_on_time_is_left_alone_and_the_note_says_so(speed_changing_logs
     run = _run(log, T_gt)
     assert run.camera_latency_ms == 0.0 and run.latency.measured and not run.latency.matters
     assert not any(r.startswith(LATENCY_REASON) for r in run.verdict.reasons)
-    assert any(n.startswith("the camera's latency: ") and "within what the frames tell apart" in n for n in run.notes)
+    note = next(n for n in run.notes if n.startswith("the camera's latency: "))
+    assert "not worth a second run" in note or "within what the frames tell apart" in note, note
 
 
 def test_a_given_latency_is_applied_and_switching_the_check_off_leaves_the_answer(speed_changing_logs):
