@@ -181,6 +181,9 @@ def write_report(out_dir, run, calibration, log_name: str, extra_notes: list[str
 
         start = START_LABELS[run.refine_start]
         lines.append(f"- refinement from {start}: {'kept' if r.accepted else 'not kept'} ({r.reason})")
+    if getattr(run, "camera_latency_ms", 0.0):
+        lines.append(f"- camera latency: images paired and scans deskewed {run.camera_latency_ms:.1f} ms before each "
+                     "image's stamp (`--camera-latency-ms`, or measured: calib/latency_check.py)")
     lines += [f"- {n}" for n in extra_notes]
     lines += [
         f"- time: {run.timings.get('total_s', 0):.1f} s for {run.timings.get('frames', 0)} frames "

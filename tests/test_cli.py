@@ -6,6 +6,7 @@ import sys
 from pathlib import Path
 
 import pytest
+import yaml
 
 ROOT = Path(__file__).resolve().parents[1]
 SAMPLE = ROOT / "sample_logs" / "synthetic_drive.mcap"
@@ -30,6 +31,7 @@ def test_topics_json_names_the_pair_it_would_use():
         (["topics", "missing.mcap"], "missing.mcap"),
         (["run", str(SAMPLE), "--init", "1 2 3"], "x y z roll pitch yaw"),
         (["run", str(SAMPLE), "--init", "nothere.yaml"], "no such file"),
+        (["run", str(SAMPLE), "--camera-latency-ms", "5000"], "--camera-latency-ms 5000"),
         (["export", "nothere.yaml", "--format", "urdf"], "nothere.yaml"),
     ],
 )
@@ -54,13 +56,19 @@ def test_debug_shows_the_traceback():
 
 
 def test_run_writes_its_outputs_and_prints_the_summary(tmp_path):
-    """`calib run` itself, from launch to exit, with the shipped weights (6 of the sample log's frames)."""
+    """`calib run` itself, from launch to exit, with the shipped weights (6 of the sample log's frames), given
+    a camera latency: recorded in config.yaml and calibration.yaml, said in report.md."""
     out = tmp_path / "out"
-    res = calib("run", str(SAMPLE), "--max-frames", "6", "--no-rerun", "--out", str(out))
+    res = calib("run", str(SAMPLE), "--max-frames", "6", "--no-rerun", "--out", str(out), "--camera-latency-ms", "3")
     assert res.returncode in (0, 2), res.stderr
     assert "internal error" not in res.stderr and "calib run synthetic_drive.mcap" in res.stderr, res.stderr
     for name in ("calibration.yaml", "frames.csv", "report.md", "config.yaml"):
         assert (out / name).stat().st_size > 0, name
+    assert yaml.safe_load((out / "config.yaml").read_text())["pipeline"]["camera_latency_ms"] == 3.0
+    assert yaml.safe_load((out / "calibration.yaml").read_text())["method"]["config"]["camera_latency_ms"] == 3.0
+    report = (out / "report.md").read_text()
+    assert "scans deskewed 3.0 ms before each image's stamp" in report
+    assert "the camera's latency was not measured" in report  # the sample log keeps one speed
 
 
 def test_the_summary_says_why_a_second_start_passed(tmp_path, monkeypatch, capsys):
