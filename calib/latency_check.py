@@ -33,12 +33,12 @@ from calib.refine_scene import camera_key
 MIN_FRAMES = 6  # frames with a measured twist; fewer cannot split into folds that each still tell speeds apart
 MIN_SPEED_SPREAD_MPS = 1.0  # standard deviation of the frames' speeds below which the latency is not told from the
 # translation along the direction of travel (a drive at one speed: every frame moved alike)
-MAX_LATENCY_MS = 150.0  # the solve's bound either way: beyond it nearest-stamp sync pairs the wrong scan anyway
+MAX_LATENCY_MS = 150.0  # the solve's bound either way (a camera that late wants its clock fixed, not this)
 MIN_EFFECT_M = 0.02  # a latency whose move (latency x mean speed) is below this is left alone, however well measured
 SIGNIFICANT_SIGMAS = 2.0  # and one within this many fold standard errors of zero too. Where it is beyond them the
-# camera is calibrated again at it, and that run measures what is left: on the bench's drives (tools/bench_latency.py)
-# a camera on time gave |latency| <= 0.5 ms; two side cameras 20 and 45 ms late, whose first answers were 2 m and
-# 47 cm off, gave 21 +- 8 and 45 +- 19 ms (2.8 and 2.4 sigma), and calibrated again at those, 1.9 and 1.4 cm off
+# camera is calibrated again at it, and that run measures what is left. On the bench's drives (tools/bench_latency.py)
+# cameras on time gave -1.6 to 0.1 ms (under 2 cm at their speeds); of the late ones calibrated again the least
+# certain lay 3.2 sigma out (45 +- 14 ms, from a 1 deg prior whose first answer FAILed 1.1 m off: then 0.3 cm)
 FOLDS = 3
 BOX_DEG, BOX_M = 1.5, 0.4  # the joint solve's box around where it starts, and again around where it ended (up to
 ROUNDS = 3  # this many boxes) while it ends on the translation's side of it: a latency moves the translation by the
@@ -51,7 +51,7 @@ _UNIT = np.r_[[np.deg2rad(0.1)] * 3, [0.01] * 3, 1e-3]  # the solve's units: 0.1
 class LatencyResult:
     """What latency_check found. ``latency_ms``: the camera's stamps minus its exposures (positive: stamped
     late); ``sigma_ms`` from the folds' spread (jackknife). ``measured``: whether the frames could tell it
-    (``why_not`` otherwise, and nothing else is set); ``matters``: beyond MIN_EFFECT_M and SIGNIFICANT_SIGMAS."""
+    (``why_not`` otherwise, and no solve ran); ``matters``: beyond MIN_EFFECT_M and SIGNIFICANT_SIGMAS."""
 
     measured: bool
     why_not: str = ""
@@ -59,7 +59,7 @@ class LatencyResult:
     sigma_ms: float = np.nan  # (nan: no folds solved, where it moves the scans MIN_EFFECT_M or less)
     fold_ms: list[float] = field(default_factory=list)
     T_joint: np.ndarray | None = None  # (4, 4) the extrinsic solved with it
-    T_at: np.ndarray | None = None  # (4, 4) the answer it was solved around
+    T_at: np.ndarray | None = None  # (4, 4) where it was solved from (``around`` says which)
     speeds_mps: tuple[float, float] = (np.nan, np.nan)  # the frames' slowest and fastest
     mean_speed_mps: float = np.nan
     frames: int = 0
