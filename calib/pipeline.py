@@ -177,7 +177,7 @@ def process_frame(frame: Frame, T_init: np.ndarray, estimator, config: RunConfig
         scene = prepare_frames([(thin.image.pixels, thin.camera, c.xyz, c.intensity, c.ring,
                                  thin.meta.get("depth_edges"), thin.meta.get("depth_edge_kinds"),
                                  thin.meta.get("depth_edge_spans"))], config.intensity_steps)[0]
-        if motion is not None and motion.ok and not why:  # what calib.time_offset_check moves the scan by
+        if motion is not None and motion.ok and not why:  # what calib.latency_check moves the scan by
             scene = replace(scene, twist=np.asarray(motion.twist, np.float64))
     rec.seconds = time.perf_counter() - t
     return FrameOutcome(thin, rec, est, f"scans not deskewed ({why})" if why else "", scene)

@@ -30,7 +30,7 @@ from calib.types import Frame, Image, PointCloud
 class Trajectory:
     """Vehicle driving +x along a lane at ``speed`` m/s with a gentle weave (amplitude m, period s); with
     ``speed_swing`` the speed is ``speed + speed_swing * sin(2 pi t / swing_period_s)`` (braking and speeding
-    up, as a real drive does: what tells a camera's time offset from its mount, calib.time_offset_check)."""
+    up, as a real drive does: what tells a camera's latency from its mount, calib.latency_check)."""
 
     x0: float
     y0: float
