@@ -65,6 +65,8 @@ class LatencyResult:
     frames: int = 0
     at_bound: bool = False  # the joint solve ended at one of its bounds
     around: str = "the answer"  # what T_at is: the run's answer, or the --init prior where the answer FAILed
+    profile_ms: np.ndarray | None = None  # (K,) latencies (the run's applied one included) for report.md's plot,
+    profile_cost: np.ndarray | None = None  # (K,) and the frames' mean edge cost at each along the valley (below)
 
     @property
     def effect_m(self) -> float:
@@ -167,10 +169,12 @@ def frame_twists(scene, frame_ids: list[int]) -> np.ndarray:
     return np.array([scene[i].twist if scene[i].twist is not None else np.full(6, np.nan) for i in frame_ids])
 
 
-def latency_check(scene, starts: list[tuple[str, np.ndarray]], workers: int = 0, seed: int = 0) -> LatencyResult:
+def latency_check(scene, starts: list[tuple[str, np.ndarray]], workers: int = 0, seed: int = 0,
+                  applied_ms: float = 0.0) -> LatencyResult:
     """The camera's latency, solved with the extrinsic on the frames with a measured twist, where their speeds
     differ enough to tell it: from each of ``starts`` ((what it is, T); the frames culled at the first), the one
-    whose optimum fits image edges best then solved again on FOLDS folds of the frames (in parallel)."""
+    whose optimum fits image edges best then solved again on FOLDS folds of the frames (in parallel).
+    ``applied_ms``: the latency the scene's scans were deskewed at (the profile's axis is the total)."""
     twists = frame_twists(scene, list(range(len(scene))))
     has = np.flatnonzero(np.all(np.isfinite(twists), axis=1))
     speeds = np.linalg.norm(twists[has, 3:], axis=1)
@@ -197,6 +201,7 @@ def latency_check(scene, starts: list[tuple[str, np.ndarray]], workers: int = 0,
     (around, T), (d, _, edge) = starts[k], tried[k]
     result = LatencyResult(True, "", float(d[6] * 1e3), np.nan, [], perturb(T, d[:6]), T,
                            at_bound=bool(abs(d[6]) * 1e3 > 0.95 * MAX_LATENCY_MS or edge), around=around, **common)
+    result.profile_ms, result.profile_cost = _profile(group.subset(subsets[0]), tw, result, applied_ms)
     if result.effect_m <= MIN_EFFECT_M:  # it cannot matter, however well measured: no folds (~1 s saved)
         return result
     result.fold_ms = [1e3 * x[6] for x, _, _ in
@@ -204,6 +209,33 @@ def latency_check(scene, starts: list[tuple[str, np.ndarray]], workers: int = 0,
     fold_s = np.array(result.fold_ms)
     result.sigma_ms = float(np.sqrt((FOLDS - 1) / FOLDS * np.sum((fold_s - fold_s.mean()) ** 2)))
     return result
+
+
+PROFILE_STEPS = 25
+PROFILE_MARGIN_MS = 30.0
+
+
+def _profile(group, twists: np.ndarray, found: LatencyResult, applied_ms: float) -> tuple[np.ndarray, np.ndarray]:
+    """The frames' mean edge cost along the valley a latency and the translation share, for report.md: at each
+    total latency from below both none and the estimate to above them, the joint answer with its translation
+    moved by what the mean motion over the difference moves the scans (T (p + dt v_mean) = R p + t + dt R v_mean),
+    so that only the frames' departures from the mean speed show. Flat where the speeds are alike."""
+    c = group.camera
+    est = applied_ms + found.latency_ms
+    total = np.linspace(min(0.0, est) - PROFILE_MARGIN_MS, max(0.0, est) + PROFILE_MARGIN_MS, PROFILE_STEPS)
+    moving = np.flatnonzero(np.any(twists != 0, axis=1))
+    v_mean = twists[moving, 3:].mean(axis=0)
+    lim = np.r_[[1e9] * 6, 1e9]
+    args = (lim, _UNIT, found.T_joint, np.ascontiguousarray(twists), group.edge_xyz, group.edge_fid, group.edge_ch,
+            group.edge_gsize, group.maps[-1], c.K, c.width, c.height, *group.camera_code, group.n_frames, ORIENTED_WEIGHT)
+    cost = []
+    for t_ms in total:
+        dt_s = (t_ms - est) * 1e-3
+        shift = -found.T_joint[:3, :3] @ v_mean * dt_s  # the translation that undoes the mean motion's share
+        z = np.r_[0.0, 0.0, 0.0, shift / _UNIT[3:6], (t_ms - applied_ms) / 1.0]
+        means = latency_edge_means(z, *args)
+        cost.append(float(np.mean(means)) if means.size else 1.0)
+    return total, np.array(cost)
 
 
 LATENCY_REASON = "the camera's stamps lag its exposures"  # (the start of judge_latency's reason: tests, the bench)

@@ -413,7 +413,7 @@ def _run_camera_once(log_path: str, camera_topic: str | None, lidar_topic: str |
         progress(n, n, "solving for the camera's latency")
         starts = [("the answer", T_final)]  # and where that FAILed, the prior too: what the user trusts
         starts += [("the --init prior", prior_T)] if verdict.verdict == "FAIL" and prior_T is not None else []
-        latency = latency_check(scene, starts, config.workers, config.seed)
+        latency = latency_check(scene, starts, config.workers, config.seed, config.camera_latency_ms)
     t_judge = time.perf_counter()
     return CameraRun(
         camera_topic=plan.camera_topic,

@@ -111,6 +111,30 @@ def _stage_plot(stages: dict[str, np.ndarray], T_final: np.ndarray) -> bytes:
     return _fig_png(fig)
 
 
+def _latency_plot(run) -> bytes:
+    """The frames' mean edge cost against the camera's latency (calib.latency_check's profile): its minimum is
+    the latency the frames point at; a flat curve, frames too alike in speed to tell."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    found = run.latency
+    fig, ax = plt.subplots(figsize=(6, 3))
+    ax.plot(found.profile_ms, found.profile_cost, "-o", ms=3, color="tab:blue")
+    ax.axvline(0.0, color="tab:red", ls="--", lw=1, label="stamps as they are (0 ms)")
+    if run.camera_latency_ms:
+        ax.axvline(run.camera_latency_ms, color="tab:green", lw=1, label=f"this run's ({run.camera_latency_ms:.1f} ms)")
+    est = run.camera_latency_ms + found.latency_ms
+    ax.axvline(est, color="black", lw=1, ls=":", label=f"estimate ({est:.1f} ms)")
+    ax.set(xlabel="camera latency: stamp minus exposure (ms)", ylabel="mean edge cost (lower fits better)")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7)
+    ax.set_title("image edges against the camera's latency (the translation following the mean motion)", fontsize=8)
+    fig.tight_layout()
+    return _fig_png(fig)
+
+
 def write_report(out_dir, run, calibration, log_name: str, extra_notes: list[str]) -> None:
     """report.md with plots: summary, verdict and reasons, per-stage answers, per-frame spread, overlays."""
     from pathlib import Path
@@ -127,6 +151,10 @@ def write_report(out_dir, run, calibration, log_name: str, extra_notes: list[str
         label = "refined" + ("" if run.refine_start == "fused" else f" from the {START_NAMES[run.refine_start]}")
         stages[label if run.refine.accepted else f"{label} (not kept)"] = run.refine.T_cam_lidar
     atomic_write_bytes(out / "plots" / "stages.png", _stage_plot(stages, run.T_final))
+    latency = getattr(run, "latency", None)
+    latency_plot = latency is not None and latency.profile_ms is not None
+    if latency_plot:
+        atomic_write_bytes(out / "plots" / "latency.png", _latency_plot(run))
     overlays = []
     for k, fr in enumerate(run.review_frames):
         img = overlay_image(fr.image.pixels, fr.camera, fr.cloud.xyz, run.T_final)
@@ -190,6 +218,7 @@ def write_report(out_dir, run, calibration, log_name: str, extra_notes: list[str
         f"(network+PnP {run.timings.get('network_s', 0):.1f} s, fuse {run.timings.get('fuse_s', 0):.1f} s, "
         f"refine {run.timings.get('refine_s', 0):.1f} s, judge with the bias check "
         f"{run.timings.get('judge_s', 0):.1f} s)",
+        *(["", "![camera latency](plots/latency.png)"] if latency_plot else []),
         "",
         "## Stages",
         "",

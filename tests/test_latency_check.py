@@ -17,7 +17,7 @@ from calib.pipeline import RunConfig, run_camera
 from calib.quality import Verdict
 from calib.refine_kernel import perturbed_edge_means
 from calib.refine_scene import CHANNELS
-from calib.runner import load_config
+from calib.runner import build_calibration, load_config, write_outputs
 from tests.test_pipeline import GroundTruthMatcher, _prior, small_log  # noqa: F401 (a fixture)
 
 LATENCY_MS = 40.0
@@ -93,7 +93,7 @@ def test_the_simulated_stamps_lie_by_the_latency_and_the_speed_changes(speed_cha
     assert np.array_equal(given, gaps0)
 
 
-def test_a_late_camera_is_found_and_calibrated_again_at_its_latency(speed_changing_logs):
+def test_a_late_camera_is_found_and_calibrated_again_at_its_latency(speed_changing_logs, tmp_path):
     log, T_gt, _ = speed_changing_logs[LATENCY_MS]
     run = _run(log, T_gt)
     assert abs(run.camera_latency_ms - LATENCY_MS) < 10.0, run.camera_latency_ms
@@ -103,6 +103,16 @@ def test_a_late_camera_is_found_and_calibrated_again_at_its_latency(speed_changi
     # the second run measured what was left: within its spread of none
     assert run.latency.measured and not run.latency.matters
     assert abs(run.latency.latency_ms) < 5.0
+    # report.md draws the edge cost against the latency: lowest near the latency used, higher at none
+    profile, cost = run.latency.profile_ms, run.latency.profile_cost
+    assert profile.min() < 0.0 < run.camera_latency_ms < profile.max()
+    assert abs(profile[np.argmin(cost)] - run.camera_latency_ms) < 10.0 and cost.min() < np.interp(0.0, profile, cost)
+    cal = build_calibration(run, log.name, {"weights": "ground-truth-matcher", "sha256": "", "stages": []})
+    config = RunConfig(max_frames=16, camera_latency_ms=run.camera_latency_ms)
+    write_outputs(tmp_path, run, cal, config, False, "camera", log.name)
+    report = (tmp_path / "report.md").read_text()
+    assert "![camera latency](plots/latency.png)" in report and (tmp_path / "plots" / "latency.png").stat().st_size > 1000
+    assert f"scans deskewed {run.camera_latency_ms:.1f} ms before each image's stamp" in report
 
 
 def test_a_camera_on_time_is_left_alone_and_the_note_says_so(speed_changing_logs):
