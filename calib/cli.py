@@ -90,7 +90,7 @@ def topics(log: str, intrinsics: str | None, as_json: bool) -> None:
 @click.option("--sync-tolerance-ms", type=float, default=None, help="Max scan-image gap (default: half the LiDAR period).")
 @click.option("--camera-latency-ms", type=float, default=None,
               help="The camera's stamps minus its exposures, on the LiDAR's clock (default 0; measured where the "
-                   "drive's speeds differ).")
+                   "car changes speed or turns).")
 @_handle_errors
 def run(**kwargs) -> None:
     """Calibrate the LiDAR against the camera(s) of LOG. Exit 0 PASS/WARN, 2 FAIL."""

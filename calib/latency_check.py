@@ -3,8 +3,9 @@
 A camera stamped late (a driver that stamps on receipt, a clock that is not synchronised) has every scan
 deskewed to the wrong instant: moved by the car's motion over the latency, ``v * latency`` along the direction
 of travel. At one speed that is a shifted mount, and no frame can tell the two apart: a simulated 30 ms at
-~9 m/s gave a PASS 32 cm off stating 0.7 cm (docs/results.md, session 25). Where the frames' speeds differ,
-frames moving fast and slow agree only at the right latency, so it is solved for with the extrinsic: each
+~9 m/s gave a PASS 32 cm off stating 0.7 cm (docs/results.md, session 25). Where the frames move differently
+(the car changes speed, or turns: each frame's scan then also turns by its own yaw rate times the latency),
+they agree only at the right latency, so it is solved for with the extrinsic: each
 frame's edge points moved by its own twist over the latency, ``exp(latency * xi_f) p`` (the scan at the
 exposure, ``latency`` before the stamp: geometry.ego_motion.deskew's convention), on image edges.
 
@@ -31,8 +32,11 @@ from calib.refine_scene import camera_key
 
 # Defaults, each with why (synthetic drives only: tools/bench_latency.py).
 MIN_FRAMES = 6  # frames with a measured twist; fewer cannot split into folds that each still tell speeds apart
-MIN_SPEED_SPREAD_MPS = 1.0  # standard deviation of the frames' speeds below which the latency is not told from the
-# translation along the direction of travel (a drive at one speed: every frame moved alike)
+MIN_MOTION_SPREAD_MPS = 1.0  # how differently the frames move (motion_spread_mps) below which the latency is not told
+# from the mount (a straight drive at one speed: every frame moved alike). The bench's one-speed drives spread
+# 0.04-0.19 m/s, its speed-changing ones 1.3-3.3, a constant-speed drive weaving 1.5 m every 5 s 2.0 (its latency
+# found to 0.2 ms: turning rotates each frame's scan by its own yaw rate times the latency; a study script)
+MOTION_DEPTH_M = 10.0  # the range at which a turn's rotation is weighed against a speed's translation
 MAX_LATENCY_MS = 150.0  # the solve's bound either way (a camera that late wants its clock fixed, not this)
 MIN_EFFECT_M = 0.02  # a latency whose move (latency x mean speed) is below this is left alone, however well measured
 SIGNIFICANT_SIGMAS = 2.0  # and one within this many fold standard errors of zero too. Where it is beyond them the
@@ -62,6 +66,7 @@ class LatencyResult:
     T_at: np.ndarray | None = None  # (4, 4) where it was solved from (``around`` says which)
     speeds_mps: tuple[float, float] = (np.nan, np.nan)  # the frames' slowest and fastest
     mean_speed_mps: float = np.nan
+    max_turn_dps: float = np.nan  # the frames' fastest turn
     frames: int = 0
     at_bound: bool = False  # the joint solve ended at one of its bounds
     around: str = "the answer"  # what T_at is: the run's answer, or the --init prior where the answer FAILed
@@ -88,7 +93,8 @@ class LatencyResult:
     def describe(self) -> str:
         lo, hi = self.speeds_mps
         spread = f" +- {self.sigma_ms:.1f}" if np.isfinite(self.sigma_ms) else ""
-        return f"{self.latency_ms:.1f}{spread} ms (from {self.frames} frames at {lo:.1f}-{hi:.1f} m/s)"
+        turn = f", turning up to {self.max_turn_dps:.0f} deg/s" if self.max_turn_dps >= 1.0 else ""
+        return f"{self.latency_ms:.1f}{spread} ms (from {self.frames} frames at {lo:.1f}-{hi:.1f} m/s{turn})"
 
 
 @compiled
@@ -164,6 +170,15 @@ def solve_latency(group, twists: np.ndarray, T0: np.ndarray) -> tuple[np.ndarray
     return np.r_[delta_between(T0, T), latency * _UNIT[6]], f_best, edge
 
 
+def motion_spread_mps(twists: np.ndarray) -> float:
+    """How differently frames move, (F, 6) twists [w rad/s, v m/s]: the RMS departure of their velocities from the
+    mean, with their angular velocities' weighed at MOTION_DEPTH_M (a latency moves each frame by its twist times
+    it, and only the departures from the mean are not absorbed by the mount)."""
+    dv = twists[:, 3:] - twists[:, 3:].mean(axis=0)
+    dw = twists[:, :3] - twists[:, :3].mean(axis=0)
+    return float(np.sqrt(np.mean(np.sum(dv ** 2, axis=1)) + MOTION_DEPTH_M ** 2 * np.mean(np.sum(dw ** 2, axis=1))))
+
+
 def frame_twists(scene, frame_ids: list[int]) -> np.ndarray:
     """(len(frame_ids), 6) each scene frame's twist (refine_scene.SceneFrame.twist), NaN where it has none."""
     return np.array([scene[i].twist if scene[i].twist is not None else np.full(6, np.nan) for i in frame_ids])
@@ -172,25 +187,27 @@ def frame_twists(scene, frame_ids: list[int]) -> np.ndarray:
 def latency_check(scene, starts: list[tuple[str, np.ndarray]], workers: int = 0, seed: int = 0,
                   applied_ms: float = 0.0) -> LatencyResult:
     """The camera's latency, solved with the extrinsic on the frames with a measured twist, where their speeds
-    differ enough to tell it: from each of ``starts`` ((what it is, T); the frames culled at the first), the one
+    (or turns) differ enough to tell it: from each of ``starts`` ((what it is, T); the frames culled at the first), the one
     whose optimum fits image edges best then solved again on FOLDS folds of the frames (in parallel).
     ``applied_ms``: the latency the scene's scans were deskewed at (the profile's axis is the total)."""
     twists = frame_twists(scene, list(range(len(scene))))
     has = np.flatnonzero(np.all(np.isfinite(twists), axis=1))
     speeds = np.linalg.norm(twists[has, 3:], axis=1)
     lo_hi = (float(speeds.min()), float(speeds.max())) if len(has) else (np.nan, np.nan)
-    common = dict(speeds_mps=lo_hi, mean_speed_mps=float(np.mean(speeds)) if len(has) else np.nan, frames=len(has))
+    turn = float(np.degrees(np.max(np.linalg.norm(twists[has, :3], axis=1)))) if len(has) else np.nan
+    common = dict(speeds_mps=lo_hi, mean_speed_mps=float(np.mean(speeds)) if len(has) else np.nan, frames=len(has),
+                  max_turn_dps=turn)
     if len(has) < MIN_FRAMES:
         why = (f"{len(has)} frames with a measured ego-motion (scans with per-point times and a neighbouring "
                f"scan; {MIN_FRAMES} needed)")
         return LatencyResult(False, why, **common)
     if len({camera_key(scene[i].camera) for i in has}) > 1:
         return LatencyResult(False, "the frames have several camera models", **common)
-    if float(np.std(speeds)) < MIN_SPEED_SPREAD_MPS:
+    if motion_spread_mps(twists[has]) < MIN_MOTION_SPREAD_MPS:
         lo, hi = lo_hi
-        why = (f"the frames' speeds ({lo:.1f}-{hi:.1f} m/s) are too alike to tell a latency from the mount: each 10 ms "
-               f"the camera's stamps lag its exposures moves the answer {100 * 0.01 * np.mean(speeds):.0f} cm along "
-               "the direction of travel, unseen")
+        why = (f"the frames move too alike (at {lo:.1f}-{hi:.1f} m/s, turning at most {turn:.1f} deg/s) to tell a "
+               f"latency from the mount: each 10 ms the camera's stamps lag its exposures moves the answer "
+               f"{100 * 0.01 * np.mean(speeds):.0f} cm along the direction of travel, unseen")
         return LatencyResult(False, why, **common)
     ref = Refinement(scene, starts[0][1], seed=seed)  # culled and drawn at the answer, on the scene's own maps
     (group,) = [g for g in ref.groups if set(has) <= set(g.frame_ids)]

@@ -63,7 +63,7 @@ class RunConfig:
     # runs: 72 within 0.2 deg / 3 cm against 69 without, 3 PASS beyond it against 4; docs/results.md, session 16)
     camera_latency_ms: float = 0.0  # the camera's stamps minus its exposures, on the LiDAR's clock
     # (--camera-latency-ms): images are paired with scans, and scans deskewed, at stamp - latency
-    latency_check: bool = True  # stage 5: the latency solved with the extrinsic where the frames' speeds differ;
+    latency_check: bool = True  # stage 5: the latency solved with the extrinsic where the frames move differently;
     # where it matters the camera is calibrated again at it (calib/latency_check.py: a simulated 30 ms at ~9 m/s
     # gave a PASS 32 cm off without; docs/results.md, session 25)
     seed: int = 0

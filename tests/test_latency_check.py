@@ -12,7 +12,14 @@ import yaml
 from calib.errors import InputError
 from calib.geometry.ego_motion import deskew
 from calib.io import plan_sync
-from calib.latency_check import LATENCY_REASON, LatencyResult, judge_latency, latency_edge_means
+from calib.latency_check import (
+    LATENCY_REASON,
+    MOTION_DEPTH_M,
+    LatencyResult,
+    judge_latency,
+    latency_edge_means,
+    motion_spread_mps,
+)
 from calib.pipeline import RunConfig, run_camera
 from calib.quality import Verdict
 from calib.refine_kernel import perturbed_edge_means
@@ -57,6 +64,18 @@ def test_the_kernel_moves_each_frame_as_deskewing_to_the_exposure_does(latency_m
     want = perturbed_edge_means(z[:6], lim[:6], unit[:6], np.eye(4), moved, *rest)
     assert np.allclose(got, want, rtol=0, atol=1e-9)
     assert not np.allclose(got, perturbed_edge_means(z[:6], lim[:6], unit[:6], np.eye(4), xyz, *rest), atol=1e-6)
+
+
+def test_frames_move_differently_when_the_car_changes_speed_or_turns():
+    """A latency moves each frame by its twist times it; only the departures from the mean motion tell it."""
+    steady = np.tile([0.0, 0.0, 0.01, 8.0, 0.0, 0.0], (10, 1))
+    assert motion_spread_mps(steady) == pytest.approx(0.0, abs=1e-12)
+    speeding = steady.copy()
+    speeding[:, 3] = np.linspace(4.0, 12.0, 10)
+    assert motion_spread_mps(speeding) == pytest.approx(np.std(speeding[:, 3]))
+    turning = steady.copy()
+    turning[:, 2] = np.where(np.arange(10) % 2, 0.2, -0.2)  # yaw rate +-0.2 rad/s at one speed
+    assert motion_spread_mps(turning) == pytest.approx(0.2 * MOTION_DEPTH_M)
 
 
 @pytest.fixture(scope="module")
@@ -138,7 +157,7 @@ def test_at_one_speed_the_latency_is_not_measured_and_the_note_says_what_it_woul
     run = run_camera(str(log), None, None, None, prior, GroundTruthMatcher(T_gt, prior), config, lambda *a: None)
     assert run.latency is not None and not run.latency.measured and run.camera_latency_ms == 0.0
     note = next(n for n in run.notes if n.startswith("the camera's latency was not measured"))
-    assert "too alike" in note and "8 cm along the direction of travel" in note
+    assert "move too alike" in note and "8 cm along the direction of travel" in note
 
 
 def test_judging_a_repeated_run_warns_at_best():

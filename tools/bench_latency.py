@@ -32,17 +32,21 @@ from calib.quality import sigmas  # noqa: E402
 
 CACHE = ROOT / "calib_out" / "bench_logs" / "latency"
 DRIVES = [(13, "hdl64", "kitti_like", 5.0), (21, "hdl64", "kitti_like", 2.0), (3, "vlp32c", "kitti_like", 5.0),
-          (61, "vlp32c", "side", 5.0)]  # (seed, LiDAR, rig, speed swing m/s): 60 frames each
+          (61, "vlp32c", "side", 5.0),  # (seed, LiDAR, rig, speed swing m/s): 60 frames each
+          (13, "hdl64", "kitti_like", "turn")]  # at one speed, weaving 1.5 m every 5 s (turning at up to 0.3 rad/s)
 
 
-def drive_log(seed: int, lidar: str, rig: str, swing: float, latency_ms: float, frames: int) -> Path:
+def drive_log(seed: int, lidar: str, rig: str, swing, latency_ms: float, frames: int) -> Path:
+    """The drive's log, made on first use. ``swing``: the speed's swing (m/s), or "turn" (one speed, weaving)."""
     from calib.sim.writers import make_log
 
     CACHE.mkdir(parents=True, exist_ok=True)
-    log = CACHE / f"{'' if rig == 'kitti_like' else rig + '_'}seed{seed}_{lidar}_swing{swing:g}_late{latency_ms:g}_{frames}.mcap"
+    motion = "turn" if swing == "turn" else f"swing{swing:g}"
+    log = CACHE / f"{'' if rig == 'kitti_like' else rig + '_'}seed{seed}_{lidar}_{motion}_late{latency_ms:g}_{frames}.mcap"
     if not log.exists():
+        how = dict(weave_m=1.5, weave_period_s=5.0) if swing == "turn" else dict(speed_swing_mps=swing)
         make_log(log, seed=seed, frames=frames, lidar_model=lidar, camera=rig, image_encoding="jpeg",
-                 speed_swing_mps=swing, stamp_latency_ms=latency_ms)
+                 stamp_latency_ms=latency_ms, **how)
     return log
 
 

@@ -68,13 +68,15 @@ def simulate_drive(seed: int, num_frames: int, rig: Rig, time_offset_ms: float =
                    rate_hz: float = 10.0, motion_distortion: bool = True, start_stamp_ns: int = 1_700_000_000_000_000_000,
                    column_scale: float = 1.0, camera_frame_id: str = "camera_optical",
                    lidar_frame_id: str = "lidar", nthreads: int = 0, keep_depth: bool = False,
-                   speed_swing_mps: float = 0.0, stamp_latency_ms: float = 0.0) -> Iterator[Frame]:
+                   speed_swing_mps: float = 0.0, stamp_latency_ms: float = 0.0, weave_m: float | None = None,
+                   weave_period_s: float = 9.0) -> Iterator[Frame]:
     """Yield ``num_frames`` synchronized Frames of one drive; ``Frame.meta`` holds the world poses.
 
     Deterministic per seed. ``T_cam_lidar_gt`` is the rig's ground truth on every frame; ``gap_ns`` is the
     image stamp minus the scan stamp (the offset, plus ``stamp_latency_ms``: the camera's stamps that much
     after its exposures). ``speed_swing_mps``: the speed swings that far either side of ``speed_mps``
-    (Trajectory). ``keep_depth`` adds the camera's z-depth image (H, W) f32 (m, inf = sky) as ``meta["depth"]``.
+    (Trajectory). ``weave_m``: the weave's amplitude (default: drawn, 0-0.5 m) over ``weave_period_s``: 1.5 m over
+    5 s turns the car at up to 0.3 rad/s. ``keep_depth`` adds the camera's z-depth image (H, W) f32 (m, inf = sky) as ``meta["depth"]``.
     """
     if num_frames < 1:
         raise InputError(f"num_frames must be >= 1, got {num_frames}")
@@ -85,7 +87,8 @@ def simulate_drive(seed: int, num_frames: int, rig: Rig, time_offset_ms: float =
     weave = float(rng.uniform(0.0, 0.5)) if speed_mps > 0.5 else 0.0  # a parked car does not weave
     if speed_swing_mps < 0 or speed_swing_mps > speed_mps:
         raise InputError(f"speed_swing_mps must lie in [0, speed_mps] (the car never reverses), got {speed_swing_mps}")
-    traj = Trajectory(20.0, lane, speed_mps, weave_m=weave, speed_swing=speed_swing_mps)
+    weave = weave if weave_m is None else float(weave_m)  # (drawn either way: the same random stream after it)
+    traj = Trajectory(20.0, lane, speed_mps, weave_m=weave, weave_period_s=weave_period_s, speed_swing=speed_swing_mps)
     ts = np.arange(0.0, duration + 0.2, 0.05)
     world.drop_actors_near(traj.pose(np.r_[ts, ts[-1] + 0.05])[:, :2, 3], np.r_[ts, ts[-1] + 0.05], radius=5.0)
     model = get_lidar_model(rig.lidar_model, column_scale)
