@@ -60,7 +60,7 @@ def bench_one(log: Path, prior_spec: str, estimator, config: RunConfig) -> dict:
     found = run.latency
     return {"rot": e["rot_deg"], "tr": e["trans_m"], "verdict": run.verdict.verdict, "applied": run.camera_latency_ms,
             "first": first.removeprefix(LATENCY_REASON + " by ").split(" (from")[0] if first else "-",
-            "left": (f"{found.latency_ms:.1f} +- {found.sigma_ms:.1f}" if found is not None and found.measured
+            "left": (found.describe().split(" (")[0].removesuffix(" ms") if found is not None and found.measured
                      else "-" if found is None else "not measured"),
             "sigma": [float(np.max(s)) for s in sigmas(run.covariance)], "s": time.perf_counter() - t0}
 
