@@ -48,6 +48,8 @@ BOX_DEG, BOX_M = 1.5, 0.4  # the joint solve's box around where it starts, and a
 ROUNDS = 3  # this many boxes) while it ends on the translation's side of it: a latency moves the translation by the
 # speed times it (a 45 ms latency at ~9 m/s held at one 0.4 m box's side gave a PASS 50 cm off); one box as wide
 # as three left scipy's bounded line searches sampling so far out that the solve stopped where it started
+PROFILE_STEPS, PROFILE_MARGIN_MS = 25, 30.0  # report.md's plot: latencies from 30 ms below none and the estimate
+# to 30 ms above them
 _UNIT = np.r_[[np.deg2rad(0.1)] * 3, [0.01] * 3, 1e-3]  # the solve's units: 0.1 deg, 1 cm, 1 ms (8 mm at 8 m/s)
 
 
@@ -186,9 +188,9 @@ def frame_twists(scene, frame_ids: list[int]) -> np.ndarray:
 
 def latency_check(scene, starts: list[tuple[str, np.ndarray]], workers: int = 0, seed: int = 0,
                   applied_ms: float = 0.0) -> LatencyResult:
-    """The camera's latency, solved with the extrinsic on the frames with a measured twist, where their speeds
-    (or turns) differ enough to tell it: from each of ``starts`` ((what it is, T); the frames culled at the first), the one
-    whose optimum fits image edges best then solved again on FOLDS folds of the frames (in parallel).
+    """The camera's latency, solved with the extrinsic on the frames with a measured twist, where they move
+    differently enough to tell it (motion_spread_mps): from each of ``starts`` ((what it is, T); the frames culled
+    at the first), the one whose optimum fits image edges best then solved again on FOLDS folds (in parallel).
     ``applied_ms``: the latency the scene's scans were deskewed at (the profile's axis is the total)."""
     twists = frame_twists(scene, list(range(len(scene))))
     has = np.flatnonzero(np.all(np.isfinite(twists), axis=1))
@@ -228,15 +230,11 @@ def latency_check(scene, starts: list[tuple[str, np.ndarray]], workers: int = 0,
     return result
 
 
-PROFILE_STEPS = 25
-PROFILE_MARGIN_MS = 30.0
-
-
 def _profile(group, twists: np.ndarray, found: LatencyResult, applied_ms: float) -> tuple[np.ndarray, np.ndarray]:
     """The frames' mean edge cost along the valley a latency and the translation share, for report.md: at each
     total latency from below both none and the estimate to above them, the joint answer with its translation
     moved by what the mean motion over the difference moves the scans (T (p + dt v_mean) = R p + t + dt R v_mean),
-    so that only the frames' departures from the mean speed show. Flat where the speeds are alike."""
+    so that only the frames' departures from the mean motion show. Flat where the frames move alike."""
     c = group.camera
     est = applied_ms + found.latency_ms
     total = np.linspace(min(0.0, est) - PROFILE_MARGIN_MS, max(0.0, est) + PROFILE_MARGIN_MS, PROFILE_STEPS)
@@ -249,7 +247,7 @@ def _profile(group, twists: np.ndarray, found: LatencyResult, applied_ms: float)
     for t_ms in total:
         dt_s = (t_ms - est) * 1e-3
         shift = -found.T_joint[:3, :3] @ v_mean * dt_s  # the translation that undoes the mean motion's share
-        z = np.r_[0.0, 0.0, 0.0, shift / _UNIT[3:6], (t_ms - applied_ms) / 1.0]
+        z = np.r_[0.0, 0.0, 0.0, shift / _UNIT[3:6], t_ms - applied_ms]  # (the solve's units: cm, ms)
         means = latency_edge_means(z, *args)
         cost.append(float(np.mean(means)) if means.size else 1.0)
     return total, np.array(cost)
