@@ -113,7 +113,7 @@ def _stage_plot(stages: dict[str, np.ndarray], T_final: np.ndarray) -> bytes:
 
 def _latency_plot(run) -> bytes:
     """The frames' mean edge cost against the camera's latency (calib.latency_check's profile): its minimum is
-    the latency the frames point at; a flat curve, frames too alike in speed to tell."""
+    the latency the frames point at; a flat curve, frames moving too alike to tell."""
     import matplotlib
 
     matplotlib.use("Agg")
