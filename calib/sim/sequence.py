@@ -76,7 +76,8 @@ def simulate_drive(seed: int, num_frames: int, rig: Rig, time_offset_ms: float =
     image stamp minus the scan stamp (the offset, plus ``stamp_latency_ms``: the camera's stamps that much
     after its exposures). ``speed_swing_mps``: the speed swings that far either side of ``speed_mps``
     (Trajectory). ``weave_m``: the weave's amplitude (default: drawn, 0-0.5 m) over ``weave_period_s``: 1.5 m over
-    5 s turns the car at up to 0.3 rad/s. ``keep_depth`` adds the camera's z-depth image (H, W) f32 (m, inf = sky) as ``meta["depth"]``.
+    5 s turns the car at up to 0.3 rad/s. ``keep_depth`` adds the camera's z-depth image (H, W) f32 (m, inf = sky)
+    as ``meta["depth"]``.
     """
     if num_frames < 1:
         raise InputError(f"num_frames must be >= 1, got {num_frames}")
