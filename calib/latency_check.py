@@ -27,7 +27,7 @@ from calib.frame_workers import run_tasks
 from calib.geometry.se3 import delta_between, perturb
 from calib.quality import Verdict
 from calib.refine import ORIENTED_WEIGHT, POWELL_FTOL, POWELL_XTOL, Refinement
-from calib.refine_kernel import edge_cost_sums, perturb_pose
+from calib.refine_kernel import edge_cost_sums, frame_means, perturb_pose, step_pose
 from calib.refine_scene import camera_key
 
 # Defaults, each with why (synthetic drives only: tools/bench_latency.py).
@@ -103,40 +103,28 @@ class LatencyResult:
 def latency_edge_means(z, lim, unit, T0, twists, xyz, fid, ch, gsize, flat, K, width, height, model, D, n_frames,
                        oriented):  # pragma: no cover (compiled)
     """refine_kernel.perturbed_edge_means with the latency as z[6]: each point first moved by its frame's twist
-    over it, exp(latency * xi_f) p (Rodrigues, the translation's V to first order, as ego_motion.deskew)."""
-    d = np.empty(6)
-    for i in range(6):
-        d[i] = min(max(z[i], -lim[i]), lim[i]) * unit[i]
+    over it, exp(latency * xi_f) p (refine_kernel.perturb_pose of the identity: Rodrigues, and the translation's
+    V to first order, v + (w x v) / 2, as ego_motion.deskew)."""
     dt = min(max(z[6], -lim[6]), lim[6]) * unit[6]
-    moves = np.zeros((n_frames, 3, 4))
+    moves = np.empty((n_frames, 4, 4))
+    step, eye = np.empty(6), np.eye(4)
     for f in range(n_frames):
         w0, w1, w2 = twists[f, 0] * dt, twists[f, 1] * dt, twists[f, 2] * dt
         v0, v1, v2 = twists[f, 3] * dt, twists[f, 4] * dt, twists[f, 5] * dt
-        theta = np.sqrt(w0 * w0 + w1 * w1 + w2 * w2)
-        a, b = (1.0, 0.5) if theta < 1e-8 else (np.sin(theta) / theta, (1 - np.cos(theta)) / (theta * theta))
-        W = np.array([[0.0, -w2, w1], [w2, 0.0, -w0], [-w1, w0, 0.0]])
-        WW = W @ W
-        for r in range(3):
-            for c in range(3):
-                moves[f, r, c] = (1.0 if r == c else 0.0) + a * W[r, c] + b * WW[r, c]
-        moves[f, 0, 3] = v0 + 0.5 * (w1 * v2 - w2 * v1)
-        moves[f, 1, 3] = v1 + 0.5 * (w2 * v0 - w0 * v2)
-        moves[f, 2, 3] = v2 + 0.5 * (w0 * v1 - w1 * v0)
+        step[0], step[1], step[2] = w0, w1, w2
+        step[3] = v0 + 0.5 * (w1 * v2 - w2 * v1)
+        step[4] = v1 + 0.5 * (w2 * v0 - w0 * v2)
+        step[5] = v2 + 0.5 * (w0 * v1 - w1 * v0)
+        moves[f] = perturb_pose(eye, step)
     moved = np.empty((xyz.shape[0], 3))
     for i in range(xyz.shape[0]):
         M = moves[fid[i]]
         X, Y, Z = xyz[i, 0], xyz[i, 1], xyz[i, 2]
         for r in range(3):
             moved[i, r] = M[r, 0] * X + M[r, 1] * Y + M[r, 2] * Z + M[r, 3]
-    sums, counts = edge_cost_sums(perturb_pose(T0, d), moved, fid, ch, gsize, flat, K, width, height, model, D,
-                                  n_frames, oriented)
-    out = np.empty(n_frames)
-    k = 0
-    for f in range(n_frames):
-        if counts[f] > 0:
-            out[k] = sums[f] / counts[f]
-            k += 1
-    return out[:k]
+    sums, counts = edge_cost_sums(step_pose(z, lim, unit, T0), moved, fid, ch, gsize, flat, K, width, height, model,
+                                  D, n_frames, oriented)
+    return frame_means(sums, counts, n_frames)
 
 
 def solve_latency(group, twists: np.ndarray, T0: np.ndarray) -> tuple[np.ndarray, float, bool]:
@@ -215,12 +203,13 @@ def latency_check(scene, starts: list[tuple[str, np.ndarray]], workers: int = 0,
     (group,) = [g for g in ref.groups if set(has) <= set(g.frame_ids)]
     tw = np.nan_to_num(twists[np.asarray(group.frame_ids)])  # a frame without one is left out below anyway
     subsets = [set(has)] + [{int(i) for j, i in enumerate(has) if j % FOLDS != k} for k in range(FOLDS)]
-    tried = run_tasks([partial(solve_latency, group.subset(subsets[0]), tw, T) for _, T in starts], workers)
+    every = group.subset(subsets[0])
+    tried = run_tasks([partial(solve_latency, every, tw, T) for _, T in starts], workers)
     k = int(np.argmin([f for _, f, _ in tried]))
     (around, T), (d, _, edge) = starts[k], tried[k]
     result = LatencyResult(True, "", float(d[6] * 1e3), np.nan, [], perturb(T, d[:6]), T,
                            at_bound=bool(abs(d[6]) * 1e3 > 0.95 * MAX_LATENCY_MS or edge), around=around, **common)
-    result.profile_ms, result.profile_cost = _profile(group.subset(subsets[0]), tw, result, applied_ms)
+    result.profile_ms, result.profile_cost = _profile(every, tw, result, applied_ms)
     if result.effect_m <= MIN_EFFECT_M:  # it cannot matter, however well measured: no folds (~1 s saved)
         return result
     result.fold_ms = [1e3 * x[6] for x, _, _ in

@@ -315,14 +315,12 @@ def run_camera(log_path: str, camera_topic: str | None, lidar_topic: str | None,
     its scans deskewed at the estimate (``CameraRun.camera_latency_ms`` says what the answer used)."""
     args = (log_path, camera_topic, lidar_topic, intrinsics, prior_T, estimator)
     run = _run_camera_once(*args, config, progress, use_receive_time, tolerance_ns)
-    first = run.latency
-    if first is not None and first.matters:
+    first = run.latency if run.latency is not None and run.latency.matters else None
+    if first is not None:
         config = replace(config, camera_latency_ms=config.camera_latency_ms + first.latency_ms)
         del run  # its frames go before the second run reads them again
         run = _run_camera_once(*args, config, lambda done, total, note: progress(
             done, total, f"again at a {config.camera_latency_ms:.0f} ms latency: {note}"), use_receive_time, tolerance_ns)
-    else:
-        first = None
     judge_latency(run.verdict, run.latency, config.camera_latency_ms, first, run.notes)
     return run
 

@@ -267,16 +267,17 @@ def perturb_pose(T, d):  # pragma: no cover (compiled)
 
 
 @compiled
-def perturbed_edge_means(z, lim, unit, T0, xyz, fid, ch, gsize, flat, K, width, height, model, D, n_frames,
-                         oriented):  # pragma: no cover (compiled)
-    """The mean edge cost of each frame that has points in view, at perturb(T0, clip(z, -lim, lim) * unit):
-    refine._optimise's step (its solve's units) and edge_cost_sums in one call. The objective of one
-    camera's frames on image edges alone is their mean (refine._objective: the same bits)."""
+def step_pose(z, lim, unit, T0):  # pragma: no cover (compiled)
+    """perturb(T0, clip(z[:6], -lim, lim) * unit): a solve's step (its units) as a pose."""
     d = np.empty(6)
     for i in range(6):
         d[i] = min(max(z[i], -lim[i]), lim[i]) * unit[i]
-    sums, counts = edge_cost_sums(perturb_pose(T0, d), xyz, fid, ch, gsize, flat, K, width, height, model, D,
-                                  n_frames, oriented)
+    return perturb_pose(T0, d)
+
+
+@compiled
+def frame_means(sums, counts, n_frames):  # pragma: no cover (compiled)
+    """edge_cost_sums' per-frame sums over counts, of the frames with points in view, in frame order."""
     out = np.empty(n_frames)
     k = 0
     for f in range(n_frames):
@@ -284,6 +285,17 @@ def perturbed_edge_means(z, lim, unit, T0, xyz, fid, ch, gsize, flat, K, width, 
             out[k] = sums[f] / counts[f]
             k += 1
     return out[:k]
+
+
+@compiled
+def perturbed_edge_means(z, lim, unit, T0, xyz, fid, ch, gsize, flat, K, width, height, model, D, n_frames,
+                         oriented):  # pragma: no cover (compiled)
+    """The mean edge cost of each frame that has points in view, at perturb(T0, clip(z, -lim, lim) * unit):
+    refine._optimise's step (its solve's units) and edge_cost_sums in one call. The objective of one
+    camera's frames on image edges alone is their mean (refine._objective: the same bits)."""
+    sums, counts = edge_cost_sums(step_pose(z, lim, unit, T0), xyz, fid, ch, gsize, flat, K, width, height, model, D,
+                                  n_frames, oriented)
+    return frame_means(sums, counts, n_frames)
 
 
 @compiled

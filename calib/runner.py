@@ -205,8 +205,7 @@ def run_from_cli(log: str, camera, lidar, intrinsics, init, max_frames, weights,
         if prior_T is not None:
             dr, dt = deviation(prior_T, run.T_final)
             run.notes.append(f"distance from the --init prior: {dr:.2f} deg, {dt:.3f} m")
-        used = config if run.camera_latency_ms == config.camera_latency_ms else \
-            dataclasses.replace(config, camera_latency_ms=run.camera_latency_ms)  # measured and applied: recorded
+        used = dataclasses.replace(config, camera_latency_ms=run.camera_latency_ms)  # where measured, the one applied
         calibration = build_calibration(run, log_name, method_record(estimator, weights, used))
         write_outputs(cam_out, run, calibration, used, write_rerun, name, log_name)
         # the summary needs the answer only: the run's frames (images, clouds) go now, not after every camera
