@@ -91,6 +91,9 @@ def topics(log: str, intrinsics: str | None, as_json: bool) -> None:
 @click.option("--camera-latency-ms", type=float, default=None,
               help="The camera's stamps minus its exposures, on the LiDAR's clock (default 0; measured where the "
                    "car changes speed or turns).")
+@click.option("--readout-ms", type=float, default=None,
+              help="A rolling shutter's readout, first row to last (the datasheet's, or line time x rows; default 0: "
+                   "a global shutter). Scans are then moved to each row's instant.")
 @_handle_errors
 def run(**kwargs) -> None:
     """Calibrate the LiDAR against the camera(s) of LOG. Exit 0 PASS/WARN, 2 FAIL."""
@@ -182,17 +185,19 @@ def eval_cmd(data, protocol, weights, noise, occlusion, methods, out_dir, max_sa
 @click.option("--stamp-latency-ms", default=0.0, show_default=True,
               help="The camera's stamps this much after its exposures (a hidden latency).")
 @click.option("--speed-swing", default=0.0, show_default=True, help="Speed swing either side of 8 m/s (m/s).")
+@click.option("--readout-ms", default=0.0, show_default=True,
+              help="A rolling shutter's readout, first row to last (0: global shutter).")
 @click.option("--image-encoding", default="jpeg", show_default=True, help="rgb8, jpeg, png, ...")
 @click.option("--tf/--no-tf", "write_tf", default=False, help="Write the true mounts to /tf_static.")
 @_handle_errors
-def sim(output, seed, frames, camera, lidar_model, fmt, time_offset_ms, stamp_latency_ms, speed_swing, image_encoding,
-        write_tf) -> None:
+def sim(output, seed, frames, camera, lidar_model, fmt, time_offset_ms, stamp_latency_ms, speed_swing, readout_ms,
+        image_encoding, write_tf) -> None:
     """Write a synthetic drive log with exact ground truth (OUTPUT plus OUTPUT's .gt.yaml)."""
     from calib.sim.writers import make_log
 
     paths = make_log(output, seed=seed, frames=frames, lidar_model=lidar_model, camera=camera, fmt=fmt,
                      time_offset_ms=time_offset_ms, image_encoding=image_encoding, write_tf=write_tf,
-                     stamp_latency_ms=stamp_latency_ms, speed_swing_mps=speed_swing)
+                     stamp_latency_ms=stamp_latency_ms, speed_swing_mps=speed_swing, readout_ms=readout_ms)
     click.echo(f"wrote {paths['log']} and {paths['ground_truth']}")
 
 

@@ -66,6 +66,10 @@ class RunConfig:
     latency_check: bool = True  # stage 5: the latency solved with the extrinsic where the frames move differently;
     # where it matters the camera is calibrated again at it (calib/latency_check.py: a simulated 30 ms at ~9 m/s
     # gave a PASS 32 cm off without; docs/results.md, session 25)
+    readout_ms: float = 0.0  # a rolling shutter's readout, first row to last (--readout-ms; 0: a global shutter):
+    # each scan point moved to its row's instant under the fused answer before refinement (calib/rolling_shutter.py)
+    readout_check: bool = True  # stage 5: the readout solved with the latency where the car moves; where it matters
+    # the camera is calibrated again at it (calib/latency_check.py: a 30 ms readout at 15 m/s left 7 cm)
     seed: int = 0
 
     @classmethod

@@ -17,6 +17,7 @@ import yaml
 from calib.errors import InputError, OutputError, PipelineError
 from calib.export.atomic import atomic_write_text
 from calib.pipeline import START_LABELS, CameraRun, RunConfig, deviation, run_camera
+from calib.rolling_shutter import MAX_READOUT_MS
 
 EXIT_FAIL_VERDICT = 2
 MAX_GIVEN_LATENCY_MS = 1000.0  # a --camera-latency-ms beyond this is a unit mistake (seconds, microseconds)
@@ -45,8 +46,10 @@ def _camera_name(topic: str) -> str:
     return "_".join(parts) or "camera"
 
 
-def load_config(path: str | None, max_frames: int, camera_latency_ms: float | None = None) -> RunConfig:
-    """--config's settings, with the flags that set one (--max-frames; --camera-latency-ms where given)."""
+def load_config(path: str | None, max_frames: int, camera_latency_ms: float | None = None,
+                readout_ms: float | None = None) -> RunConfig:
+    """--config's settings, with the flags that set one (--max-frames; --camera-latency-ms, --readout-ms where
+    given)."""
     values = {}
     if path:
         try:
@@ -61,6 +64,13 @@ def load_config(path: str | None, max_frames: int, camera_latency_ms: float | No
             raise InputError(f"--camera-latency-ms {camera_latency_ms:g}: give the camera's stamps minus its exposures "
                              f"in milliseconds, within +-{MAX_GIVEN_LATENCY_MS:g}")
         values["camera_latency_ms"] = float(camera_latency_ms)
+    if readout_ms is not None:
+        values["readout_ms"] = readout_ms
+    readout = values.get("readout_ms", 0.0)
+    if not isinstance(readout, (int, float)) or not np.isfinite(readout) or abs(readout) > MAX_READOUT_MS:
+        flag = "--readout-ms" if readout_ms is not None else f"--config {path}: readout_ms"
+        raise InputError(f"{flag} {readout}: give the rolling shutter's readout (first row to last) in "
+                         f"milliseconds, within +-{MAX_READOUT_MS:g} (0: a global shutter; negative: the bottom row first)")
     return RunConfig.from_dict(values)
 
 
@@ -156,7 +166,7 @@ def _prior(spec, log_path, camera_topic, lidar_topic):
 
 
 def run_from_cli(log: str, camera, lidar, intrinsics, init, max_frames, weights, device, out_dir, write_rerun,
-                 spawn, config_path, receive_time, sync_tolerance_ms=None, camera_latency_ms=None) -> int:
+                 spawn, config_path, receive_time, sync_tolerance_ms=None, camera_latency_ms=None, readout_ms=None) -> int:
     """`calib run`; returns the exit code (0 PASS/WARN, 2 FAIL)."""
     import sys
 
@@ -170,7 +180,7 @@ def run_from_cli(log: str, camera, lidar, intrinsics, init, max_frames, weights,
     log_name = Path(log_path.rstrip("/")).name
     base_out = Path(out_dir) if out_dir else Path("calib_out") / Path(log_name).stem
     _check_writable(base_out)
-    config = load_config(config_path, max_frames, camera_latency_ms)
+    config = load_config(config_path, max_frames, camera_latency_ms, readout_ms)
     if init not in (None, "tf"):  # a bad prior should fail before the network loads
         _prior(init, log_path, None, lidar)
 
@@ -205,7 +215,8 @@ def run_from_cli(log: str, camera, lidar, intrinsics, init, max_frames, weights,
         if prior_T is not None:
             dr, dt = deviation(prior_T, run.T_final)
             run.notes.append(f"distance from the --init prior: {dr:.2f} deg, {dt:.3f} m")
-        used = dataclasses.replace(config, camera_latency_ms=run.camera_latency_ms)  # where measured, the one applied
+        used = dataclasses.replace(config, camera_latency_ms=run.camera_latency_ms,  # where measured, the ones applied
+                                   readout_ms=run.readout_ms)
         calibration = build_calibration(run, log_name, method_record(estimator, weights, used))
         write_outputs(cam_out, run, calibration, used, write_rerun, name, log_name)
         # the summary needs the answer only: the run's frames (images, clouds) go now, not after every camera

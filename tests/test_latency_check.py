@@ -19,6 +19,7 @@ from calib.latency_check import (
     judge_latency,
     latency_edge_means,
     motion_spread_mps,
+    row_places,
 )
 from calib.pipeline import RunConfig, run_camera
 from calib.quality import Verdict
@@ -37,16 +38,16 @@ def _kernel_inputs(seed=0, frames=3, points=400):
     fid = np.sort(rng.integers(0, frames, points)).astype(np.int64)
     flat = rng.integers(0, 60000, frames * CHANNELS * 240 * 320).astype(np.uint16)
     twists = np.c_[rng.normal(0, 0.2, (frames, 3)), rng.normal(0, 6, (frames, 3))]
-    lim = np.r_[[30.0] * 6, 150.0]
-    unit = np.r_[[np.deg2rad(0.1)] * 3, [0.01] * 3, 1e-3]
+    lim = np.r_[[30.0] * 6, 150.0, 80.0]
+    unit = np.r_[[np.deg2rad(0.1)] * 3, [0.01] * 3, 1e-3, 1e-3]
     rest = (fid, np.full(points, -1, np.int64), np.ones(points, np.int64), flat, K, 320, 240, 0, np.zeros(8), frames, 1.0)
     return xyz, twists, lim, unit, rest
 
 
 def test_the_kernel_at_no_latency_is_the_refinement_objective_to_the_bit():
     xyz, twists, lim, unit, rest = _kernel_inputs()
-    z = np.array([1.5, -2.0, 0.7, 3.0, -1.0, 2.0, 0.0])
-    got = latency_edge_means(z, lim, unit, np.eye(4), twists, xyz, *rest)
+    z = np.array([1.5, -2.0, 0.7, 3.0, -1.0, 2.0, 0.0, 0.0])
+    got = latency_edge_means(z, lim, unit, np.eye(4), twists, np.linspace(-0.5, 0.5, len(xyz)), xyz, *rest)
     want = perturbed_edge_means(z[:6], lim[:6], unit[:6], np.eye(4), xyz, *rest)
     assert got.size == 3 and np.array_equal(got, want)
 
@@ -59,11 +60,33 @@ def test_the_kernel_moves_each_frame_as_deskewing_to_the_exposure_does(latency_m
     fid = rest[0]
     moved = np.concatenate([deskew(xyz[fid == f], np.zeros(int(np.sum(fid == f))), twists[f], -latency_ms * 1e-3)
                             for f in range(len(twists))])
-    z = np.array([0.5, 0.0, -0.3, 1.0, 2.0, -1.0, latency_ms])
-    got = latency_edge_means(z, lim, unit, np.eye(4), twists, xyz, *rest)
+    z = np.array([0.5, 0.0, -0.3, 1.0, 2.0, -1.0, latency_ms, 0.0])
+    got = latency_edge_means(z, lim, unit, np.eye(4), twists, np.zeros(len(xyz)), xyz, *rest)
     want = perturbed_edge_means(z[:6], lim[:6], unit[:6], np.eye(4), moved, *rest)
     assert np.allclose(got, want, rtol=0, atol=1e-9)
     assert not np.allclose(got, perturbed_edge_means(z[:6], lim[:6], unit[:6], np.eye(4), xyz, *rest), atol=1e-6)
+
+
+@pytest.mark.parametrize("readout_ms", [-40.0, 30.0])
+def test_the_kernel_moves_each_point_to_its_rows_instant_as_the_rolling_shutter_correction_does(readout_ms):
+    """A readout R: a point on row place rho was exposed R rho after the middle row, so it is where
+    rolling_shutter.shutter_moved puts it (the kernel's first order against its exact motion, to 1e-4 of the cost)."""
+    from calib.rolling_shutter import shutter_moved
+    from calib.types import CameraModel
+
+    xyz, twists, lim, unit, rest = _kernel_inputs(seed=2)
+    fid, K = rest[0], rest[4]
+    camera = CameraModel(K=K, D=np.zeros(5), width=320, height=240)
+    T = np.eye(4)
+    moved = np.concatenate([shutter_moved(xyz[fid == f], twists[f], T, camera, readout_ms * 1e-3)
+                            for f in range(len(twists))])
+    rho = row_places(xyz, T, camera)
+    assert rho.min() < -0.3 and rho.max() > 0.3
+    z = np.array([0.5, 0.0, -0.3, 1.0, 2.0, -1.0, 0.0, readout_ms])
+    got = latency_edge_means(z, lim, unit, T, twists, rho, xyz, *rest)
+    want = perturbed_edge_means(z[:6], lim[:6], unit[:6], T, moved, *rest)
+    unmoved = perturbed_edge_means(z[:6], lim[:6], unit[:6], T, xyz, *rest)
+    assert np.max(np.abs(got - want)) < 0.1 * np.max(np.abs(unmoved - want)), (got, want, unmoved)
 
 
 def test_frames_move_differently_when_the_car_changes_speed_or_turns():

@@ -36,15 +36,19 @@ DRIVES = [(13, "hdl64", "kitti_like", 5.0), (21, "hdl64", "kitti_like", 2.0), (3
           (13, "hdl64", "kitti_like", "turn")]  # at one speed, weaving 1.5 m every 5 s (turning at up to 0.3 rad/s)
 
 
-def drive_log(seed: int, lidar: str, rig: str, swing, latency_ms: float, frames: int) -> Path:
-    """The drive's log, made on first use. ``swing``: the speed's swing (m/s), or "turn" (one speed, weaving)."""
+def drive_log(seed: int, lidar: str, rig: str, swing, latency_ms: float, frames: int, readout_ms: float = 0.0) -> Path:
+    """The drive's log, made on first use. ``swing``: the speed's swing (m/s), "turn" (one speed, weaving) or
+    0 (one speed, the seed's gentle weave); ``readout_ms``: a rolling shutter's readout (0: global)."""
     from calib.sim.writers import make_log
 
     CACHE.mkdir(parents=True, exist_ok=True)
     motion = "turn" if swing == "turn" else f"swing{swing:g}"
-    log = CACHE / f"{'' if rig == 'kitti_like' else rig + '_'}seed{seed}_{lidar}_{motion}_late{latency_ms:g}_{frames}.mcap"
+    shutter = f"_rs{readout_ms:g}" if readout_ms else ""
+    log = CACHE / (f"{'' if rig == 'kitti_like' else rig + '_'}seed{seed}_{lidar}_{motion}_late{latency_ms:g}{shutter}"
+                   f"_{frames}.mcap")
     if not log.exists():
         how = dict(weave_m=1.5, weave_period_s=5.0) if swing == "turn" else dict(speed_swing_mps=swing)
+        how.update(readout_ms=readout_ms)
         make_log(log, seed=seed, frames=frames, lidar_model=lidar, camera=rig, image_encoding="jpeg",
                  stamp_latency_ms=latency_ms, **how)
     return log

@@ -163,18 +163,28 @@ def sky_colour(d: np.ndarray, light: Lighting) -> np.ndarray:
 
 def render_radiance(scene: SimScene, camera: CameraModel, T_world_cam: np.ndarray, light: Lighting
                     ) -> tuple[np.ndarray, np.ndarray]:
-    """Linear radiance (H, W, 3) f32 and depth (H, W) f32 (optical z in m; inf for sky) of the camera's view."""
+    """Linear radiance (H, W, 3) f32 and depth (H, W) f32 (optical z in m; inf for sky) of the camera's view.
+
+    ``T_world_cam`` (4, 4), or (H, 4, 4): one pose per pixel row (a rolling shutter reads its rows out one
+    after another while the car moves)."""
     f32 = np.float32
     sun_dir, sun_rgb = light.sun_dir.astype(f32), light.sun_rgb.astype(f32)
     d_c = camera_rays(camera)
-    R, o = T_world_cam[:3, :3], T_world_cam[:3, 3].astype(f32)
-    d_w = rotate(d_c, R)
+    if T_world_cam.ndim == 3:
+        if len(T_world_cam) != camera.height:
+            raise ValueError(f"one pose per row: {len(T_world_cam)} poses for {camera.height} rows")
+        rows = np.repeat(np.arange(camera.height), camera.width)
+        d_w = np.einsum("nij,nj->ni", T_world_cam[rows, :3, :3].astype(f32), d_c)
+        o = T_world_cam[rows, :3, 3].astype(f32)
+    else:
+        R, o = T_world_cam[:3, :3], T_world_cam[:3, 3].astype(f32)
+        d_w = rotate(d_c, R)
     hit = scene.cast(o, d_w)
     h = hit["hit"]
     out = np.empty((len(d_w), 3), f32)
     out[~h] = sky_colour(d_w[~h], light)
     dh, th = d_w[h], hit["t"][h]
-    p = o + dh * th[:, None]  # float32 is ample: 0.1 mm at 500 m
+    p = (o[h] if o.ndim == 2 else o) + dh * th[:, None]  # float32 is ample: 0.1 mm at 500 m
     n = hit["normal"][h]
     mat = hit["material"][h]
     alb = albedo(mat, hit["tint"][h], p, n)

@@ -5,8 +5,10 @@ faces forward (half a sweep in, like KITTI) plus ``time_offset_ms``. The scan's 
 forward-facing instant, so per-point ``time_s`` runs from -period/2 to +period/2 and ``gap_ns`` (image stamp
 minus scan stamp) is exactly the time offset: nearest-stamp sync pairs them without ambiguity. A camera whose
 stamps lie (``stamp_latency_ms``: a driver that stamps on receipt, an unsynchronised clock) is stamped that much
-after its exposure; nothing in the log shows it. Each point is
-measured from the pose at its own time (motion distortion, switch off with ``motion_distortion=False``);
+after its exposure; nothing in the log shows it. A rolling shutter (``readout_ms``: the time from its
+first row to its last) exposes each row at its own instant, the middle row at the exposure time; each row is
+rendered from the car's pose at its instant (the world's moving actors stay where they are at the exposure
+time). Each point is measured from the pose at its own time (motion distortion, switch off with ``motion_distortion=False``);
 moving actors are placed at the sweep's middle for the scan and at the exposure time for the image.
 """
 
@@ -69,18 +71,21 @@ def simulate_drive(seed: int, num_frames: int, rig: Rig, time_offset_ms: float =
                    column_scale: float = 1.0, camera_frame_id: str = "camera_optical",
                    lidar_frame_id: str = "lidar", nthreads: int = 0, keep_depth: bool = False,
                    speed_swing_mps: float = 0.0, stamp_latency_ms: float = 0.0, weave_m: float | None = None,
-                   weave_period_s: float = 9.0) -> Iterator[Frame]:
+                   weave_period_s: float = 9.0, readout_ms: float = 0.0) -> Iterator[Frame]:
     """Yield ``num_frames`` synchronized Frames of one drive; ``Frame.meta`` holds the world poses.
 
     Deterministic per seed. ``T_cam_lidar_gt`` is the rig's ground truth on every frame; ``gap_ns`` is the
     image stamp minus the scan stamp (the offset, plus ``stamp_latency_ms``: the camera's stamps that much
     after its exposures). ``speed_swing_mps``: the speed swings that far either side of ``speed_mps``
     (Trajectory). ``weave_m``: the weave's amplitude (default: drawn, 0-0.5 m) over ``weave_period_s``: 1.5 m over
-    5 s turns the car at up to 0.3 rad/s. ``keep_depth`` adds the camera's z-depth image (H, W) f32 (m, inf = sky)
+    5 s turns the car at up to 0.3 rad/s. ``readout_ms``: a rolling shutter's readout, top row to bottom row
+(0: a global shutter). ``keep_depth`` adds the camera's z-depth image (H, W) f32 (m, inf = sky)
     as ``meta["depth"]``.
     """
     if num_frames < 1:
         raise InputError(f"num_frames must be >= 1, got {num_frames}")
+    if not 0.0 <= readout_ms <= 100.0:
+        raise InputError(f"readout_ms must lie in [0, 100] (a camera reads its rows out within a frame), got {readout_ms}")
     rng = np.random.default_rng([int(seed), 0xD21E])
     duration = num_frames / rate_hz
     world = make_world(seed, length_m=max(240.0, speed_mps * duration + 80.0))
@@ -107,7 +112,11 @@ def simulate_drive(seed: int, num_frames: int, rig: Rig, time_offset_ms: float =
         if abs(time_offset_ms) > 1e-3:
             scene = SimScene(world.mesh_at(t_cam), nthreads)
         T_wc = traj.pose(t_cam) @ rig.T_vehicle_cam
-        radiance, depth = render_radiance(scene, rig.camera, T_wc, light)
+        rows = T_wc
+        if readout_ms > 0:  # row r exposed at t_cam + readout * (r / (H - 1) - 1/2)
+            H = rig.camera.height
+            rows = traj.pose(t_cam + readout_ms * 1e-3 * (np.arange(H) / (H - 1) - 0.5)) @ rig.T_vehicle_cam
+        radiance, depth = render_radiance(scene, rig.camera, rows, light)
         pixels = develop(radiance, imaging, rng, meter_mask=np.isfinite(depth))
         extra = {"depth": depth.astype(np.float32)} if keep_depth else {}
         stamp = start_stamp_ns + int(round((t0 + model.period_s / 2) * 1e9))

@@ -64,14 +64,16 @@ def make_log(out_path: str | Path, seed: int = 0, frames: int = 77, lidar_model:
              image_encoding: str = "rgb8", speed_mps: float = 8.0, motion_distortion: bool = True,
              column_scale: float = 1.0, camera_topic: str = "/camera/image_raw", lidar_topic: str = "/lidar/points",
              write_tf: bool = False, nthreads: int = 0, speed_swing_mps: float = 0.0,
-             stamp_latency_ms: float = 0.0, weave_m: float | None = None, weave_period_s: float = 9.0) -> dict[str, Path]:
+             stamp_latency_ms: float = 0.0, weave_m: float | None = None, weave_period_s: float = 9.0,
+             readout_ms: float = 0.0) -> dict[str, Path]:
     """Simulate a drive and write it as a real log plus its ground truth; returns {"log", "ground_truth"}.
 
     camera: a rig preset (``kitti_like``, ``small``) or a Rig; lidar_model overrides the rig's LiDAR.
     time_offset_ms: camera exposure minus LiDAR-forward time (the stamps show it as gap_ns - 50 ms).
     stamp_latency_ms: the camera's stamps that much after its exposures (hidden: only the ground truth's
     meta says so); speed_swing_mps: the speed swings that far either side of speed_mps; weave_m / weave_period_s:
-    the car's weave across its lane (default: a gentle one drawn per seed).
+    the car's weave across its lane (default: a gentle one drawn per seed); readout_ms: a rolling shutter's
+    readout time, first row to last (0: global shutter; the stamp is the middle row's exposure).
     write_tf: also write /tf_static base_link -> lidar and base_link -> camera frames (the true poses).
     """
     if fmt not in LOG_FORMATS:
@@ -93,7 +95,7 @@ def make_log(out_path: str | Path, seed: int = 0, frames: int = 77, lidar_model:
     drive = simulate_drive(seed, frames, rig, time_offset_ms, speed_mps, motion_distortion=motion_distortion,
                            column_scale=column_scale, camera_frame_id=cam_frame, lidar_frame_id=lidar_frame,
                            nthreads=nthreads, speed_swing_mps=speed_swing_mps, stamp_latency_ms=stamp_latency_ms,
-                           weave_m=weave_m, weave_period_s=weave_period_s)
+                           weave_m=weave_m, weave_period_s=weave_period_s, readout_ms=readout_ms)
     write_log(out_path, _keep_first(drive, first), fmt, camera_topic=camera_topic, lidar_topic=lidar_topic,
               image_encoding=image_encoding, static_tf=static_tf, write_camera_info=True)
     meta = {"seed": int(seed), "frames": int(frames), "rig": rig.name, "lidar_model": rig.lidar_model,
@@ -101,6 +103,8 @@ def make_log(out_path: str | Path, seed: int = 0, frames: int = 77, lidar_model:
             "motion_distortion": bool(motion_distortion)}
     if speed_swing_mps or stamp_latency_ms or weave_m is not None:  # (absent otherwise: older logs' ground truth)
         meta.update(speed_swing_mps=float(speed_swing_mps), stamp_latency_ms=float(stamp_latency_ms))
+    if readout_ms:
+        meta.update(readout_ms=float(readout_ms))
     if weave_m is not None:
         meta.update(weave_m=float(weave_m), weave_period_s=float(weave_period_s))
     gt = write_ground_truth(gt_path_for(out_path), first[0], out_path.name, meta, camera_topic, lidar_topic)

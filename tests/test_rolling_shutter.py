@@ -1,0 +1,108 @@
+"""A rolling shutter (calib/rolling_shutter.py, and its readout solved in calib/latency_check.py): the points moved
+to their rows' instants, and end to end on simulated drives whose camera reads its rows out over 40 ms."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from calib.errors import InputError
+from calib.geometry.ego_motion import deskew
+from calib.latency_check import READOUT_REASON
+from calib.pipeline import RunConfig, run_camera
+from calib.rolling_shutter import row_time_change_m, row_times_s, shutter_moved
+from calib.runner import load_config
+from calib.types import CameraModel
+from tests.test_pipeline import GroundTruthMatcher, _prior
+
+READOUT_MS = 40.0
+CAMERA = CameraModel(K=np.array([[400.0, 0.0, 160.0], [0.0, 400.0, 100.0], [0.0, 0.0, 1.0]]), D=np.zeros(5),
+                     width=320, height=201)
+
+
+def test_each_point_moves_to_its_rows_instant_top_row_first():
+    """Optical frame as the LiDAR frame (T = I): a point on the top row was exposed R/2 before the middle one,
+    so it is where deskewing puts it for that instant; one on the middle row stays put."""
+    xyz = np.array([[0.0, -2.5, 10.0], [1.0, 0.0, 10.0], [-1.0, 2.5, 10.0], [0.0, 0.0, -5.0]])  # top, middle, bottom, behind
+    tau = row_times_s(xyz, np.eye(4), CAMERA, READOUT_MS * 1e-3)
+    assert tau == pytest.approx([-0.02, 0.0, 0.02, 0.0])
+    twist = np.array([0.0, 0.1, 0.0, 0.0, 0.0, 12.0])  # forward at 12 m/s, turning
+    moved = shutter_moved(xyz, twist, np.eye(4), CAMERA, READOUT_MS * 1e-3)
+    assert np.allclose(moved[1], xyz[1], atol=1e-3) and np.allclose(moved[3], xyz[3])
+    # each is where it is at the instant of the row it lands on when moved there (the rows taken again at the
+    # moved points: the top one lands 2 rows lower, 0.5 ms later, 6 mm nearer)
+    at = row_times_s(moved, np.eye(4), CAMERA, READOUT_MS * 1e-3)
+    for i in (0, 2):
+        assert np.allclose(moved[i], deskew(xyz[i:i + 1], [0.0], twist, at[i])[0], atol=2e-4)
+    assert moved[0, 2] - xyz[0, 2] == pytest.approx(0.24, abs=0.01)  # ~20 ms before: ~24 cm farther ahead
+    assert moved[2, 2] - xyz[2, 2] == pytest.approx(-0.24, abs=0.01)
+    assert row_time_change_m([], np.eye(4), np.eye(4), READOUT_MS) == 0.0
+
+
+@pytest.fixture(scope="module")
+def rolling_logs(tmp_path_factory):
+    """One 16-frame drive at 15 m/s (a 64-beam LiDAR: the 32-beam one gives 43 +- 12 ms for 60 over 16 frames), its
+    camera reading its rows out over 0 and READOUT_MS."""
+    from calib.sim.writers import make_log
+
+    out = tmp_path_factory.mktemp("rolling")
+    logs = {}
+    for readout in (0.0, READOUT_MS):
+        paths = make_log(out / f"rs{readout:g}.mcap", seed=1, frames=16, camera="small", lidar_model="hdl64",
+                         image_encoding="jpeg", speed_mps=15.0, readout_ms=readout)
+        gt = yaml.safe_load(Path(paths["ground_truth"]).read_text())
+        logs[readout] = (paths["log"], np.array(gt["T_cam_lidar"]["matrix"]), gt)
+    return logs
+
+
+def _run(log, T_gt, **settings):
+    prior = _prior(T_gt, 1.0, 0.05)
+    config = RunConfig(max_frames=16, bootstrap=10, sweep_with_prior=False, **settings)
+    return run_camera(str(log), None, None, None, prior, GroundTruthMatcher(T_gt, prior), config, lambda *a: None)
+
+
+def test_a_rolling_shutter_is_measured_and_the_camera_calibrated_again_over_it(rolling_logs):
+    log, T_gt, gt = rolling_logs[READOUT_MS]
+    assert gt["method"]["readout_ms"] == READOUT_MS
+    run = _run(log, T_gt)
+    assert abs(run.readout_ms - READOUT_MS) < 8.0, run.readout_ms
+    assert run.verdict.verdict in ("WARN", "FAIL") and not run.verdict.confirmation
+    reason = next(r for r in run.verdict.reasons if r.startswith(READOUT_REASON))
+    assert f"--readout-ms {run.readout_ms:.1f}" in reason
+    assert run.latency.readout_measured and not run.latency.readout_matters  # what was left, within its spread
+    profile, cost = run.latency.readout_profile_ms, run.latency.readout_profile_cost
+    assert abs(profile[np.argmin(cost)] - run.readout_ms) < 10.0 and cost.min() < np.interp(0.0, profile, cost)
+    assert any(n.startswith("rolling shutter: 16 of 16 scans moved") for n in run.notes)
+
+
+def test_a_given_readout_is_applied_and_a_global_shutter_left_alone(rolling_logs):
+    log, T_gt, _ = rolling_logs[READOUT_MS]
+    given = _run(log, T_gt, readout_ms=READOUT_MS, readout_check=False)
+    assert given.readout_ms == READOUT_MS and not given.latency.readout_measured
+    assert not any(r.startswith(READOUT_REASON) for r in given.verdict.reasons)
+    off = _run(log, T_gt, readout_check=False)
+    assert off.readout_ms == 0.0
+    err = [np.linalg.norm(r.T_final[:3, 3] - T_gt[:3, 3]) for r in (given, off)]
+    assert err[0] < err[1], err  # the drive's 15 m/s over 40 ms moves the rows' scans 30 cm top to bottom
+    log0, T_gt0, _ = rolling_logs[0.0]
+    run0 = _run(log0, T_gt0)
+    assert run0.readout_ms == 0.0 and run0.latency.readout_measured and not run0.latency.readout_matters
+    assert not any(r.startswith(READOUT_REASON) for r in run0.verdict.reasons)
+
+
+@pytest.mark.parametrize("readout", [float("nan"), 250.0, -101.0])
+def test_a_readout_out_of_range_is_one_clear_error(readout):
+    with pytest.raises(InputError, match="--readout-ms"):
+        load_config(None, 50, None, readout)
+
+
+def test_a_readout_in_a_config_file_is_checked_too(tmp_path):
+    path = tmp_path / "config.yaml"
+    path.write_text("readout_ms: fast\n")
+    with pytest.raises(InputError, match="readout_ms"):
+        load_config(str(path), 50)
+    path.write_text("readout_ms: -30\n")  # the bottom row first (a camera mounted upside down)
+    assert load_config(str(path), 50).readout_ms == -30.0
