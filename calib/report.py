@@ -111,28 +111,46 @@ def _stage_plot(stages: dict[str, np.ndarray], T_final: np.ndarray) -> bytes:
     return _fig_png(fig)
 
 
-def _latency_plot(run) -> bytes:
-    """The frames' mean edge cost against the camera's latency (calib.latency_check's profile): its minimum is
-    the latency the frames point at; a flat curve, frames moving too alike to tell."""
+def _profile_plot(profile: np.ndarray, cost: np.ndarray, applied: float, estimate: float, what: str, none: str,
+                  title: str) -> bytes:
+    """The frames' mean edge cost against a timing of the camera (calib.latency_check's profiles: its latency,
+    its rolling shutter's readout): the minimum is what the frames point at; a flat curve, frames that cannot tell."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    found = run.latency
     fig, ax = plt.subplots(figsize=(6, 3))
-    ax.plot(found.profile_ms, found.profile_cost, "-o", ms=3, color="tab:blue")
-    ax.axvline(0.0, color="tab:red", ls="--", lw=1, label="stamps as they are (0 ms)")
-    if run.camera_latency_ms:
-        ax.axvline(run.camera_latency_ms, color="tab:green", lw=1, label=f"this run's ({run.camera_latency_ms:.1f} ms)")
-    est = run.camera_latency_ms + found.latency_ms
-    ax.axvline(est, color="black", lw=1, ls=":", label=f"estimate ({est:.1f} ms)")
-    ax.set(xlabel="camera latency: stamp minus exposure (ms)", ylabel="mean edge cost (lower fits better)")
+    ax.plot(profile, cost, "-o", ms=3, color="tab:blue")
+    ax.axvline(0.0, color="tab:red", ls="--", lw=1, label=f"{none} (0 ms)")
+    if applied:
+        ax.axvline(applied, color="tab:green", lw=1, label=f"this run's ({applied:.1f} ms)")
+    ax.axvline(estimate, color="black", lw=1, ls=":", label=f"estimate ({estimate:.1f} ms)")
+    ax.set(xlabel=what, ylabel="mean edge cost (lower fits better)")
     ax.grid(alpha=0.3)
     ax.legend(fontsize=7)
-    ax.set_title("image edges against the camera's latency (the translation following the mean motion)", fontsize=8)
+    ax.set_title(title, fontsize=8)
     fig.tight_layout()
     return _fig_png(fig)
+
+
+def _timing_plots(out, run) -> list[str]:
+    """plots/latency.png and plots/readout.png where the latency check drew them; their report.md lines."""
+    found = getattr(run, "latency", None)
+    lines = []
+    if found is not None and found.profile_ms is not None:
+        atomic_write_bytes(out / "plots" / "latency.png", _profile_plot(
+            found.profile_ms, found.profile_cost, run.camera_latency_ms, run.camera_latency_ms + found.latency_ms,
+            "camera latency: stamp minus exposure (ms)", "stamps as they are",
+            "image edges against the camera's latency (the translation following the mean motion)"))
+        lines.append("![camera latency](plots/latency.png)")
+    if found is not None and found.readout_profile_ms is not None:
+        atomic_write_bytes(out / "plots" / "readout.png", _profile_plot(
+            found.readout_profile_ms, found.readout_profile_cost, run.readout_ms, run.readout_ms + found.readout_ms,
+            "rolling shutter readout, first row to last (ms)", "a global shutter",
+            "image edges against the camera's readout time (at the answer)"))
+        lines.append("![rolling shutter readout](plots/readout.png)")
+    return lines
 
 
 def write_report(out_dir, run, calibration, log_name: str, extra_notes: list[str]) -> None:
@@ -151,10 +169,7 @@ def write_report(out_dir, run, calibration, log_name: str, extra_notes: list[str
         label = "refined" + ("" if run.refine_start == "fused" else f" from the {START_NAMES[run.refine_start]}")
         stages[label if run.refine.accepted else f"{label} (not kept)"] = run.refine.T_cam_lidar
     atomic_write_bytes(out / "plots" / "stages.png", _stage_plot(stages, run.T_final))
-    latency = getattr(run, "latency", None)
-    latency_plot = latency is not None and latency.profile_ms is not None
-    if latency_plot:
-        atomic_write_bytes(out / "plots" / "latency.png", _latency_plot(run))
+    timing_plots = _timing_plots(out, run)
     overlays = []
     for k, fr in enumerate(run.review_frames):
         img = overlay_image(fr.image.pixels, fr.camera, fr.cloud.xyz, run.T_final)
@@ -212,13 +227,16 @@ def write_report(out_dir, run, calibration, log_name: str, extra_notes: list[str
     if getattr(run, "camera_latency_ms", 0.0):
         lines.append(f"- camera latency: images paired and scans deskewed {run.camera_latency_ms:.1f} ms before each "
                      "image's stamp (`--camera-latency-ms`, or measured: calib/latency_check.py)")
+    if getattr(run, "readout_ms", 0.0):
+        lines.append(f"- rolling shutter: each scan point moved to its image row's instant over a {run.readout_ms:.1f} ms "
+                     "readout (`--readout-ms`, or measured: calib/rolling_shutter.py, calib/latency_check.py)")
     lines += [f"- {n}" for n in extra_notes]
     lines += [
         f"- time: {run.timings.get('total_s', 0):.1f} s for {run.timings.get('frames', 0)} frames "
         f"(network+PnP {run.timings.get('network_s', 0):.1f} s, fuse {run.timings.get('fuse_s', 0):.1f} s, "
         f"refine {run.timings.get('refine_s', 0):.1f} s, judge with the bias check "
         f"{run.timings.get('judge_s', 0):.1f} s)",
-        *(["", "![camera latency](plots/latency.png)"] if latency_plot else []),
+        *[line for plot in timing_plots for line in ("", plot)],
         "",
         "## Stages",
         "",

@@ -14,7 +14,7 @@ from calib.geometry.ego_motion import deskew
 from calib.latency_check import READOUT_REASON
 from calib.pipeline import RunConfig, run_camera
 from calib.rolling_shutter import row_time_change_m, row_times_s, shutter_moved
-from calib.runner import load_config
+from calib.runner import build_calibration, load_config, write_outputs
 from calib.types import CameraModel
 from tests.test_pipeline import GroundTruthMatcher, _prior
 
@@ -64,7 +64,7 @@ def _run(log, T_gt, **settings):
     return run_camera(str(log), None, None, None, prior, GroundTruthMatcher(T_gt, prior), config, lambda *a: None)
 
 
-def test_a_rolling_shutter_is_measured_and_the_camera_calibrated_again_over_it(rolling_logs):
+def test_a_rolling_shutter_is_measured_and_the_camera_calibrated_again_over_it(rolling_logs, tmp_path):
     log, T_gt, gt = rolling_logs[READOUT_MS]
     assert gt["method"]["readout_ms"] == READOUT_MS
     run = _run(log, T_gt)
@@ -76,6 +76,12 @@ def test_a_rolling_shutter_is_measured_and_the_camera_calibrated_again_over_it(r
     profile, cost = run.latency.readout_profile_ms, run.latency.readout_profile_cost
     assert abs(profile[np.argmin(cost)] - run.readout_ms) < 10.0 and cost.min() < np.interp(0.0, profile, cost)
     assert any(n.startswith("rolling shutter: 16 of 16 scans moved") for n in run.notes)
+    cal = build_calibration(run, log.name, {"weights": "ground-truth-matcher", "sha256": "", "stages": []})
+    write_outputs(tmp_path, run, cal, RunConfig(max_frames=16, readout_ms=run.readout_ms), False, "camera", log.name)
+    report = (tmp_path / "report.md").read_text()
+    assert "![rolling shutter readout](plots/readout.png)" in report and (tmp_path / "plots" / "readout.png").stat().st_size > 1000
+    assert f"over a {run.readout_ms:.1f} ms readout" in report
+    assert yaml.safe_load((tmp_path / "config.yaml").read_text())["pipeline"]["readout_ms"] == run.readout_ms
 
 
 def test_a_given_readout_is_applied_and_a_global_shutter_left_alone(rolling_logs):

@@ -26,7 +26,7 @@ sys.path.insert(0, str(ROOT / "tools"))
 from bench_run import ground_truth, priors  # noqa: E402
 
 from calib.geometry.metrics import pose_errors  # noqa: E402
-from calib.latency_check import LATENCY_REASON  # noqa: E402
+from calib.latency_check import LATENCY_REASON, READOUT_REASON  # noqa: E402
 from calib.pipeline import RunConfig, run_camera  # noqa: E402
 from calib.quality import sigmas  # noqa: E402
 
@@ -36,7 +36,8 @@ DRIVES = [(13, "hdl64", "kitti_like", 5.0), (21, "hdl64", "kitti_like", 2.0), (3
           (13, "hdl64", "kitti_like", "turn")]  # at one speed, weaving 1.5 m every 5 s (turning at up to 0.3 rad/s)
 
 
-def drive_log(seed: int, lidar: str, rig: str, swing, latency_ms: float, frames: int, readout_ms: float = 0.0) -> Path:
+def drive_log(seed: int, lidar: str, rig: str, swing, latency_ms: float, frames: int, readout_ms: float = 0.0,
+              speed_mps: float = 8.0) -> Path:
     """The drive's log, made on first use. ``swing``: the speed's swing (m/s), "turn" (one speed, weaving) or
     0 (one speed, the seed's gentle weave); ``readout_ms``: a rolling shutter's readout (0: global)."""
     from calib.sim.writers import make_log
@@ -44,11 +45,12 @@ def drive_log(seed: int, lidar: str, rig: str, swing, latency_ms: float, frames:
     CACHE.mkdir(parents=True, exist_ok=True)
     motion = "turn" if swing == "turn" else f"swing{swing:g}"
     shutter = f"_rs{readout_ms:g}" if readout_ms else ""
-    log = CACHE / (f"{'' if rig == 'kitti_like' else rig + '_'}seed{seed}_{lidar}_{motion}_late{latency_ms:g}{shutter}"
-                   f"_{frames}.mcap")
+    speed = "" if speed_mps == 8.0 else f"_v{speed_mps:g}"
+    log = CACHE / (f"{'' if rig == 'kitti_like' else rig + '_'}seed{seed}_{lidar}{speed}_{motion}_late{latency_ms:g}"
+                   f"{shutter}_{frames}.mcap")
     if not log.exists():
         how = dict(weave_m=1.5, weave_period_s=5.0) if swing == "turn" else dict(speed_swing_mps=swing)
-        how.update(readout_ms=readout_ms)
+        how.update(readout_ms=readout_ms, speed_mps=speed_mps)
         make_log(log, seed=seed, frames=frames, lidar_model=lidar, camera=rig, image_encoding="jpeg",
                  stamp_latency_ms=latency_ms, **how)
     return log
@@ -66,7 +68,17 @@ def bench_one(log: Path, prior_spec: str, estimator, config: RunConfig) -> dict:
             "first": first.removeprefix(LATENCY_REASON + " by ").split(" (from")[0] if first else "-",
             "left": (found.describe().split(" (")[0].removesuffix(" ms") if found is not None and found.measured
                      else "-" if found is None else "not measured"),
-            "sigma": [float(np.max(s)) for s in sigmas(run.covariance)], "s": time.perf_counter() - t0}
+            "sigma": [float(np.max(s)) for s in sigmas(run.covariance)], "s": time.perf_counter() - t0,
+            "readout": run.readout_ms, "readout_first": _between(run.verdict.reasons, READOUT_REASON + ": its rows were "
+                                                                 "read out over ", " (from"),
+            "readout_left": (found.describe_readout().split(" (")[0].removesuffix(" ms") if found is not None
+                             and found.readout_measured else "-" if found is None else "not measured")}
+
+
+def _between(reasons: list[str], start: str, end: str) -> str:
+    """The text after ``start`` up to ``end`` in the first reason that starts so, or "-"."""
+    hit = next((r for r in reasons if r.startswith(start)), "")
+    return hit.removeprefix(start).split(end)[0] if hit else "-"
 
 
 def main() -> None:

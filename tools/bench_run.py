@@ -132,6 +132,7 @@ def bench_one(log: Path, topic: str | None, T_gt: np.ndarray, prior, label: str,
         "stated_sigma_fail": any(r.startswith(STATED_SIGMA_REASON) for r in run.verdict.reasons),
         "latency": run.latency,
         "latency_applied_ms": run.camera_latency_ms,
+        "readout_applied_ms": run.readout_ms,
     }
     return row
 
@@ -291,8 +292,18 @@ def latency_summary(rows: list[dict]) -> str:
     measured = [r for r in ran if r["latency"].measured]
     applied = [r for r in ran if r["latency_applied_ms"]]
     line = f"camera latency (calib/latency_check.py): measured on {len(measured)} of {len(ran)} runs, applied on {len(applied)}"
-    return line + "".join(f"\n- {r['log']} ({r['prior']}): {r['latency'].describe()}, applied "
-                          f"{r['latency_applied_ms']:.1f} ms" for r in measured)
+    line += "".join(f"\n- {r['log']} ({r['prior']}): {r['latency'].describe()}, applied "
+                    f"{r['latency_applied_ms']:.1f} ms" for r in measured)
+    read = [r for r in ran if r["latency"].readout_measured]
+    moved = [r for r in ran if r.get("readout_applied_ms")]
+    line += (f"\nrolling shutter readout (calib/latency_check.py): measured on {len(read)} of {len(ran)} runs, applied "
+             f"on {len(moved)}" + "".join(f"\n- {r['log']} ({r['prior']}): readout {r['readout_applied_ms']:.1f} ms "
+                                          f"applied, {r['latency'].describe_readout()} left" for r in moved))
+    if read:
+        found = np.array([r["latency"].readout_ms for r in read])
+        line += (f"\n- found (beyond the one applied): median {np.median(found):.1f} ms, range {found.min():.1f} to "
+                 f"{found.max():.1f} ms")
+    return line
 
 
 def sweep_table(rows: list[dict]) -> str:

@@ -124,3 +124,25 @@ def test_rig_presets_point_the_camera_where_their_names_say(name: str, looks_alo
     lever = np.linalg.norm(rig.T_cam_lidar[:3, 3])
     assert lever_m[0] < lever < lever_m[1]
     assert (lever < RunConfig().colocated_max_trans_m) == (name != "rear_far")
+
+
+def test_a_rolling_shutter_exposes_each_row_at_its_own_instant() -> None:
+    """With a 60 ms readout at 15 m/s the top row is the image exposed 30 ms early and the bottom row the one
+    exposed 30 ms late (time_offset_ms moves a global shutter's exposure so: its depth images, but where the
+    world's moving actors are); the stamps are the middle row's, and a readout of ~0 is the global shutter."""
+    rig = small()
+    kw = dict(speed_mps=15.0, column_scale=0.5, nthreads=2, keep_depth=True)
+    glob = next(simulate_drive(3, 1, rig, **kw))
+    rolling = next(simulate_drive(3, 1, rig, readout_ms=60.0, **kw))
+    assert rolling.image.stamp_ns == glob.image.stamp_ns
+    np.testing.assert_allclose(next(simulate_drive(3, 1, rig, readout_ms=1e-9, **kw)).meta["depth"],
+                               glob.meta["depth"], rtol=1e-5)
+
+    def agree(a: np.ndarray, b: np.ndarray) -> float:
+        both = np.isfinite(a) & np.isfinite(b)
+        return float(np.mean(np.abs(a[both] - b[both]) < 1e-3 * b[both])) if both.sum() > 50 else 0.0
+
+    for row, offset_ms, moved in ((0, -30.0, 0.7), (-1, 30.0, 0.97)):  # (the bottom row is mostly road: the same
+        then = next(simulate_drive(3, 1, rig, time_offset_ms=offset_ms, **kw)).meta["depth"]  # wherever the car is)
+        assert agree(rolling.meta["depth"][row], then[row]) > 0.99
+        assert agree(glob.meta["depth"][row], then[row]) < moved  # the car moved 45 cm
