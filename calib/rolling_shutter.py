@@ -5,7 +5,8 @@ A rolling-shutter camera (most automotive ones) reads its rows out one after ano
 readout moves the car 24 cm between the first row and the last, so a scan deskewed to one instant fits the
 middle row only. Convention: the image's stamp (less any latency) is its middle row's exposure; a driver
 that stamps the first row is a latency of -R/2 (calib.latency_check measures that). The readout comes from
-the user (``--readout-ms``: the sensor's datasheet, or its line time times its rows) and is not estimated.
+the user (``--readout-ms``: the sensor's datasheet, or its line time times its rows) or, where the car moves
+fast enough to tell it, from calib.latency_check's solve (the camera then calibrated again over it).
 
 Each scan point lies on the row it projects to under a reference extrinsic, and is moved by the frame's
 deskew twist from the middle row's instant to its row's: ``exp(-tau xi) p`` with
