@@ -38,7 +38,7 @@ from calib.quality import (
 )
 from calib.refine_scene import Scene
 from calib.refine_starts import START_LABELS, deviation, every_frame, refine_stage
-from calib.rolling_shutter import RESIDUAL_M, correct_for_readout, reference_extrinsic, row_time_change_m
+from calib.rolling_shutter import reference_extrinsic, refine_at_rows
 from calib.run_config import RunConfig
 from calib.select import frame_quality, is_near_duplicate, pick_review_frames, spread_frames, thin_frame
 from calib.start_sweep import SweepOutcome, choose_start
@@ -93,8 +93,6 @@ class CameraRun:
     latency: LatencyResult | None = None  # the camera's latency solved for at the answer (calib.latency_check)
     camera_latency_ms: float = 0.0  # the latency its images were paired and its scans deskewed at
     readout_ms: float = 0.0  # the rolling shutter's readout its scans were moved with (calib.rolling_shutter)
-    shutter_T: np.ndarray | None = None  # the extrinsic a rolling shutter's rows were taken under (rolling_shutter.py)
-    shutter_change_m: float = 0.0  # how far taking them under T_final instead would move the points (95th pct)
 
 
 # ------------------------------------------------------------------------------------------ stage 2
@@ -317,15 +315,14 @@ def run_camera(log_path: str, camera_topic: str | None, lidar_topic: str | None,
     """Calibrate one camera against the LiDAR. ``progress(done, total, note)`` is called per frame. Where the
     camera's latency matters (calib.latency_check), the camera is calibrated once more, its images paired and
     its scans deskewed at the estimate (``CameraRun.camera_latency_ms`` says what the answer used); so too where a
-    rolling shutter's rows, taken under the fused answer, would move the points beyond RESIDUAL_M under the
-    final one (then taken under it)."""
+    rolling shutter's readout matters (``CameraRun.readout_ms``), its rows then taken under the first answer."""
     args = (log_path, camera_topic, lidar_topic, intrinsics, prior_T, estimator)
     run = _run_camera_once(*args, config, progress, use_receive_time, tolerance_ns)
     first = run.latency if run.latency is not None and run.latency.matters else None
     first_readout = run.latency if run.latency is not None and run.latency.readout_matters else None
-    rows_T = run.T_final if run.shutter_change_m > RESIDUAL_M or first_readout is not None else None
-    if first is not None or rows_T is not None:
-        why = ["with the rows at the answer"]
+    if first is not None or first_readout is not None:
+        rows_T = run.T_final if first_readout is not None or config.readout_ms else None
+        why = []
         if first is not None:
             config = replace(config, camera_latency_ms=config.camera_latency_ms + first.latency_ms)
             why = [f"at a {config.camera_latency_ms:.0f} ms latency"]
@@ -383,10 +380,11 @@ def _run_camera_once(log_path: str, camera_topic: str | None, lidar_topic: str |
     # 4. Refine over all selected frames, bounded, kept only if held-out frames agree better; with a prior
     #    the prior is a second start, kept when image edges prefer it to the network's answer.
     scene = got.scene  # one stack of edge maps for every start, score and the bias check
-    shutter_T = correct_for_readout(scene, config.readout_ms, reference_extrinsic(fusion, prior_T, shutter_T), got.notes)
     n = len(got.frames)  # the frames are done; the bar's note says what runs now (no per-frame progress)
     progress(n, n, f"refining on image edges over {n} frames" if config.refine else "judging")
-    refine, T_final, start, why = refine_stage(scene, fusion, prior_T, config, got.notes, got.heading, no_pose)
+    (refine, T_final, start, why), _ = refine_at_rows(  # (a rolling shutter's rows: calib.rolling_shutter)
+        scene, config.readout_ms, reference_extrinsic(fusion, prior_T, shutter_T), got.notes,
+        lambda: refine_stage(scene, fusion, prior_T, config, got.notes, got.heading, no_pose))
     if config.refine and config.basin_starts:
         progress(n, n, "looking for other optima of image edges around the answer")
     refine, T_final, basin = basin_check(scene, refine, T_final, config, got.notes, refold=start != "fused")
@@ -422,7 +420,6 @@ def _run_camera_once(log_path: str, camera_topic: str | None, lidar_topic: str |
     if start != "fused":  # WARN at best so far: lifted where evidence independent of image edges agrees
         confirm_second_start(verdict, refine, check, heading_err, prior_T, T_final, fusion is not None, got.notes)
     advise_longer_drive(verdict, len(got.frames), config.max_frames)
-    shutter_change = 0.0 if shutter_T is None else row_time_change_m(scene, shutter_T, T_final, config.readout_ms)
     latency = None
     if config.refine and config.latency_check:
         progress(n, n, "solving for the camera's latency")
@@ -457,8 +454,6 @@ def _run_camera_once(log_path: str, camera_topic: str | None, lidar_topic: str |
         latency=latency,
         camera_latency_ms=config.camera_latency_ms,
         readout_ms=config.readout_ms,
-        shutter_T=shutter_T,
-        shutter_change_m=shutter_change,
         timings={"network_s": t_net - t0, "fuse_s": t_fuse - t_net, "refine_s": t_refine - t_fuse,
                  "judge_s": t_judge - t_refine, "total_s": t_judge - t0, "frames": len(got.frames)},
     )

@@ -13,7 +13,8 @@ from calib.errors import InputError
 from calib.geometry.ego_motion import deskew
 from calib.latency_check import READOUT_REASON
 from calib.pipeline import RunConfig, run_camera
-from calib.rolling_shutter import row_time_change_m, row_times_s, shutter_moved
+from calib.refine_scene import SceneFrame
+from calib.rolling_shutter import correct_scene, refine_at_rows, row_time_change_m, row_times_s, shutter_moved
 from calib.runner import build_calibration, load_config, write_outputs
 from calib.types import CameraModel
 from tests.test_pipeline import GroundTruthMatcher, _prior
@@ -40,6 +41,37 @@ def test_each_point_moves_to_its_rows_instant_top_row_first():
     assert moved[0, 2] - xyz[0, 2] == pytest.approx(0.24, abs=0.01)  # ~20 ms before: ~24 cm farther ahead
     assert moved[2, 2] - xyz[2, 2] == pytest.approx(-0.24, abs=0.01)
     assert row_time_change_m([], np.eye(4), np.eye(4), READOUT_MS) == 0.0
+
+
+def _scene_frame(rng) -> SceneFrame:
+    xyz = np.c_[rng.uniform(-4, 4, 200), rng.uniform(-3, 3, 200), rng.uniform(8, 20, 200)]
+    return SceneFrame(camera=CAMERA, cost_maps=[], grey=np.zeros((201, 320), np.uint8), xyz=xyz, intensity=None,
+                      edge_xyz=xyz[:50].copy(), edge_kind=np.full(50, -1), edge_span=np.full((50, 3), 0.1),
+                      twist=np.array([0.0, 0.05, 0.0, 0.0, 0.0, 15.0]))
+
+
+def test_stage_4_takes_the_rows_again_under_its_answer_where_they_move_the_points():
+    """A refinement that lands far from the start's rows (0.1 rad of pitch: ~40 of 201 rows, ~12 cm at 15 m/s over
+    40 ms) has the scene moved again from where it was, under its answer, and is run once more; one that lands
+    on them runs once."""
+    rng = np.random.default_rng(0)
+    raw = [_scene_frame(rng) for _ in range(3)]
+    tilted = np.eye(4)
+    tilted[1:3, 1:3] = [[np.cos(0.1), -np.sin(0.1)], [np.sin(0.1), np.cos(0.1)]]
+    for T_answer, calls_expected in ((tilted, 2), (np.eye(4), 1)):
+        scene, notes, calls = list(raw), ["before"], []
+        out, T_rows = refine_at_rows(scene, READOUT_MS, np.eye(4), notes, lambda: calls.append(1) or ("r", T_answer))
+        assert out == ("r", T_answer) and len(calls) == calls_expected
+        assert np.allclose(T_rows, T_answer)
+        expected = list(raw)
+        correct_scene(expected, T_answer, READOUT_MS)
+        for got, want in zip(scene, expected):
+            assert np.array_equal(got.xyz, want.xyz) and np.array_equal(got.edge_span, want.edge_span)
+        assert notes[0] == "before" and sum(n.startswith("rolling shutter: 3 of 3 scans moved") for n in notes) == 1
+        assert any(n.startswith("the rows were taken again") for n in notes) == (calls_expected == 2)
+    scene = list(raw)
+    assert refine_at_rows(scene, 0.0, np.eye(4), [], lambda: ("r", tilted)) == (("r", tilted), None)
+    assert all(a is b for a, b in zip(scene, raw))  # no readout: nothing moved
 
 
 @pytest.fixture(scope="module")
