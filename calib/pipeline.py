@@ -38,7 +38,7 @@ from calib.quality import (
 )
 from calib.refine_scene import Scene
 from calib.refine_starts import START_LABELS, deviation, every_frame, refine_stage
-from calib.rolling_shutter import reference_extrinsic, refine_at_rows
+from calib.rolling_shutter import reference_extrinsic, refine_at_rows, restore_points, scene_points
 from calib.run_config import RunConfig
 from calib.select import frame_quality, is_near_duplicate, pick_review_frames, spread_frames, thin_frame
 from calib.start_sweep import SweepOutcome, choose_start
@@ -93,6 +93,7 @@ class CameraRun:
     latency: LatencyResult | None = None  # the camera's latency solved for at the answer (calib.latency_check)
     camera_latency_ms: float = 0.0  # the latency its images were paired and its scans deskewed at
     readout_ms: float = 0.0  # the rolling shutter's readout its scans were moved with (calib.rolling_shutter)
+    readout_first: LatencyResult | None = None  # a readout found on a first pass, stages 4-5 then run again over it
 
 
 # ------------------------------------------------------------------------------------------ stage 2
@@ -313,33 +314,32 @@ def run_camera(log_path: str, camera_topic: str | None, lidar_topic: str | None,
                prior_T: np.ndarray | None, estimator, config: RunConfig, progress, use_receive_time: bool = False,
                tolerance_ns: int | None = None) -> CameraRun:
     """Calibrate one camera against the LiDAR. ``progress(done, total, note)`` is called per frame. Where the
-    camera's latency matters (calib.latency_check), the camera is calibrated once more, its images paired and
-    its scans deskewed at the estimate (``CameraRun.camera_latency_ms`` says what the answer used); so too where a
-    rolling shutter's readout matters (``CameraRun.readout_ms``), its rows then taken under the first answer."""
+    camera's latency matters (calib.latency_check), the camera is calibrated once more, its images paired and its
+    scans deskewed at the estimate (``CameraRun.camera_latency_ms``, ``readout_ms``: what the answer used)."""
     args = (log_path, camera_topic, lidar_topic, intrinsics, prior_T, estimator)
     run = _run_camera_once(*args, config, progress, use_receive_time, tolerance_ns)
     first = run.latency if run.latency is not None and run.latency.matters else None
-    first_readout = run.latency if run.latency is not None and run.latency.readout_matters else None
-    if first is not None or first_readout is not None:
-        rows_T = run.T_final if first_readout is not None or config.readout_ms else None
-        why = []
-        if first is not None:
-            config = replace(config, camera_latency_ms=config.camera_latency_ms + first.latency_ms)
-            why = [f"at a {config.camera_latency_ms:.0f} ms latency"]
-        if first_readout is not None:
-            config = replace(config, readout_ms=config.readout_ms + first_readout.readout_ms)
-            why += [f"over a {config.readout_ms:.0f} ms readout"]
+    first_readout = run.readout_first or (run.latency if first is not None and run.latency.readout_matters else None)
+    if first is not None:  # images paired anew: every stage again (a readout alone reruns stages 4-5 only, below)
+        config = replace(config, camera_latency_ms=config.camera_latency_ms + first.latency_ms,
+                         readout_ms=run.readout_ms + (first.readout_ms if first.readout_matters else 0.0))
+        why = f"at a {config.camera_latency_ms:.0f} ms latency" + (
+            f" over a {config.readout_ms:.0f} ms readout" if first.readout_matters else "")
+        rows_T = run.T_final if config.readout_ms else None
         del run  # its frames go before the second run reads them again
-        run = _run_camera_once(*args, config, lambda done, total, note: progress(
-            done, total, f"again {' '.join(why)}: {note}"), use_receive_time, tolerance_ns, rows_T)
-    judge_latency(run.verdict, run.latency, config.camera_latency_ms, first, run.notes)
-    judge_readout(run.verdict, run.latency, config.readout_ms, first_readout, run.notes)
+        run = _run_camera_once(*args, config, lambda done, total, note: progress(done, total, f"again {why}: {note}"),
+                               use_receive_time, tolerance_ns, rows_T, readout_again=False)
+    judge_latency(run.verdict, run.latency, run.camera_latency_ms, first, run.notes)
+    judge_readout(run.verdict, run.latency, run.readout_ms, first_readout, run.notes)
     return run
 
 
 def _run_camera_once(log_path: str, camera_topic: str | None, lidar_topic: str | None, intrinsics,
                      prior_T: np.ndarray | None, estimator, config: RunConfig, progress, use_receive_time: bool,
-                     tolerance_ns: int | None, shutter_T: np.ndarray | None = None) -> CameraRun:
+                     tolerance_ns: int | None, shutter_T: np.ndarray | None = None, readout_again: bool = True
+                     ) -> CameraRun:
+    """Stages 1-5 once. Where the latency check finds a rolling shutter's readout that matters (and no latency
+    that does: run_camera runs everything again then), stages 4-5 again over it (``CameraRun.readout_first``)."""
     from calib._memory import return_freed_memory
     from calib._threads import one_thread_libraries
     from calib.io import open_log, plan_sync
@@ -376,6 +376,24 @@ def _run_camera_once(log_path: str, camera_topic: str | None, lidar_topic: str |
         if fusion is not None and rec.index in fusion.rejected:
             rec.status, rec.reason = "rejected", fusion.rejected[rec.index]
     t_fuse = time.perf_counter()
+    times = (t0, t_net, t_fuse)
+    unmoved, mark = scene_points(got.scene), len(got.notes)
+    run = _refine_and_judge(plan, got, fusion, no_pose, prior_T, config, progress, shutter_T, times)
+    found = run.latency
+    if readout_again and found is not None and found.readout_matters and not found.matters:
+        restore_points(got.scene, unmoved)  # the scene as stage 3 left it
+        del got.notes[mark:]
+        config = replace(config, readout_ms=config.readout_ms + found.readout_ms)
+        run = _refine_and_judge(plan, got, fusion, no_pose, prior_T, config, lambda done, total, note: progress(
+            done, total, f"again over a {config.readout_ms:.0f} ms readout: {note}"), run.T_final, times)
+        run.readout_first = found
+    return run
+
+
+def _refine_and_judge(plan, got: _Collected, fusion: FusionResult | None, no_pose: str, prior_T: np.ndarray | None,
+                      config: RunConfig, progress, shutter_T: np.ndarray | None, times: tuple) -> CameraRun:
+    """Stages 4 and 5 on stage 3's outcome (``times``: when the run began, stage 2 and stage 3 ended)."""
+    t0, t_net, t_fuse = times
 
     # 4. Refine over all selected frames, bounded, kept only if held-out frames agree better; with a prior
     #    the prior is a second start, kept when image edges prefer it to the network's answer.

@@ -111,21 +111,32 @@ def correct_for_readout(scene, readout_ms: float, T_ref: np.ndarray | None, note
     return T_ref
 
 
+def scene_points(scene) -> list[tuple]:
+    """Each scene frame's (xyz, edge_xyz, edge_span), as restore_points takes them: references, not copies
+    (correct_scene replaces a frame's arrays, it never writes into them)."""
+    return [(f.xyz, f.edge_xyz, f.edge_span) for f in scene]
+
+
+def restore_points(scene, points: list[tuple]) -> None:
+    """Put scene_points' arrays back into the scene's frames (in place): the scene as it was before a correction."""
+    for i, (xyz, edge_xyz, edge_span) in enumerate(points):
+        scene[i] = replace(scene[i], xyz=xyz, edge_xyz=edge_xyz, edge_span=edge_span)
+
+
 def refine_at_rows(scene, readout_ms: float, T_ref: np.ndarray | None, notes: list[str], refine):
     """Stage 4 under a rolling shutter: the scene moved to its rows' instants under ``T_ref``
     (correct_for_readout) and ``refine()`` (returning a tuple whose second item is the answer) run on it; where
     that answer would move the points beyond RESIDUAL_M from where T_ref's rows put them (row_time_change_m), the
     scene is moved again from where it was, with the rows under the answer, and refine() run once more (its first
     notes dropped). Returns (refine()'s result, the extrinsic the rows were taken under or None)."""
-    kept = [(f.xyz, f.edge_xyz, f.edge_span) for f in scene] if readout_ms and T_ref is not None else None
+    kept = scene_points(scene)
     mark = len(notes)
     T_rows = correct_for_readout(scene, readout_ms, T_ref, notes)
     out = refine()
     change = 0.0 if T_rows is None else row_time_change_m(scene, T_rows, out[1], readout_ms)
     if change <= RESIDUAL_M:
         return out, T_rows
-    for i, (xyz, edge_xyz, edge_span) in enumerate(kept):
-        scene[i] = replace(scene[i], xyz=xyz, edge_xyz=edge_xyz, edge_span=edge_span)
+    restore_points(scene, kept)
     del notes[mark:]
     T_rows = correct_for_readout(scene, readout_ms, out[1], notes)
     notes.append(f"the rows were taken again under the refined answer (under the first start they would have moved "
@@ -133,5 +144,5 @@ def refine_at_rows(scene, readout_ms: float, T_ref: np.ndarray | None, notes: li
     return refine(), T_rows
 
 
-__all__ = ["correct_for_readout", "reference_extrinsic", "refine_at_rows", "MAX_READOUT_MS", "RESIDUAL_M", "correct_scene",
+__all__ = ["correct_for_readout", "reference_extrinsic", "refine_at_rows", "restore_points", "scene_points", "MAX_READOUT_MS", "RESIDUAL_M", "correct_scene",
            "row_time_change_m", "row_times_s", "shutter_moved"]

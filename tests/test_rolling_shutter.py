@@ -60,7 +60,7 @@ def test_stage_4_takes_the_rows_again_under_its_answer_where_they_move_the_point
     tilted[1:3, 1:3] = [[np.cos(0.1), -np.sin(0.1)], [np.sin(0.1), np.cos(0.1)]]
     for T_answer, calls_expected in ((tilted, 2), (np.eye(4), 1)):
         scene, notes, calls = list(raw), ["before"], []
-        out, T_rows = refine_at_rows(scene, READOUT_MS, np.eye(4), notes, lambda: calls.append(1) or ("r", T_answer))
+        out, T_rows = refine_at_rows(scene, READOUT_MS, np.eye(4), notes, lambda c=calls, T=T_answer: c.append(1) or ("r", T))
         assert out == ("r", T_answer) and len(calls) == calls_expected
         assert np.allclose(T_rows, T_answer)
         expected = list(raw)
