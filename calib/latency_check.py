@@ -117,6 +117,12 @@ class LatencyResult:
         return (self.readout_measured and abs(self.readout_ms) < 0.95 * MAX_READOUT_FIT_MS
                 and self.readout_effect_m > MIN_EFFECT_M and abs(self.readout_ms) > SIGNIFICANT_SIGMAS * self.readout_sigma_ms)
 
+    def readout_to_apply(self, verdict: str) -> bool:
+        """Worth calibrating again at (readout_matters), and found around an extrinsic worth taking rows under: not
+        a FAILed answer (the rows it puts points on are wrong, and the readout absorbs that: two 16-frame drives
+        with a global shutter, answers 0.6-0.8 m off, gave -46 and 60 ms), the prior where that was the better fit."""
+        return self.readout_matters and (verdict != "FAIL" or self.around != "the answer")
+
     def describe_readout(self) -> str:
         spread = f" +- {self.readout_sigma_ms:.1f}" if np.isfinite(self.readout_sigma_ms) else ""
         return f"{self.readout_ms:.1f}{spread} ms (from {self.frames} frames at {self.mean_speed_mps:.1f} m/s on average)"
@@ -395,6 +401,11 @@ def judge_readout(verdict: Verdict, found: LatencyResult | None, applied_ms: flo
     if found.readout_matters and first is not None:  # still there after one correction: said, not chased further
         verdict.reasons.append(f"{READOUT_REASON}: a further {found.describe_readout()} after that correction")
         _at_best_warn(verdict)
+        return
+    if found.readout_matters and not found.readout_to_apply(verdict.verdict):
+        notes.append(f"a rolling shutter's readout of {found.describe_readout()} fits image edges best around the "
+                     "answer, which FAILed: not applied (rows taken under a wrong answer mislead it); if the camera "
+                     "has a rolling shutter, give its readout (`--readout-ms`, the datasheet's)")
         return
     what = f"the readout beyond the {applied_ms:.1f} ms applied" if applied_ms else "a rolling shutter's readout"
     why = (f"it moves a typical row's scan {100 * found.readout_effect_m:.1f} cm at the mean speed: not worth a second run"

@@ -319,12 +319,13 @@ def run_camera(log_path: str, camera_topic: str | None, lidar_topic: str | None,
     args = (log_path, camera_topic, lidar_topic, intrinsics, prior_T, estimator)
     run = _run_camera_once(*args, config, progress, use_receive_time, tolerance_ns)
     first = run.latency if run.latency is not None and run.latency.matters else None
-    first_readout = run.readout_first or (run.latency if first is not None and run.latency.readout_matters else None)
+    readout = first is not None and first.readout_to_apply(run.verdict.verdict)
+    first_readout = run.readout_first or (first if readout else None)
     if first is not None:  # images paired anew: every stage again (a readout alone reruns stages 4-5 only, below)
         config = replace(config, camera_latency_ms=config.camera_latency_ms + first.latency_ms,
-                         readout_ms=run.readout_ms + (first.readout_ms if first.readout_matters else 0.0))
+                         readout_ms=run.readout_ms + (first.readout_ms if readout else 0.0))
         why = f"at a {config.camera_latency_ms:.0f} ms latency" + (
-            f" over a {config.readout_ms:.0f} ms readout" if first.readout_matters else "")
+            f" over a {config.readout_ms:.0f} ms readout" if readout else "")
         rows_T = run.T_final if config.readout_ms else None
         del run  # its frames go before the second run reads them again
         run = _run_camera_once(*args, config, lambda done, total, note: progress(done, total, f"again {why}: {note}"),
@@ -380,7 +381,7 @@ def _run_camera_once(log_path: str, camera_topic: str | None, lidar_topic: str |
     unmoved, mark = scene_points(got.scene), len(got.notes)
     run = _refine_and_judge(plan, got, fusion, no_pose, prior_T, config, progress, shutter_T, times)
     found = run.latency
-    if readout_again and found is not None and found.readout_matters and not found.matters:
+    if readout_again and found is not None and found.readout_to_apply(run.verdict.verdict) and not found.matters:
         restore_points(got.scene, unmoved)  # the scene as stage 3 left it
         del got.notes[mark:]
         config = replace(config, readout_ms=config.readout_ms + found.readout_ms)

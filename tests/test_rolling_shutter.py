@@ -11,8 +11,9 @@ import yaml
 
 from calib.errors import InputError
 from calib.geometry.ego_motion import deskew
-from calib.latency_check import READOUT_REASON
+from calib.latency_check import READOUT_REASON, LatencyResult, judge_readout
 from calib.pipeline import RunConfig, run_camera
+from calib.quality import Verdict
 from calib.refine_scene import SceneFrame
 from calib.rolling_shutter import correct_scene, refine_at_rows, row_time_change_m, row_times_s, shutter_moved
 from calib.runner import build_calibration, load_config, write_outputs
@@ -144,3 +145,19 @@ def test_a_readout_in_a_config_file_is_checked_too(tmp_path):
         load_config(str(path), 50)
     path.write_text("readout_ms: -30\n")  # the bottom row first (a camera mounted upside down)
     assert load_config(str(path), 50).readout_ms == -30.0
+
+
+def test_a_readout_found_around_a_failed_answer_is_not_applied_and_the_note_says_why():
+    """Rows taken under a wrong answer mislead the readout (two global-shutter drives whose answers FAILed 0.6-0.8 m
+    off found -46 and 60 ms): from a FAILed answer a readout that matters is a note, not a second run; around the
+    prior (the better fit where the answer FAILed) it is applied."""
+    found = LatencyResult(False, T_joint=np.eye(4), T_at=np.eye(4), speeds_mps=(8.0, 8.0), mean_speed_mps=8.0,
+                          frames=16, readout_measured=True, readout_ms=-46.0, readout_sigma_ms=9.0)
+    assert found.readout_matters and found.readout_to_apply("WARN") and not found.readout_to_apply("FAIL")
+    failed, notes = Verdict("FAIL", ["a reason"]), []
+    judge_readout(failed, found, 0.0, None, notes)
+    assert failed.reasons == ["a reason"] and "which FAILed: not applied" in notes[-1] and "--readout-ms" in notes[-1]
+    found.around = "the --init prior"
+    assert found.readout_to_apply("FAIL")
+    found.readout_sigma_ms = 20.0  # within 2.6 fold standard errors of none: nothing to apply anywhere
+    assert not found.readout_to_apply("PASS")
