@@ -402,6 +402,13 @@ def judge_readout(verdict: Verdict, found: LatencyResult | None, applied_ms: flo
         verdict.reasons.append(f"{READOUT_REASON}: a further {found.describe_readout()} after that correction")
         _at_best_warn(verdict)
         return
+    if found.readout_matters and applied_ms:  # the user's (a datasheet's): not replaced by a fit, only doubted
+        verdict.reasons.append(
+            f"{READOUT_REASON}: image edges point at a readout {found.describe_readout()} beyond the {applied_ms:.1f} ms "
+            f"given (--readout-ms); check it against the sensor's datasheet (line time x rows): `calib run "
+            f"--readout-ms {applied_ms + found.readout_ms:.1f}` calibrates over the frames' instead")
+        _at_best_warn(verdict)
+        return
     if found.readout_matters and not found.readout_to_apply(verdict.verdict):
         notes.append(f"a rolling shutter's readout of {found.describe_readout()} fits image edges best around the "
                      "answer, which FAILed: not applied (rows taken under a wrong answer mislead it); if the camera "

@@ -161,3 +161,14 @@ def test_a_readout_found_around_a_failed_answer_is_not_applied_and_the_note_says
     assert found.readout_to_apply("FAIL")
     found.readout_sigma_ms = 20.0  # within 2.6 fold standard errors of none: nothing to apply anywhere
     assert not found.readout_to_apply("PASS")
+
+
+def test_a_given_readout_the_frames_disagree_with_is_doubted_not_replaced():
+    """A readout given (--readout-ms: a datasheet's) is not re-fitted: where the frames point beyond it by more than
+    their spread, the verdict is WARN at best and the reason gives the value they point at."""
+    found = LatencyResult(False, T_joint=np.eye(4), T_at=np.eye(4), speeds_mps=(12.0, 12.0), mean_speed_mps=12.0,
+                          frames=50, readout_measured=True, readout_ms=6.3, readout_sigma_ms=2.1)
+    verdict, notes = Verdict("PASS", [], confirmation="NID agrees"), []
+    judge_readout(verdict, found, 30.0, None, notes)
+    assert verdict.verdict == "WARN" and not verdict.confirmation and "--readout-ms 36.3" in verdict.reasons[0]
+    assert verdict.reasons[0].startswith(READOUT_REASON) and "beyond the 30.0 ms given" in verdict.reasons[0]
