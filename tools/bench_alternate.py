@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import shlex
 import subprocess
 import sys
 import tempfile
@@ -51,8 +52,9 @@ def main() -> None:
     ap.add_argument("--max-frames", type=int, default=None)
     ap.add_argument("--warm", type=int, default=1, help="uncounted runs per tree first (numba's cache)")
     ap.add_argument("--init", default=None, help="calib run's --init, for every run (a prior)")
+    ap.add_argument("--run-args", default="", help="more of calib run's flags, for every run (e.g. '--readout-ms 30')")
     args = ap.parse_args()
-    extra = ["--init", args.init] if args.init else []
+    extra = (["--init", args.init] if args.init else []) + shlex.split(args.run_args)
     for tree in args.trees:
         for _ in range(args.warm):
             one_run(tree, args.logs[0], args.max_frames, extra)
