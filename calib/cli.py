@@ -93,7 +93,7 @@ def topics(log: str, intrinsics: str | None, as_json: bool) -> None:
                    "car changes speed or turns).")
 @click.option("--readout-ms", type=float, default=None,
               help="A rolling shutter's readout, first row to last (the datasheet's, or line time x rows; default 0: "
-                   "a global shutter). Scans are then moved to each row's instant.")
+                   "a global shutter, the readout then measured where the car moves). Scans are moved to each row's instant.")
 @_handle_errors
 def run(**kwargs) -> None:
     """Calibrate the LiDAR against the camera(s) of LOG. Exit 0 PASS/WARN, 2 FAIL."""
