@@ -144,5 +144,5 @@ def refine_at_rows(scene, readout_ms: float, T_ref: np.ndarray | None, notes: li
     return refine(), T_rows
 
 
-__all__ = ["correct_for_readout", "reference_extrinsic", "refine_at_rows", "restore_points", "scene_points", "MAX_READOUT_MS", "RESIDUAL_M", "correct_scene",
-           "row_time_change_m", "row_times_s", "shutter_moved"]
+__all__ = ["correct_for_readout", "reference_extrinsic", "refine_at_rows", "restore_points", "scene_points",
+           "MAX_READOUT_MS", "RESIDUAL_M", "correct_scene", "row_time_change_m", "row_times_s", "shutter_moved"]
