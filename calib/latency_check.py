@@ -274,27 +274,59 @@ def latency_check(scene, starts: list[tuple[str, np.ndarray]], workers: int = 0,
     tw = np.nan_to_num(twists[np.asarray(group.frame_ids)])  # a frame without one is left out below anyway
     subsets = [set(has)] + [{int(i) for j, i in enumerate(has) if j % FOLDS != k} for k in range(FOLDS)]
     every = group.subset(subsets[0])
-    tried = run_tasks([partial(solve_latency, every, tw, T, free) for _, T in starts], workers)
-    k = int(np.argmin([f for _, f, _ in tried]))
-    (around, T), (d, _, edge) = starts[k], tried[k]
-    result = LatencyResult(free[0], why, float(d[6] * 1e3), np.nan, [], perturb(T, d[:6]), T,
-                           at_bound=bool(abs(d[6]) * 1e3 > 0.95 * MAX_LATENCY_MS or edge), around=around,
-                           readout_measured=free[1], readout_ms=float(d[7] * 1e3), **common)
+    # A readout's rows and a latency move the scans alike where the edge points sit off the middle row, so a readout
+    # left free costs the latency accuracy (a global-shutter drive 20 ms late from the 1 deg prior: 18.2 +- 0.6 ms
+    # against 19.9 +- 0.2). The latency is solved alone, as it was before the readout was; the joint fit replaces
+    # it only where the readout matters (a rolling shutter: there it would otherwise pull the latency, 15.8 for 20).
+    alone = _fit(every, group, subsets, tw, starts, (True, False), workers, mean_speed) if free[0] else None
+    joint = _fit(every, group, subsets, tw, starts, free, workers, mean_speed) if free[1] else None
+    result = LatencyResult(free[0], why, readout_measured=free[1], **common)
+    if joint is not None:
+        _take(result, joint, readout=True)
+    if alone is not None and not result.readout_matters:
+        _take(result, alone, readout=False)
     if free[0]:
         result.profile_ms, result.profile_cost = _profile(every, tw, result, applied_ms)
     if free[1]:
         result.readout_profile_ms, result.readout_profile_cost = _readout_profile(every, tw, result, applied_readout_ms)
-    if result.effect_m <= MIN_EFFECT_M and result.readout_effect_m <= MIN_EFFECT_M:  # neither can matter, however
-        return result  # well measured: no folds (~1 s saved)
-    folds = np.array([x[6:] * 1e3 for x, _, _ in
-                      run_tasks([partial(solve_latency, group.subset(keep), tw, T, free) for keep in subsets[1:]],
-                                workers)])
-    sigma = np.sqrt((FOLDS - 1) / FOLDS * np.sum((folds - folds.mean(axis=0)) ** 2, axis=0))
-    if free[0]:
-        result.fold_ms, result.sigma_ms = list(folds[:, 0]), float(sigma[0])
-    if free[1]:
-        result.readout_fold_ms, result.readout_sigma_ms = list(folds[:, 1]), float(sigma[1])
     return result
+
+
+@dataclass
+class _Fit:
+    around: str  # which start it was solved from
+    T_at: np.ndarray
+    d: np.ndarray  # (8,) solve_latency's optimum
+    edge: bool
+    fold_ms: np.ndarray | None  # (FOLDS, 2) latency and readout per fold (ms), None where neither can matter
+    sigma_ms: np.ndarray  # (2,) their jackknife standard errors (nan without folds)
+
+
+def _fit(every, group, subsets: list[set], twists: np.ndarray, starts: list, free: tuple[bool, bool], workers: int,
+         mean_speed: float) -> _Fit:
+    """solve_latency from each start on every frame, the best kept, then on the folds where what it found moves the
+    scans beyond MIN_EFFECT_M (neither can matter otherwise, however well measured: ~1 s saved)."""
+    tried = run_tasks([partial(solve_latency, every, twists, T, free) for _, T in starts], workers)
+    k = int(np.argmin([f for _, f, _ in tried]))
+    (around, T), (d, _, edge) = starts[k], tried[k]
+    if max(abs(d[6]), abs(d[7]) * RHO_RMS) * mean_speed <= MIN_EFFECT_M:
+        return _Fit(around, T, d, edge, None, np.full(2, np.nan))
+    folds = np.array([x[6:] * 1e3 for x, _, _ in
+                      run_tasks([partial(solve_latency, group.subset(keep), twists, T, free) for keep in subsets[1:]],
+                                workers)])
+    return _Fit(around, T, d, edge, folds, np.sqrt((FOLDS - 1) / FOLDS * np.sum((folds - folds.mean(axis=0)) ** 2,
+                                                                              axis=0)))
+
+
+def _take(result: LatencyResult, fit: _Fit, readout: bool) -> None:
+    """Fill ``result`` from ``fit``: the extrinsic and the latency, and with ``readout`` the readout too."""
+    result.latency_ms, result.sigma_ms = float(fit.d[6] * 1e3), float(fit.sigma_ms[0])
+    result.fold_ms = [] if fit.fold_ms is None or not result.measured else list(fit.fold_ms[:, 0])
+    result.T_joint, result.T_at, result.around = perturb(fit.T_at, fit.d[:6]), fit.T_at, fit.around
+    result.at_bound = bool(abs(fit.d[6]) * 1e3 > 0.95 * MAX_LATENCY_MS or fit.edge)
+    if readout:
+        result.readout_ms, result.readout_sigma_ms = float(fit.d[7] * 1e3), float(fit.sigma_ms[1])
+        result.readout_fold_ms = [] if fit.fold_ms is None else list(fit.fold_ms[:, 1])
 
 
 def _profile(group, twists: np.ndarray, found: LatencyResult, applied_ms: float) -> tuple[np.ndarray, np.ndarray]:
