@@ -117,11 +117,12 @@ class LatencyResult:
         return (self.readout_measured and abs(self.readout_ms) < 0.95 * MAX_READOUT_FIT_MS
                 and self.readout_effect_m > MIN_EFFECT_M and abs(self.readout_ms) > SIGNIFICANT_SIGMAS * self.readout_sigma_ms)
 
-    def readout_to_apply(self, verdict: str) -> bool:
-        """Worth calibrating again at (readout_matters), and found around an extrinsic worth taking rows under: not
+    def readout_to_apply(self, verdict: str, given_ms: float = 0.0) -> bool:
+        """Worth calibrating again at (readout_matters), with no readout given (``given_ms``: the user's, a
+        datasheet's, is only doubted: judge_readout), and found around an extrinsic worth taking rows under: not
         a FAILed answer (the rows it puts points on are wrong, and the readout absorbs that: two 16-frame drives
         with a global shutter, answers 0.6-0.8 m off, gave -46 and 60 ms), the prior where that was the better fit."""
-        return self.readout_matters and (verdict != "FAIL" or self.around != "the answer")
+        return self.readout_matters and not given_ms and (verdict != "FAIL" or self.around != "the answer")
 
     def describe_readout(self) -> str:
         spread = f" +- {self.readout_sigma_ms:.1f}" if np.isfinite(self.readout_sigma_ms) else ""
@@ -278,13 +279,11 @@ def latency_check(scene, starts: list[tuple[str, np.ndarray]], workers: int = 0,
     # left free costs the latency accuracy (a global-shutter drive 20 ms late from the 1 deg prior: 18.2 +- 0.6 ms
     # against 19.9 +- 0.2). The latency is solved alone, as it was before the readout was; the joint fit replaces
     # it only where the readout matters (a rolling shutter: there it would otherwise pull the latency, 15.8 for 20).
-    alone = _fit(every, group, subsets, tw, starts, (True, False), workers, mean_speed) if free[0] else None
-    joint = _fit(every, group, subsets, tw, starts, free, workers, mean_speed) if free[1] else None
     result = LatencyResult(free[0], why, readout_measured=free[1], **common)
-    if joint is not None:
-        _take(result, joint, readout=True)
-    if alone is not None and not result.readout_matters:
-        _take(result, alone, readout=False)
+    if free[1]:
+        _take(result, _fit(every, group, subsets, tw, starts, free, workers, mean_speed), readout=True)
+    if free[0] and not result.readout_matters:  # (where it matters, the latency alone is never solved)
+        _take(result, _fit(every, group, subsets, tw, starts, (True, False), workers, mean_speed), readout=False)
     if free[0]:
         result.profile_ms, result.profile_cost = _profile(every, tw, result, applied_ms)
     if free[1]:

@@ -319,7 +319,7 @@ def run_camera(log_path: str, camera_topic: str | None, lidar_topic: str | None,
     args = (log_path, camera_topic, lidar_topic, intrinsics, prior_T, estimator)
     run = _run_camera_once(*args, config, progress, use_receive_time, tolerance_ns)
     first = run.latency if run.latency is not None and run.latency.matters else None
-    readout = first is not None and first.readout_to_apply(run.verdict.verdict) and not config.readout_ms
+    readout = first is not None and first.readout_to_apply(run.verdict.verdict, config.readout_ms)
     first_readout = run.readout_first or (first if readout else None)
     if first is not None:  # images paired anew: every stage again (a readout alone reruns stages 4-5 only, below)
         config = replace(config, camera_latency_ms=config.camera_latency_ms + first.latency_ms,
@@ -381,8 +381,8 @@ def _run_camera_once(log_path: str, camera_topic: str | None, lidar_topic: str |
     unmoved, mark = scene_points(got.scene), len(got.notes)
     run = _refine_and_judge(plan, got, fusion, no_pose, prior_T, config, progress, shutter_T, times)
     found = run.latency
-    if (readout_again and not config.readout_ms and found is not None and found.readout_to_apply(run.verdict.verdict)
-            and not found.matters):  # (a readout given is the datasheet's: judge_readout says where frames disagree)
+    if (readout_again and found is not None and found.readout_to_apply(run.verdict.verdict, config.readout_ms)
+            and not found.matters):
         restore_points(got.scene, unmoved)  # the scene as stage 3 left it
         del got.notes[mark:]
         config = replace(config, readout_ms=config.readout_ms + found.readout_ms)
