@@ -177,7 +177,7 @@ def eval_cmd(data, protocol, weights, noise, occlusion, methods, out_dir, max_sa
 @click.argument("output", type=click.Path())
 @click.option("--seed", default=0, show_default=True)
 @click.option("--frames", default=77, show_default=True)
-@click.option("--rig", "camera", default="kitti_like", show_default=True, help="Rig preset: kitti_like, small, oblique, side, rear, rear_far.")
+@click.option("--rig", "camera", default="kitti_like", show_default=True, help="Rig preset: kitti_like, small, oblique, side, rear, rear_far, wide, fisheye.")
 @click.option("--lidar-model", default=None, help="Override the rig's LiDAR (hdl64, vlp32c, vlp16, os1-64, ...).")
 @click.option("--format", "fmt", default="mcap-ros2", show_default=True,
               help="mcap-ros2 | mcap-ros1 | ros1-bag | ros2-db3 | ros2-mcap")

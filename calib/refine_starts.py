@@ -36,11 +36,13 @@ START_LABELS = {
                                 "camera at the LiDAR's origin",
     "prior_translation": "the network's rotation with the --init prior's translation",
     "prior_translation_median": "the median of the frames' rotations with the --init prior's translation",
+    "prior_heading": "the --init prior's rotation turned to the direction of travel, with its translation",
 }
 START_NAMES = {"fused": "fused answer", "prior": "prior", "colocated": "co-located start",
                "colocated_median": "co-located median start", "colocated_heading": "co-located heading start",
                "colocated_median_heading": "co-located median heading start",
-               "prior_translation": "prior-translation start", "prior_translation_median": "prior-translation median start"}  # short, for notes and plot legends
+               "prior_translation": "prior-translation start", "prior_translation_median": "prior-translation median start",
+               "prior_heading": "prior heading start"}  # short, for notes and plot legends
 
 
 MEDIAN_START_MIN_DEG = 0.25  # the median rotation is a start of its own when this far from the fused one: the
@@ -53,13 +55,13 @@ def refine_stage(frames: list, fusion: FusionResult | None, prior_T: np.ndarray 
     """Stage 4: (RefineResult or None, T_final, start (a key of START_LABELS), why the network lost or "").
     ``no_pose``: where ``fusion`` is None, why no frame gave a pose (default: PnP failed on every frame).
 
-    The network's fused answer is refined first. Second starts are refined too when they lie outside that
-    refinement's bounds (or there is no fused answer): with a --init prior, the prior, and (when the fused
-    rotation is beyond the refinement's reach of the prior's) the fused rotation with the prior's
-    translation; with no prior, the fused rotation with the camera at the LiDAR's origin, since the
-    network's translation is its weakest output while most rigs mount the two within a few decimetres
-    (and the median of all frames' rotations the same way, where it differs). The rotation starts are
-    bounded by colocated_max_trans_m and restarted. A second start is eligible
+    The network's fused answer is refined first. Second starts (second_starts) are refined too when they
+    lie outside that refinement's bounds (or there is no fused answer): with a --init prior, the prior, the
+    fused rotation with the prior's translation (when beyond the refinement's reach of the prior's rotation)
+    and the prior turned to the direction of travel (when that turn is); with no prior, the fused rotation
+    with the camera at the LiDAR's origin, since the network's translation is its weakest output while most
+    rigs mount the two within a few decimetres (and the median of all frames' rotations the same way, where
+    it differs). The rotation starts are bounded by colocated_max_trans_m and restarted. A second start is eligible
     when its refinement was kept inside its bounds (the prior also when not: its unrefined self, a FAIL);
     the best eligible one by edge score over all frames wins if it beats the network's answer, and
     judge_prior_refinement then gives WARN at best (quality.confirm_second_start lifts it to PASS where
@@ -77,25 +79,7 @@ def refine_stage(frames: list, fusion: FusionResult | None, prior_T: np.ndarray 
                      f"from the LiDAR (no rig is wider than {MAX_LEVER_ARM_M:g} m)")
     elif fusion is not None:
         fused = _refinement(frames, fusion.T_cam_lidar, config, notes, START_LABELS["fused"])
-    alts = []  # (kind, start, translation bound, restarts)
-    rotation_start = (config.colocated_max_trans_m, config.colocated_restarts)
-    rotations = []  # the network's rotations to start from: the fused one, and the median where it differs
-    if fusion is not None:
-        rotations.append(("", fusion.T_cam_lidar[:3, :3]))
-        R_med = fusion.rotation_median
-        if R_med is not None and rotation_error_deg(rotations[0][1], R_med) > MEDIAN_START_MIN_DEG:
-            rotations.append(("_median", R_med))
-    if prior_T is not None and config.refine_from_prior:
-        alts.append(("prior", prior_T, config.refine_max_trans_m, 0))
-        for suffix, R in rotations:  # beyond the refinement's reach of the prior's rotation: with its translation
-            if deviation(prior_T, make_T(R, prior_T[:3, 3]))[0] > config.refine_max_rot_deg:
-                alts.append(("prior_translation" + suffix, make_T(R, prior_T[:3, 3]), *rotation_start))
-    elif prior_T is None and config.refine_colocated:
-        if heading and config.heading_starts:
-            rotations += [(suffix + "_heading", turn_to_heading(R, heading)[0]) for suffix, R in rotations]
-        alts += [("colocated" + suffix, make_T(R, np.zeros(3)), *rotation_start) for suffix, R in rotations]
-    if fusion is not None:  # a start inside the fused answer's box adds nothing
-        alts = [a for a in alts if not _inside(a[1], fusion.T_cam_lidar, config)]
+    alts = second_starts(fusion, prior_T, heading, config)
     runs = [(kind, T_alt, _refinement(frames, T_alt, config, notes, START_LABELS[kind], max_trans,
                                       second_start=True, restarts=restarts))
             for kind, T_alt, max_trans, restarts in alts]
@@ -186,6 +170,41 @@ def refine_stage(frames: list, fusion: FusionResult | None, prior_T: np.ndarray 
     return refine, T_net, "fused", ""
 
 
+def second_starts(fusion: FusionResult | None, prior_T: np.ndarray | None, heading: list, config: RunConfig
+                  ) -> list[tuple[str, np.ndarray, float, int]]:
+    """The starts refined beside the fused answer, outside its box: [(kind (a key of START_LABELS), T_start,
+    translation bound, restarts)]. With a prior: the prior; the network's rotations (fused, and the frames'
+    median where it differs) with the prior's translation where they lie beyond the refinement's reach of the
+    prior's rotation; and the prior's rotation turned to the direction of travel (``heading``: its pairs),
+    with its translation, where that turn is beyond the same reach (a rough prior: the turn fixes the two
+    degrees of freedom the direction pins). With none: the network's rotations with the camera at the LiDAR's
+    origin (and, with heading_starts, turned to the direction of travel)."""
+    alts = []
+    rotation_start = (config.colocated_max_trans_m, config.colocated_restarts)
+    rotations = []  # the network's rotations to start from: the fused one, and the median where it differs
+    if fusion is not None:
+        rotations.append(("", fusion.T_cam_lidar[:3, :3]))
+        R_med = fusion.rotation_median
+        if R_med is not None and rotation_error_deg(rotations[0][1], R_med) > MEDIAN_START_MIN_DEG:
+            rotations.append(("_median", R_med))
+    if prior_T is not None and config.refine_from_prior:
+        alts.append(("prior", prior_T, config.refine_max_trans_m, 0))
+        for suffix, R in rotations:  # beyond the refinement's reach of the prior's rotation: with its translation
+            if deviation(prior_T, make_T(R, prior_T[:3, 3]))[0] > config.refine_max_rot_deg:
+                alts.append(("prior_translation" + suffix, make_T(R, prior_T[:3, 3]), *rotation_start))
+        if heading and config.prior_heading_start:
+            R_turned, turn_deg = turn_to_heading(prior_T[:3, :3], heading)
+            if turn_deg > config.refine_max_rot_deg:
+                alts.append(("prior_heading", make_T(R_turned, prior_T[:3, 3]), *rotation_start))
+    elif prior_T is None and config.refine_colocated:
+        if heading and config.heading_starts:
+            rotations += [(suffix + "_heading", turn_to_heading(R, heading)[0]) for suffix, R in rotations]
+        alts += [("colocated" + suffix, make_T(R, np.zeros(3)), *rotation_start) for suffix, R in rotations]
+    if fusion is not None:  # a start inside the fused answer's box adds nothing
+        alts = [a for a in alts if not _inside(a[1], fusion.T_cam_lidar, config)]
+    return alts
+
+
 def _set_optima(runs: list, found: list[list[np.ndarray]], workers: int) -> dict[bytes, float]:
     """Each Refinement's set_optimum from its optimum_jobs' answers, the candidates of every restarted one
     scored in one parallel batch (each edge_score culls every frame at its pose: ~0.1 s for 50 frames, and
@@ -219,7 +238,7 @@ def _why_lost(kind: str, T_alt: np.ndarray, alt, fusion: FusionResult, prior_T, 
            f"(edge score {s_net:.4f} vs {s_alt:.4f}, lower is better)" if np.isfinite(s_net) else
            f"its answer puts the camera {lever_arm_m(fusion.T_cam_lidar):.1f} m from the LiDAR (no rig is wider than "
            f"{MAX_LEVER_ARM_M:g} m): degenerate")
-    if kind.startswith("prior_translation"):
+    if kind.startswith("prior_"):  # a start made of part of the prior: the prior itself was beyond reach
         pr, pt = deviation(prior_T, alt.T_cam_lidar)
         why += f"; the answer is {pr:.1f} deg, {pt:.2f} m from the --init prior: check the prior"
     return why
@@ -274,4 +293,4 @@ def _refinement(frames: list, T_start: np.ndarray, config: RunConfig, notes: lis
         return None
 
 
-__all__ = ["START_LABELS", "START_NAMES", "refine_stage", "deviation", "every_frame"]
+__all__ = ["START_LABELS", "START_NAMES", "refine_stage", "second_starts", "deviation", "every_frame"]

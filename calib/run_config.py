@@ -38,6 +38,8 @@ class RunConfig:
     refine_colocated: bool = True  # no prior: also refine from the fused rotation with the sensors co-located
     heading_starts: bool = False  # ... and from those rotations turned to the direction of travel (2 of 3 DOF);
     # off: on 38 synthetic drives it rescued one FAIL and cost ~1 s, PASS count unchanged (results.md, session 13)
+    prior_heading_start: bool = True  # with --init: also refine from the prior's rotation turned to the direction
+    # of travel, with its translation, where that turn is beyond refine_max_rot_deg (a rough prior)
     colocated_max_trans_m: float = 0.5  # ... bounded this far from the LiDAR's origin (lever arms up to ~0.45 m)
     fold_jitter_deg: float = 0.5  # second starts: each refinement fold starts this far off the start, so the
     fold_jitter_m: float = 0.1  # ... jackknife spread (their covariance) shows an answer the frames do not hold

@@ -89,8 +89,10 @@ SEED_SWEEP = [(11, "vlp32c", 50), (11, "hdl64", 16), (3, "vlp32c", 16), (5, "vlp
               *[(seed, lidar, 16, rig) for seed in (61, 67) for lidar in ("vlp32c", "hdl64") for rig in ("side", "rear")],
               (61, "vlp32c", 16, "rear_far"), (67, "hdl64", 16, "rear_far"),  # other mounts (session 15; calib.sim.rig):
               # made and first run before judge_stated_sigma, whose WARNs 4.8-14.3 deg off had stated 1-sigma of 1.7-2.7 deg
-              (47, "vlp16", 50), (53, "vlp16", 50), (59, "vlp16", 50)]  # the 16-beam LiDAR over 50 frames (session
-# 18): within 0.12 deg / 3.3 cm from every start, where seed 47's 16 frames FAIL
+              (47, "vlp16", 50), (53, "vlp16", 50), (59, "vlp16", 50),  # the 16-beam LiDAR over 50 frames (session
+              # 18): within 0.12 deg / 3.3 cm from every start, where seed 47's 16 frames FAIL
+              *[(71, lidar, 16, lens) for lens in ("wide", "fisheye") for lidar in ("vlp32c", "hdl64")]]  # distorted
+# lenses (session 27; calib.sim.rig.wide / fisheye): a 100 deg barrel-distorted camera, a 180 deg fisheye
 
 
 def seed_sweep_logs() -> list[tuple[Path, Path]]:

@@ -90,8 +90,39 @@ def rear_far() -> Rig:
     return _kitti_mount("rear_far", (-1.05, 0.02, 1.25), (0.3, 8.0, 179.2))
 
 
+def wide() -> Rig:
+    """kitti_like's LiDAR with a wide windshield camera of a modern car: 960 x 540, 100 deg across, strong
+    barrel distortion (plumb_bob k1 -0.28, as a wide automotive lens calibrated with OpenCV), mounted
+    0.45 m ahead of and 0.15 m below the LiDAR, pitched 3 deg down."""
+    D = np.array([-0.28, 0.075, 0.0004, -0.0003, -0.008])
+    return Rig("hdl64", lidar_pose((0.0, 0.0, 1.73)), camera_across(960, 540, 100.0, D, "plumb_bob"),
+               camera_pose((0.45, -0.02, 1.58), -0.3, 3.0, 0.4), name="wide")
+
+
+def fisheye() -> Rig:
+    """kitti_like's LiDAR with a fisheye of a roof sensor pod: 960 x 720, 180 deg across (equidistant,
+    cv2.fisheye's Kannala-Brandt k1..k4), 0.25 m ahead of and 0.2 m below the LiDAR, pitched 15 deg down."""
+    D = np.array([0.035, -0.012, 0.004, -0.0006])
+    return Rig("hdl64", lidar_pose((0.0, 0.0, 1.73)), camera_across(960, 720, 180.0, D, "equidistant"),
+               camera_pose((0.25, 0.01, 1.53), 0.5, 15.0, -0.6), name="fisheye")
+
+
+def camera_across(width: int, height: int, hfov_deg: float, D: np.ndarray, model: str) -> CameraModel:
+    """A centred camera whose image spans ``hfov_deg`` across its width under distortion D."""
+    half = np.deg2rad(hfov_deg / 2)
+    probe = CameraModel(np.eye(3), D, width, height, model)
+    if model == "equidistant":  # the edge's ray at angle `half` off the axis: radius theta_d(half)
+        t2 = half * half
+        xd = half * (1 + t2 * (D[0] + t2 * (D[1] + t2 * (D[2] + t2 * D[3]))))
+    else:
+        xd = distort_normalized(np.array([[np.tan(half), 0.0]]), probe)[0, 0]
+    f = (width / 2) / xd
+    return CameraModel(np.array([[f, 0, (width - 1) / 2], [0, f, (height - 1) / 2], [0, 0, 1]]), D, width,
+                       height, model)
+
+
 RIG_PRESETS = {"kitti_like": kitti_like, "small": small, "oblique": oblique, "side": side, "rear": rear,
-               "rear_far": rear_far}
+               "rear_far": rear_far, "wide": wide, "fisheye": fisheye}
 
 
 def get_rig(name: str) -> Rig:
