@@ -60,6 +60,9 @@ class BasinCheck:
     frames: int = 0
     moved: np.ndarray | None = None
     moved_lead: float = float("nan")
+    rivals: int = 0  # of the compared: other refinement starts' optima (RefineResult.rivals), not restarts
+    fled: bool = False  # every restart ran to a bound, around an answer that must show them its basin
+    # (RefineResult.heading_made: the direction of travel made its start, so only image edges hold the turn about it)
     T_other: np.ndarray | None = None  # (4, 4) that farthest tied optimum (run.rrd draws it beside the answer)
     others: tuple = ()  # (4, 4) every optimum compared with the answer (measured_from counts the ties again) ...
     other_scores: tuple = ()  # ... and their per-frame edge scores (refine.frame_edge_scores)
@@ -81,8 +84,10 @@ class BasinCheck:
                f"{BASIN_LEAD_SIGMAS:g} needed)")
         return (f"image edges fit another optimum {self.rot_deg:.2f} deg, {self.trans_m:.3f} m from the answer "
                 f"as well as the answer over {self.frames} frames ({how}; {self.ties} of the {self.compared} "
-                f"other optima the {self.starts} restarts found tie with it): the answer may be either, and the "
-                "1-sigma includes that distance; compare the overlays in run.rrd")
+                f"other optima the {self.starts} restarts" +
+                (f" and {self.rivals} other refinement starts" if self.rivals else "") +
+                " found tie with it): the answer may be either, and the 1-sigma includes that distance; compare "
+                "the overlays in run.rrd")
 
 
 def basin_check(scene, refine, T_answer: np.ndarray, config: RunConfig, notes: list[str], refold: bool = False
@@ -107,12 +112,15 @@ def basin_check(scene, refine, T_answer: np.ndarray, config: RunConfig, notes: l
     found = solve_all(run.optimum_jobs()[1:], config.workers)  # the restarts only: the answer is the optimum
     optima = [T_answer] + [T for T in (perturb(T_s, d) for T_s, d in zip(run.starts, found))
                            if _inside(T, T_answer, refine, config)]
+    restarted = len(optima)
+    optima += list(refine.rivals)  # other starts' optima (refine_starts._with_rivals): tied with, never moved to
     # each optimum's per-frame scores on the workers (the same numbers as in series; ~0.1 s each on 50 frames)
     scores = run_tasks([partial(frame_edge_scores, scene, T, seed=config.seed) for T in optima], config.workers)
-    out = BasinCheck(starts=len(run.starts), compared=len(optima) - 1)
+    out = BasinCheck(starts=len(run.starts), compared=len(optima) - 1, rivals=len(refine.rivals),
+                     fled=refine.heading_made and restarted == 1)
     best = 0
     if config.basin_move:  # the restart the frames prefer most, where they prefer it clearly
-        leads = {k: paired_lead(scores[k], scores[0])[0] for k in range(1, len(optima))}  # how far k beats the answer
+        leads = {k: paired_lead(scores[k], scores[0])[0] for k in range(1, restarted)}  # how far k beats the answer
         k = max(leads, key=lambda k: np.nan_to_num(leads[k], nan=-np.inf), default=0)
         if k and leads[k] > BASIN_LEAD_SIGMAS:
             best, out.moved, out.moved_lead = k, delta_between(T_answer, optima[k]), float(leads[k])
@@ -131,8 +139,10 @@ def basin_check(scene, refine, T_answer: np.ndarray, config: RunConfig, notes: l
             refine = replace(refine, fold_deltas=folds_at(scene, T_new, config))
         T_answer = T_new
     elif out.delta is None:
+        found_what = ("ran to the refinement's bounds every time" if restarted == 1 else
+                      "found no other optimum the frames fit as well")
         notes.append(f"basin check: image edges restarted {out.starts} times {config.basin_jitter_deg:g} deg / "
-                     f"{config.basin_jitter_m:g} m off the answer found no other optimum the frames fit as well")
+                     f"{config.basin_jitter_m:g} m off the answer {found_what}")
     return refine, T_answer, out
 
 
@@ -235,7 +245,14 @@ def edges_lead(scene, T_base: np.ndarray, T_other: np.ndarray, config: RunConfig
 
 def apply_basin(verdict: Verdict, covariance: np.ndarray, basin: BasinCheck | None) -> np.ndarray:
     """The covariance widened by the farthest optimum the frames cannot tell from the answer, the verdict's
-    1-sigma from it, and a WARN reason naming it (PASS becomes WARN). Unchanged where there is none."""
+    1-sigma from it, and a WARN reason naming it (PASS becomes WARN). Unchanged where there is none. FAIL
+    where the restarts fled an answer that must show them its basin (BasinCheck.fled)."""
+    if basin is not None and basin.fled:
+        verdict.reasons.insert(0, f"image edges restarted {basin.starts} times around the answer ran to the "
+                                  "refinement's bounds every time: the frames hold no optimum there, and its start "
+                                  "was turned to the direction of travel, which leaves the turn about that direction "
+                                  "to image edges alone; give a closer --init prior")
+        verdict.verdict = "FAIL"
     if basin is None or basin.delta is None:
         return covariance
     covariance = widen_stated(verdict, covariance, basin.delta)

@@ -95,6 +95,8 @@ class RefineResult:
     objective: str = "edges"  # what was optimised: "edges", "nid" or "edges+nid"
     T_start: np.ndarray | None = None  # (4, 4) where it started, and the bounds (deg, m) it kept to around it
     bounds: tuple[float, float] | None = None
+    rivals: tuple = ()  # (4, 4) other starts' optima the basin check holds against this answer (refine_starts) ...
+    heading_made: bool = False  # ... whose start was turned to the direction of travel (the prior heading start)
 
 
 # ---------------------------------------------------------------- objective

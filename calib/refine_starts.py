@@ -8,6 +8,7 @@ and keeps whichever fits image edges best (docs/pipeline.md, stage 4).
 
 from __future__ import annotations
 
+from dataclasses import replace
 from functools import partial
 from typing import TYPE_CHECKING
 
@@ -80,6 +81,11 @@ def refine_stage(frames: list, fusion: FusionResult | None, prior_T: np.ndarray 
     elif fusion is not None:
         fused = _refinement(frames, fusion.T_cam_lidar, config, notes, START_LABELS["fused"])
     alts = second_starts(fusion, prior_T, heading, config)
+    for kind, T_alt, *_ in alts:
+        if kind == "prior_heading":
+            turn, reach = deviation(prior_T, T_alt)[0], config.refine_max_rot_deg
+            notes.append(f"the direction of travel turns the --init prior {turn:.1f} deg (beyond the refinement's "
+                         f"{reach:g} deg reach): also refined from the prior turned there")
     runs = [(kind, T_alt, _refinement(frames, T_alt, config, notes, START_LABELS[kind], max_trans,
                                       second_start=True, restarts=restarts))
             for kind, T_alt, max_trans, restarts in alts]
@@ -120,8 +126,9 @@ def refine_stage(frames: list, fusion: FusionResult | None, prior_T: np.ndarray 
             validate(run)
             alt = validated[id(run)]
             if alt.accepted and not alt.at_bound:
-                return alt, alt.T_cam_lidar, kind, _why_lost(kind, T_alt, alt, fusion, prior_T, min(s_fusion, s_fused),
-                                                             s_opt, "refined " + START_NAMES[kind])
+                return (_with_rivals(alt, kind, [fused] + [r for _, _, r in runs if r is not run]), alt.T_cam_lidar,
+                        kind, _why_lost(kind, T_alt, alt, fusion, prior_T, min(s_fusion, s_fused), s_opt,
+                                        "refined " + START_NAMES[kind]))
     # The prior where edges alone ran to its bounds: solved again on edges + NID now, so that its edge folds
     # (only a FAIL's covariance then) are solved only where that answer is not kept either.
     prior_run = next((r for kind, _, r in runs if kind == "prior"), None)
@@ -164,7 +171,8 @@ def refine_stage(frames: list, fusion: FusionResult | None, prior_T: np.ndarray 
         return refine, T_net, "fused", ""
     _, s_alt, kind, T_alt, alt, what = min(eligible, key=lambda e: e[:2])  # usable first, then by score
     if s_alt < s_net:
-        return alt, alt.T_cam_lidar, kind, _why_lost(kind, T_alt, alt, fusion, prior_T, s_net, s_alt, what)
+        return (_with_rivals(alt, kind, [fused] + [r for k, _, r in runs if k != kind]), alt.T_cam_lidar, kind,
+                _why_lost(kind, T_alt, alt, fusion, prior_T, s_net, s_alt, what))
     notes.append(f"the {what} scored {s_alt:.4f} on image edges, the network's answer {s_net:.4f}: kept the "
                  "network's" + ("" if usable[kind] else f" (refinement from {START_LABELS[kind]}: {alt.reason})"))
     return refine, T_net, "fused", ""
@@ -225,6 +233,21 @@ def _set_optima(runs: list, found: list[list[np.ndarray]], workers: int) -> dict
 def _pose_key(T: np.ndarray) -> bytes:
     """A pose's key in refine_stage's cache of edge scores (each pose scored once)."""
     return np.asarray(T, np.float64).tobytes()
+
+
+def _with_rivals(alt, kind: str, others: list):
+    """``alt`` (the chosen second start's RefineResult) with the all-frames optima of the other starts'
+    refinements (``others``: Refinement runs or None) as its ``rivals``, where the answer came from the prior
+    turned to the direction of travel: that start was made from the direction the heading check holds the
+    answer to, so the check is not independent of it, and the other starts' optima, where the frames'
+    image edges cannot tell them from it, are what the basin check widens the 1-sigma by instead; and the
+    basin check's restarts must come back to an optimum (``heading_made``). An optimum at its bounds or at an
+    implausible mount is no rival."""
+    if kind != "prior_heading":
+        return alt
+    rivals = tuple(r.T_all for r in others if r is not None and r.T_all is not None and not r.optimum_at_bound
+                   and plausible_mount(r.T_all))
+    return replace(alt, rivals=rivals, heading_made=True)
 
 
 def _why_lost(kind: str, T_alt: np.ndarray, alt, fusion: FusionResult, prior_T, s_net: float, s_alt: float,

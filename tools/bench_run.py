@@ -135,6 +135,7 @@ def bench_one(log: Path, topic: str | None, T_gt: np.ndarray, prior, label: str,
         "latency": run.latency,
         "latency_applied_ms": run.camera_latency_ms,
         "readout_applied_ms": run.readout_ms,
+        "prior_heading_tried": any(n.startswith("the direction of travel turns the --init prior") for n in run.notes),
     }
     return row
 
@@ -252,6 +253,7 @@ def main() -> None:
     print(verdict_table(rows))
     print()
     print(latency_summary(rows))
+    print(prior_heading_summary(rows))
     if args.sweep_table:
         print()
         print(sweep_table(rows))
@@ -306,6 +308,16 @@ def latency_summary(rows: list[dict]) -> str:
         line += (f"\n- found (beyond the one applied): median {np.median(found):.1f} ms, range {found.min():.1f} to "
                  f"{found.max():.1f} ms")
     return line
+
+
+def prior_heading_summary(rows: list[dict]) -> str:
+    """Where stage 4 also started from the prior turned to the direction of travel (a prior beyond the
+    refinement's reach of it: refine_starts.second_starts) and where that start gave the answer."""
+    tried = [r for r in rows if r.get("prior_heading_tried")]
+    kept = [r for r in tried if r["refined"] == "prior_heading"]
+    return (f"prior heading start (calib/refine_starts.py): tried on {len(tried)} of {len(rows)} runs, the answer on "
+            f"{len(kept)}" + "".join(f"\n- {r['log']} ({r['prior']}): {r['final_rot']:.3f} deg / {r['final_tr']:.3f} m "
+                                     f"{r['verdict']}" for r in kept))
 
 
 def sweep_table(rows: list[dict]) -> str:

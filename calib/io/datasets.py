@@ -19,6 +19,7 @@ import numpy as np
 from calib.errors import InputError
 from calib.geometry.se3 import check_rigid, invert, make_T
 from calib.io.pcd import read_pcd_xyzi
+from calib.io.pointcloud import finite_rows
 from calib.types import CameraModel
 
 
@@ -71,7 +72,7 @@ def read_points(path: Path, fmt: str) -> tuple[np.ndarray, np.ndarray | None]:
         if a.size % cols:
             raise InputError(f"{path}: size is not a multiple of {cols} float32; is the format {fmt} right?")
         a = a.reshape(-1, cols)
-        ok = np.isfinite(a[:, :3]).all(axis=1)
+        ok = finite_rows(a)
         return np.ascontiguousarray(a[ok, :3]), np.ascontiguousarray(a[ok, 3])
     if fmt == "pcd":
         return read_pcd_xyzi(path)

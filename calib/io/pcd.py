@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from calib.errors import InputError
+from calib.io.pointcloud import finite_rows
 
 _TYPES = {("F", 4): "f4", ("F", 8): "f8", ("I", 1): "i1", ("I", 2): "i2", ("I", 4): "i4", ("I", 8): "i8",
           ("U", 1): "u1", ("U", 2): "u2", ("U", 4): "u4", ("U", 8): "u8"}
@@ -121,5 +122,5 @@ def read_pcd_xyzi(path: str | Path) -> tuple[np.ndarray, np.ndarray | None]:
     f = read_pcd(path)
     xyz = np.stack([f["x"], f["y"], f["z"]], axis=1).astype(np.float32)
     inten = next((f[k] for k in ("intensity", "reflectivity", "i") if k in f), None)
-    ok = np.isfinite(xyz).all(axis=1)
+    ok = finite_rows(xyz)
     return xyz[ok], (None if inten is None else np.asarray(inten, dtype=np.float32)[ok])

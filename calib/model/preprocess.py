@@ -91,7 +91,7 @@ def sample_points(
     xyz = np.asarray(xyz, np.float32).reshape(-1, 3)
     inten = normalize_intensity(intensity, xyz.shape[0])
     r = row_norms(xyz)
-    ok = np.flatnonzero(np.isfinite(xyz).all(axis=1) & (r > 0.5) & (r < max_range_m))
+    ok = np.flatnonzero((r > 0.5) & (r < max_range_m))  # a NaN or infinite coordinate makes r NaN or inf
     if ok.shape[0] == 0:
         raise ValueError("the cloud has no finite points between 0.5 m and the maximum range")
     idx = ok[voxel_downsample_indices(xyz[ok], voxel_m, rng)]
