@@ -224,3 +224,37 @@ def test_a_tie_found_around_the_edge_answer_is_held_against_the_joint_answer_tha
     again, fresh = (measured_from(b, T_poles, pole_frames, RunConfig(), []) for b in (found, replace(found, other_scores=())))
     assert again.ties == fresh.ties and (again.delta is None) == (fresh.delta is None), (again, fresh)
     assert again.delta is None or np.allclose(again.delta, fresh.delta)
+
+
+def test_another_starts_optimum_the_frames_cannot_tell_from_the_answer_widens_it_one_they_reject_does_not(
+        drive, poles):  # noqa: F811
+    """RefineResult.rivals (a prior heading answer's other starts, refine_starts._with_rivals) are tied with
+    the answer as the restarts' optima are, but never moved to: up the poles 0.4 m (the frames cannot tell)
+    the rival is the farthest tie; on the street a rival 2.5 deg off is rejected by the frames."""
+    frames, T_gt = poles
+    up = perturb(T_gt, np.r_[0.0, 0.0, 0.0, 0.0, -0.4, 0.0])  # the camera's -y: up the poles
+    refine = replace(_accepted(T_gt), rivals=(up,), heading_made=True)
+    _, T, basin = basin_check(frames, refine, T_gt, RunConfig(basin_move=False), [])
+    assert basin.rivals == 1 and basin.compared == len([o for o in basin.others]) and not basin.fled
+    np.testing.assert_allclose(basin.T_other, up, atol=1e-12)
+    assert "and 1 other refinement starts" in basin.describe()
+    street, T_street, _ = drive
+    rejected = perturb(T_street, np.r_[0.0, np.deg2rad(2.5), 0.0, 0.0, 0.0, 0.0])
+    _, _, basin = basin_check(street, replace(_accepted(T_street), rivals=(rejected,)), T_street, RunConfig(), [])
+    assert basin.rivals == 1 and basin.delta is None and basin.moved is None, basin
+
+
+def test_restarts_that_all_flee_an_answer_turned_to_the_direction_of_travel_fail_it(drive):  # noqa: F811
+    """An answer whose start the direction of travel made (RefineResult.heading_made) must keep the basin
+    check's restarts: where every one ran to a bound (here: bounds of 0.05 deg / 1 mm around its start),
+    it FAILs; any other answer only has its note say so."""
+    frames, T_gt, _ = drive
+    tight = replace(_accepted(T_gt), bounds=(0.05, 0.001))
+    for made, verdict_after in ((True, "FAIL"), (False, "PASS")):
+        notes: list[str] = []
+        _, _, basin = basin_check(frames, replace(tight, heading_made=made), T_gt, RunConfig(), notes)
+        assert basin.compared == 0 and basin.fled == made, basin
+        assert notes[-1].endswith("ran to the refinement's bounds every time"), notes
+        verdict = Verdict("PASS", [], 6, 6, 0.8, 1.0, 1.0, np.zeros(3), np.zeros(3))
+        apply_basin(verdict, np.zeros((6, 6)), basin)
+        assert verdict.verdict == verdict_after and (not made or "ran to the refinement's bounds" in verdict.reasons[0])
