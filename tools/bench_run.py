@@ -317,7 +317,8 @@ def prior_heading_summary(rows: list[dict]) -> str:
     kept = [r for r in tried if r["refined"] == "prior_heading"]
     return (f"prior heading start (calib/refine_starts.py): tried on {len(tried)} of {len(rows)} runs, the answer on "
             f"{len(kept)}" + "".join(f"\n- {r['log']} ({r['prior']}): {r['final_rot']:.3f} deg / {r['final_tr']:.3f} m "
-                                     f"{r['verdict']}" + ("" if r in kept else " (another start's answer)")
+                                     f"{r['verdict']}" + ("" if r["refined"] == "prior_heading" else
+                                                          " (another start's answer)")
                                      for r in tried))
 
 
