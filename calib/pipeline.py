@@ -104,8 +104,7 @@ def estimate_frame(frame: Frame, T_init: np.ndarray, estimator, config: RunConfi
 
     Returns (FrameEstimate | None, reason, num_matches, correspondences_in_pixels).
     """
-    xyz = frame.cloud.xyz
-    intensity = frame.cloud.intensity
+    xyz, intensity = frame.cloud.xyz, frame.cloud.intensity
     if len(xyz) > config.max_points:
         keep = rng.choice(len(xyz), config.max_points, replace=False)
         xyz = xyz[keep]
@@ -115,10 +114,8 @@ def estimate_frame(frame: Frame, T_init: np.ndarray, estimator, config: RunConfi
     n = int(len(corr.uv))
     if n == 0:
         return None, "the network found no correspondences", 0, None
-    pnp = solve_pnp_ransac(
-        corr.xyz, corr.uv, frame.camera, weights=corr.weight, reproj_px=config.ransac_px,
-        iterations=config.ransac_iterations,
-    )
+    pnp = solve_pnp_ransac(corr.xyz, corr.uv, frame.camera, weights=corr.weight, reproj_px=config.ransac_px,
+                           iterations=config.ransac_iterations)
     if not pnp.success:
         return None, f"PnP failed: {pnp.message}", n, corr
     T_cam_lidar = pnp.T_cam_lidar @ T_init
