@@ -186,7 +186,8 @@ def second_starts(fusion: FusionResult | None, prior_T: np.ndarray | None, headi
     prior's rotation; and the prior's rotation turned to the direction of travel (``heading``: its pairs),
     with its translation, where that turn is beyond the same reach (a rough prior: the turn fixes the two
     degrees of freedom the direction pins). With none: the network's rotations with the camera at the LiDAR's
-    origin (and, with heading_starts, turned to the direction of travel)."""
+    origin (and each turned to the direction of travel: with heading_starts_beyond_reach where that turn is
+    beyond the same reach, with heading_starts every one; both off by default)."""
     alts = []
     rotation_start = (config.colocated_max_trans_m, config.colocated_restarts)
     rotations = []  # the network's rotations to start from: the fused one, and the median where it differs
@@ -205,8 +206,10 @@ def second_starts(fusion: FusionResult | None, prior_T: np.ndarray | None, headi
             if turn_deg > config.refine_max_rot_deg:
                 alts.append(("prior_heading", make_T(R_turned, prior_T[:3, 3]), *rotation_start))
     elif prior_T is None and config.refine_colocated:
-        if heading and config.heading_starts:
-            rotations += [(suffix + "_heading", turn_to_heading(R, heading)[0]) for suffix, R in rotations]
+        if heading and (config.heading_starts or config.heading_starts_beyond_reach):
+            turned = [(suffix + "_heading", *turn_to_heading(R, heading)) for suffix, R in rotations]
+            rotations += [(kind, R) for kind, R, turn_deg in turned
+                          if config.heading_starts or turn_deg > config.refine_max_rot_deg]
         alts += [("colocated" + suffix, make_T(R, np.zeros(3)), *rotation_start) for suffix, R in rotations]
     if fusion is not None:  # a start inside the fused answer's box adds nothing
         alts = [a for a in alts if not _inside(a[1], fusion.T_cam_lidar, config)]

@@ -38,6 +38,9 @@ class RunConfig:
     refine_colocated: bool = True  # no prior: also refine from the fused rotation with the sensors co-located
     heading_starts: bool = False  # ... and from those rotations turned to the direction of travel (2 of 3 DOF);
     # off: on 38 synthetic drives it rescued one FAIL and cost ~1 s, PASS count unchanged (results.md, session 13)
+    heading_starts_beyond_reach: bool = False  # ... each such twin where its turn exceeds refine_max_rot_deg (the
+    # network's rotation beyond reach): off: on the no-prior sweep it turned a FAIL 73 cm off into a WARN 64 cm off
+    # stating 16 cm, though a fisheye it began 27-30 deg off ended 0.02 deg / 0.4 cm (results.md, session 27)
     prior_heading_start: bool = True  # with --init: also refine from the prior's rotation turned to the direction
     # of travel, with its translation, where that turn is beyond refine_max_rot_deg (a rough prior)
     colocated_max_trans_m: float = 0.5  # ... bounded this far from the LiDAR's origin (lever arms up to ~0.45 m)
