@@ -18,11 +18,12 @@ from calib.basin_check import apply_basin, basin_check, measured_from
 from calib.errors import PipelineError
 from calib.frame_workers import frame_rng
 from calib.fuse import MIN_FRAME_INLIERS, FrameEstimate, FusionResult, fuse_estimates
-from calib.geometry.motion_heading import heading_frame_indices, heading_pair, usable_pairs
+from calib.geometry.motion_heading import heading_pair, usable_pairs
 from calib.geometry.pnp import solve_pnp_ransac
 from calib.geometry.se3 import T_CAM_LIDAR_FORWARD, invert, transform_points
 from calib.intensity_check import bias_stage
 from calib.latency_check import LatencyResult, judge_latency, judge_readout, latency_check
+from calib.motion_pairs import heading_frames, turn_pairs
 from calib.quality import (
     Verdict,
     advise_longer_drive,
@@ -42,7 +43,7 @@ from calib.rolling_shutter import reference_extrinsic, refine_at_rows, restore_p
 from calib.run_config import RunConfig
 from calib.select import frame_quality, is_near_duplicate, pick_review_frames, spread_frames, thin_frame
 from calib.start_sweep import SweepOutcome, choose_start
-from calib.travel_check import apply_heading, judge_heading
+from calib.travel_check import apply_heading, judge_heading, note_rig_rotation, rig_rotation
 from calib.types import Frame
 
 
@@ -62,6 +63,7 @@ class FrameRecord:
     texture: float = 0.0
     seconds: float = 0.0
     speed_mps: float = float("nan")  # ego speed from scan-to-scan registration (nan: scan not deskewed)
+    turn_dps: float = float("nan")  # ... and its rate of turn (deg/s)
 
 
 @dataclass
@@ -94,6 +96,7 @@ class CameraRun:
     camera_latency_ms: float = 0.0  # the latency its images were paired and its scans deskewed at
     readout_ms: float = 0.0  # the rolling shutter's readout its scans were moved with (calib.rolling_shutter)
     readout_first: LatencyResult | None = None  # a readout found on a first pass, stages 4-5 then run again over it
+    motion: object = None  # hand_eye.MotionRotation: the rotation the rig's turns give, or None (travel_check)
 
 
 # ------------------------------------------------------------------------------------------ stage 2
@@ -165,7 +168,8 @@ def process_frame(frame: Frame, T_init: np.ndarray, estimator, config: RunConfig
     fr, motion, why = _deskew(frame, config)
     est, reason, n_matches, _ = estimate_frame(fr, T_init, estimator, config, rng)
     rec = FrameRecord(fr.index, fr.cloud.stamp_ns, "used" if est else "rejected", reason, num_matches=n_matches)
-    rec.speed_mps = motion.speed_mps if motion is not None and motion.ok else float("nan")
+    if motion is not None and motion.ok:
+        rec.speed_mps, rec.turn_dps = motion.speed_mps, motion.yaw_rate_dps
     if est is not None:
         rec.T_cam_lidar, rec.num_inliers, rec.rmse_px = est.T_cam_lidar, est.num_inliers, est.rmse_px
     thin = thin_frame(fr, config.refine_points, rng)
@@ -197,7 +201,8 @@ class _Collected:
     T_init: np.ndarray
     notes: list[str]
     scene: Scene = field(default_factory=Scene)  # refine_scene.SceneFrame per frame (stage 4 on), stacked as they come
-    heading: list = field(default_factory=list)  # motion_heading.HeadingPair of the pairs that gave one
+    heading: list = field(default_factory=list)  # motion_heading.HeadingPair of the pairs that gave one (stage
+    # 1c's, then stage 2b's where the rig turned: calib.motion_pairs)
     sweep: SweepOutcome | None = None  # what picked the start, with no prior
 
 
@@ -287,17 +292,6 @@ def collect_estimates(frames, prior_T, estimator, config: RunConfig, progress, s
     return out
 
 
-def _heading_frames(log, plan, config: RunConfig) -> list[tuple[Frame, Frame]]:
-    """Stage 1c: ``heading_pairs`` consecutive frame pairs spread over the drive, decoded (raw scans)."""
-    from calib.io import iter_frames
-
-    if not config.motion_heading:
-        return []
-    pairs = heading_frame_indices(len(plan.pairs), config.heading_pairs)
-    got = {f.index: f for f in iter_frames(log, plan=plan, frame_indices=sorted({i for p in pairs for i in p}))}
-    return [(got[a], got[b]) for a, b in pairs if a in got and b in got]
-
-
 def _deskew(frame: Frame, config: RunConfig):
     """Stage 1b: (the frame's scan at its image's time (calib.geometry.ego_motion), motion, why not or "")."""
     from calib.geometry.ego_motion import deskew_frame
@@ -354,7 +348,8 @@ def _run_camera_once(log_path: str, camera_topic: str | None, lidar_topic: str |
         # 2. Per frame: network -> correspondences -> RANSAC PnP (first, the direction of travel).
         got = collect_estimates(spread_frames(log, plan, config.max_frames, config.candidate_factor, config.deskew,
                                               skipped), prior_T, estimator, config, progress,
-                                skipped, _heading_frames(log, plan, config), len(plan.pairs))
+                                skipped, heading_frames(log, plan, config), len(plan.pairs))
+        got.heading += turn_pairs(log, plan, got.records, config, got.heading, got.notes)  # 2b: where it turned
     if not got.frames:
         reasons = sorted({r.reason for r in got.records if r.reason})
         raise PipelineError(f"no frames left after selection ({len(got.records)} looked at): "
@@ -399,9 +394,10 @@ def _refine_and_judge(plan, got: _Collected, fusion: FusionResult | None, no_pos
     scene = got.scene  # one stack of edge maps for every start, score and the bias check
     n = len(got.frames)  # the frames are done; the bar's note says what runs now (no per-frame progress)
     progress(n, n, f"refining on image edges over {n} frames" if config.refine else "judging")
+    motion = rig_rotation(got.heading, config.motion_start, got.notes)  # a start: the rig's turns
     (refine, T_final, start, why), _ = refine_at_rows(  # (a rolling shutter's rows: calib.rolling_shutter)
         scene, config.readout_ms, reference_extrinsic(fusion, prior_T, shutter_T), got.notes,
-        lambda: refine_stage(scene, fusion, prior_T, config, got.notes, got.heading, no_pose))
+        lambda: refine_stage(scene, fusion, prior_T, config, got.notes, got.heading, no_pose, motion))
     if config.refine and config.basin_starts:
         progress(n, n, "looking for other optima of image edges around the answer")
     refine, T_final, basin = basin_check(scene, refine, T_final, config, got.notes, refold=start != "fused")
@@ -437,6 +433,7 @@ def _refine_and_judge(plan, got: _Collected, fusion: FusionResult | None, no_pos
     if start != "fused":  # WARN at best so far: lifted where evidence independent of image edges agrees
         confirm_second_start(verdict, refine, check, heading_err, prior_T, T_final, fusion is not None, got.notes)
     advise_longer_drive(verdict, len(got.frames), config.max_frames)
+    note_rig_rotation(motion, T_final, got.notes)
     latency = None
     if config.refine and config.latency_check:
         progress(n, n, "solving for the camera's latency")
@@ -469,6 +466,7 @@ def _refine_and_judge(plan, got: _Collected, fusion: FusionResult | None, no_pos
         sweep=got.sweep,
         heading_err_deg=heading_err,
         latency=latency,
+        motion=motion,
         camera_latency_ms=config.camera_latency_ms,
         readout_ms=config.readout_ms,
         timings={"network_s": t_net - t0, "fuse_s": t_fuse - t_net, "refine_s": t_refine - t_fuse,

@@ -38,12 +38,15 @@ START_LABELS = {
     "prior_translation": "the network's rotation with the --init prior's translation",
     "prior_translation_median": "the median of the frames' rotations with the --init prior's translation",
     "prior_heading": "the --init prior's rotation turned to the direction of travel, with its translation",
+    "colocated_motion": "the rotation the rig's turns give (hand-eye), with the camera at the LiDAR's origin",
+    "prior_motion": "the rotation the rig's turns give (hand-eye), with the --init prior's translation",
 }
 START_NAMES = {"fused": "fused answer", "prior": "prior", "colocated": "co-located start",
                "colocated_median": "co-located median start", "colocated_heading": "co-located heading start",
                "colocated_median_heading": "co-located median heading start",
                "prior_translation": "prior-translation start", "prior_translation_median": "prior-translation median start",
-               "prior_heading": "prior heading start"}  # short, for notes and plot legends
+               "prior_heading": "prior heading start", "colocated_motion": "co-located motion start",
+               "prior_motion": "prior-translation motion start"}  # short, for notes and plot legends
 
 
 MEDIAN_START_MIN_DEG = 0.25  # the median rotation is a start of its own when this far from the fused one: the
@@ -52,9 +55,10 @@ MEDIAN_START_MIN_DEG = 0.25  # the median rotation is a start of its own when th
 
 
 def refine_stage(frames: list, fusion: FusionResult | None, prior_T: np.ndarray | None, config: RunConfig,
-                 notes: list[str], heading: list = (), no_pose: str = "") -> tuple:
+                 notes: list[str], heading: list = (), no_pose: str = "", motion=None) -> tuple:
     """Stage 4: (RefineResult or None, T_final, start (a key of START_LABELS), why the network lost or "").
     ``no_pose``: where ``fusion`` is None, why no frame gave a pose (default: PnP failed on every frame).
+    ``motion``: the rotation the rig's turns give (hand_eye.MotionRotation), or None.
 
     The network's fused answer is refined first. Second starts (second_starts) are refined too when they
     lie outside that refinement's bounds (or there is no fused answer): with a --init prior, the prior, the
@@ -80,7 +84,7 @@ def refine_stage(frames: list, fusion: FusionResult | None, prior_T: np.ndarray 
                      f"from the LiDAR (no rig is wider than {MAX_LEVER_ARM_M:g} m)")
     elif fusion is not None:
         fused = _refinement(frames, fusion.T_cam_lidar, config, notes, START_LABELS["fused"])
-    alts = second_starts(fusion, prior_T, heading, config)
+    alts = second_starts(fusion, prior_T, heading, config, motion)
     for kind, T_alt, *_ in alts:
         if kind == "prior_heading":
             turn, reach = deviation(prior_T, T_alt)[0], config.refine_max_rot_deg
@@ -178,8 +182,8 @@ def refine_stage(frames: list, fusion: FusionResult | None, prior_T: np.ndarray 
     return refine, T_net, "fused", ""
 
 
-def second_starts(fusion: FusionResult | None, prior_T: np.ndarray | None, heading: list, config: RunConfig
-                  ) -> list[tuple[str, np.ndarray, float, int]]:
+def second_starts(fusion: FusionResult | None, prior_T: np.ndarray | None, heading: list, config: RunConfig,
+                  motion=None) -> list[tuple[str, np.ndarray, float, int]]:
     """The starts refined beside the fused answer, outside its box: [(kind (a key of START_LABELS), T_start,
     translation bound, restarts)]. With a prior: the prior; the network's rotations (fused, and the frames'
     median where it differs) with the prior's translation where they lie beyond the refinement's reach of the
@@ -187,7 +191,9 @@ def second_starts(fusion: FusionResult | None, prior_T: np.ndarray | None, headi
     with its translation, where that turn is beyond the same reach (a rough prior: the turn fixes the two
     degrees of freedom the direction pins). With none: the network's rotations with the camera at the LiDAR's
     origin (and each turned to the direction of travel: with heading_starts_beyond_reach where that turn is
-    beyond the same reach, with heading_starts every one; both off by default)."""
+    beyond the same reach, with heading_starts every one; both off by default). And the rotation the rig's turns
+    give (``motion``: hand_eye.MotionRotation, needing neither the network nor a prior), with the prior's
+    translation or the camera at the LiDAR's origin, where it lies beyond that reach of every rotation above."""
     alts = []
     rotation_start = (config.colocated_max_trans_m, config.colocated_restarts)
     rotations = []  # the network's rotations to start from: the fused one, and the median where it differs
@@ -205,15 +211,24 @@ def second_starts(fusion: FusionResult | None, prior_T: np.ndarray | None, headi
             R_turned, turn_deg = turn_to_heading(prior_T[:3, :3], heading)
             if turn_deg > config.refine_max_rot_deg:
                 alts.append(("prior_heading", make_T(R_turned, prior_T[:3, 3]), *rotation_start))
+        if _beyond_reach(motion, [prior_T[:3, :3]] + [R for _, R in rotations], config):
+            alts.append(("prior_motion", make_T(motion.R, prior_T[:3, 3]), *rotation_start))
     elif prior_T is None and config.refine_colocated:
         if heading and (config.heading_starts or config.heading_starts_beyond_reach):
             turned = [(suffix + "_heading", *turn_to_heading(R, heading)) for suffix, R in rotations]
             rotations += [(kind, R) for kind, R, turn_deg in turned
                           if config.heading_starts or turn_deg > config.refine_max_rot_deg]
+        if _beyond_reach(motion, [R for _, R in rotations], config):
+            rotations.append(("_motion", motion.R))
         alts += [("colocated" + suffix, make_T(R, np.zeros(3)), *rotation_start) for suffix, R in rotations]
     if fusion is not None:  # a start inside the fused answer's box adds nothing
         alts = [a for a in alts if not _inside(a[1], fusion.T_cam_lidar, config)]
     return alts
+
+
+def _beyond_reach(motion, rotations: list[np.ndarray], config: RunConfig) -> bool:
+    """Whether the rig's turns gave a rotation (``motion``) beyond refine_max_rot_deg of each of ``rotations``."""
+    return motion is not None and all(rotation_error_deg(R, motion.R) > config.refine_max_rot_deg for R in rotations)
 
 
 def _set_optima(runs: list, found: list[list[np.ndarray]], workers: int) -> dict[bytes, float]:
@@ -241,12 +256,12 @@ def _pose_key(T: np.ndarray) -> bytes:
 def _with_rivals(alt, kind: str, others: list):
     """``alt`` (the chosen second start's RefineResult) with the all-frames optima of the other starts'
     refinements (``others``: Refinement runs or None) as its ``rivals``, where the answer came from the prior
-    turned to the direction of travel: that start was made from the direction the heading check holds the
-    answer to, so the check is not independent of it, and the other starts' optima, where the frames'
+    turned to the direction of travel or from the rig's turns: that start was made from the directions the
+    heading check holds the answer to, so the check is not independent of it, and the other starts' optima, where the frames'
     image edges cannot tell them from it, are what the basin check widens the 1-sigma by instead; and the
     basin check's restarts must come back to an optimum (``heading_made``). An optimum at its bounds or at an
     implausible mount is no rival."""
-    if kind != "prior_heading":
+    if kind != "prior_heading" and not kind.endswith("_motion"):
         return alt
     rivals = tuple(r.T_all for r in others if r is not None and r.T_all is not None and not r.optimum_at_bound
                    and plausible_mount(r.T_all))

@@ -24,6 +24,10 @@ class RunConfig:
     # with no prior only yaw hypotheses it allows are swept (a camera facing back scores as many PnP inliers
     # on a street as one facing ahead: 3 of 6 synthetic drives started 178 deg off), and it checks the answer
     heading_pairs: int = 4  # consecutive frame pairs it is measured on, spread over the drive
+    turn_pairs: int = 16  # ... and more where the rig turned fastest (4 deg/s or more; calib/motion_pairs.py):
+    # their turns pin the rotation about the direction of travel too (calib/geometry/hand_eye.py)
+    motion_start: bool = True  # stage 4: also refine from the rotation those pairs give (with the camera at the
+    # LiDAR's origin, or with the prior's translation), where it is beyond reach of the other rotation starts
     sweep_with_prior: bool = True  # with --init, the prior competes with the two yaw hypotheses beside it as the
     # network's start (a prior 10 deg off is beyond what the network corrects: every frame stayed ~5 deg off)
     sweep_prior_margin_deg: float = 1.5  # ... and keeps it unless the network's answers move this much less from

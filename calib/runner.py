@@ -80,8 +80,8 @@ def build_calibration(run: CameraRun, log_name: str, method: dict):
     frame = run.all_frames[0]
     v = run.verdict
     if run.refine_start != "fused":  # the network's answer lost to a second start refined on image edges
-        network = ("network (not used)" if run.refine_start in ("prior", "prior_heading") else
-                   "network (rotation start only)")
+        unused = ("prior", "prior_heading", "prior_motion", "colocated_motion")  # starts with none of its rotation
+        network = "network (not used)" if run.refine_start in unused else "network (rotation start only)"
         method = {**method, "stages": [network, f"refine from {START_LABELS[run.refine_start]}"]}
     if run.joint:  # edges and NID disagreed: the answer is their joint optimum
         method = {**method, "stages": [*method["stages"], "joint refine (edges + NID)"]}

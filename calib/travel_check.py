@@ -6,13 +6,17 @@ onto the other, so an answer's rotation predicts where the camera went; this mod
 a FAIL beyond HEADING_FAIL_DEG (judge_heading), the 1-sigma widened by a turn beyond what the pairs' own
 scatter allows (apply_heading), and another objective's optimum ruled out as a pose the truth may be
 (heading_refutes, asked by calib.intensity_check of NID's). The pairs pin two of the rotation's three
-degrees of freedom: a turn about the direction of travel is not seen.
+degrees of freedom: a turn about the direction of travel is not seen. Where the rig turns, its turns pin
+that one too (calib.geometry.hand_eye): rig_rotation gives that rotation as a start for stage 4, and
+note_rig_rotation says how far the answer ended from it.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
+from calib.geometry.hand_eye import MotionRotation, motion_rotation
+from calib.geometry.metrics import rotation_error_deg
 from calib.geometry.motion_heading import heading_correction, heading_error_deg
 from calib.quality import Verdict, widen_stated
 
@@ -104,5 +108,22 @@ def heading_refutes(T_answer: np.ndarray, T_other: np.ndarray, pairs: list, floo
             f"{len(pairs)} frame pairs; the answer {answer:.1f} deg): the drive rules it out")
 
 
-__all__ = ["HEADING_FAIL_DEG", "HEADING_REFUTE_DEG", "HEADING_SIGMAS", "HEADING_WARN_DEG", "apply_heading",
+def rig_rotation(pairs: list, enabled: bool, notes: list[str]) -> MotionRotation | None:
+    """The camera's rotation from the rig's turns and directions of travel (hand_eye.motion_rotation over the
+    HeadingPair ``pairs``), noted, or None where they do not pin it (a drive that does not turn) or not ``enabled``."""
+    motion = motion_rotation(pairs) if enabled else None
+    if motion is not None:
+        notes.append(f"the rig's turns give the camera's rotation without the network or a prior: {motion.describe()}")
+    return motion
+
+
+def note_rig_rotation(motion: MotionRotation | None, T_cam_lidar: np.ndarray, notes: list[str]) -> None:
+    """Where rig_rotation gave one: how far the answer's rotation is from it, in its own 1-sigma."""
+    if motion is not None:
+        err = rotation_error_deg(motion.R, np.asarray(T_cam_lidar)[:3, :3])
+        notes.append(f"the rig's turns: the answer's rotation is {err:.2f} deg from theirs ({err / motion.sigma_deg:.1f} "
+                     "of their 1-sigma)")
+
+
+__all__ = ["rig_rotation", "note_rig_rotation", "HEADING_FAIL_DEG", "HEADING_REFUTE_DEG", "HEADING_SIGMAS", "HEADING_WARN_DEG", "apply_heading",
            "heading_refutes", "judge_heading", "mean_turn_deg"]

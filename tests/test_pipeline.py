@@ -78,6 +78,8 @@ def test_run_recovers_the_extrinsic_and_writes_every_output(small_log, tmp_path)
     assert any(n.startswith("direction of travel measured on 4 of 4") for n in run.notes), run.notes
     assert any(n.startswith("direction of travel: the answer sends") for n in run.notes), run.notes
     assert 0.0 <= run.heading_err_deg < HEADING_FAIL_DEG, run.heading_err_deg
+    # a drive that hardly turns (the seed's gentle weave) gives no turn pairs and no rotation from them
+    assert run.motion is None and not any("turned fastest" in n for n in run.notes), run.notes
     cal = build_calibration(run, log.name, {"weights": "ground-truth-matcher", "sha256": "", "stages": []})
     write_outputs(tmp_path, run, cal, config, True, "camera", log.name)
     back = read_calibration(tmp_path / "calibration.yaml")

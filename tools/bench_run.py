@@ -25,7 +25,7 @@ import yaml
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from calib.geometry.metrics import pose_errors  # noqa: E402
+from calib.geometry.metrics import pose_errors, rotation_error_deg  # noqa: E402
 from calib.geometry.se3 import delta_size, make_T, so3_exp  # noqa: E402
 from calib.pipeline import RunConfig, run_camera  # noqa: E402
 from calib.quality import STATED_SIGMA_REASON, sigmas  # noqa: E402
@@ -95,6 +95,28 @@ SEED_SWEEP = [(11, "vlp32c", 50), (11, "hdl64", 16), (3, "vlp32c", 16), (5, "vlp
 # lenses (session 27; calib.sim.rig.wide / fisheye): a 100 deg barrel-distorted camera, a 180 deg fisheye
 
 
+TURN_SWEEP = [(71, "hdl64", "fisheye"), (71, "hdl64", "wide"), (61, "hdl64", "side"), (67, "vlp32c", "side"),
+              (67, "hdl64", "side"), (61, "vlp32c", "rear"), (13, "hdl64", "kitti_like"), (37, "vlp32c", "kitti_like")]
+# (seed, LiDAR, rig): 40-frame drives weaving 1.5 m every 5 s at 8 m/s (turning at up to 17 deg/s), for the
+# rotation the rig's turns give (session 28; calib/geometry/hand_eye.py): drives of SEED_SWEEP's that ended
+# 1-30 deg off from no prior or the 10 deg one, and two that did not
+
+
+def turn_sweep_logs() -> list[tuple[Path, Path]]:
+    """The TURN_SWEEP drives, made on first use."""
+    from calib.sim.writers import make_log
+
+    (CACHE / "turns").mkdir(parents=True, exist_ok=True)
+    logs = []
+    for seed, lidar, rig in TURN_SWEEP:
+        log = CACHE / "turns" / f"{'' if rig == 'kitti_like' else rig + '_'}seed{seed}_{lidar}_weave_40.mcap"
+        if not log.exists():
+            make_log(log, seed=seed, frames=40, lidar_model=lidar, camera=rig, image_encoding="jpeg",
+                     weave_m=1.5, weave_period_s=5.0)
+        logs.append((log, log.with_suffix("").with_suffix(".gt.yaml")))
+    return logs
+
+
 def seed_sweep_logs() -> list[tuple[Path, Path]]:
     """More synthetic drives beside the default ones (other streets, other LiDARs), made on first use."""
     from calib.sim.writers import make_log
@@ -136,6 +158,8 @@ def bench_one(log: Path, topic: str | None, T_gt: np.ndarray, prior, label: str,
         "latency_applied_ms": run.camera_latency_ms,
         "readout_applied_ms": run.readout_ms,
         "prior_heading_tried": any(n.startswith("the direction of travel turns the --init prior") for n in run.notes),
+        "motion": run.motion,  # the rotation the rig's turns gave (hand_eye.MotionRotation), or None
+        "motion_rot": rotation_error_deg(run.motion.R, T_gt[:3, :3]) if run.motion is not None else float("nan"),
     }
     return row
 
@@ -219,6 +243,8 @@ def main() -> None:
                     help="also a table of each answer against the direction of travel (travel_check.judge_heading)")
     ap.add_argument("--seed-sweep", action="store_true",
                     help="also the drives of SEED_SWEEP (other streets and LiDARs; `calib sim` logs, made on first use)")
+    ap.add_argument("--turn-sweep", action="store_true",
+                    help="also the drives of TURN_SWEEP (weaving: the rotation the rig's turns give; made on first use)")
     args = ap.parse_args()
     from calib.model.api import load_estimator
 
@@ -226,6 +252,8 @@ def main() -> None:
     logs = [tuple(Path(x) for x in s.split(":")) for s in args.logs] if args.logs else default_logs()
     if args.seed_sweep:
         logs += seed_sweep_logs()
+    if args.turn_sweep:
+        logs += turn_sweep_logs()
     overrides = {k: yaml.safe_load(v) for k, v in (kv.split("=", 1) for kv in args.set)}
     config = RunConfig.from_dict({"max_frames": args.max_frames, **overrides})
     if overrides:
@@ -254,6 +282,7 @@ def main() -> None:
     print()
     print(latency_summary(rows))
     print(prior_heading_summary(rows))
+    print(motion_summary(rows))
     if args.sweep_table:
         print()
         print(sweep_table(rows))
@@ -320,6 +349,15 @@ def prior_heading_summary(rows: list[dict]) -> str:
                                      f"{r['verdict']}" + ("" if r["refined"] == "prior_heading" else
                                                           " (another start's answer)")
                                      for r in tried))
+
+
+def motion_summary(rows: list[dict]) -> str:
+    """Where the rig's turns gave a rotation (travel_check.rig_rotation): how far from the truth, and the answer."""
+    got = [r for r in rows if r.get("motion") is not None]
+    return (f"rotation from the rig's turns (calib/geometry/hand_eye.py): on {len(got)} of {len(rows)} runs" +
+            "".join(f"\n- {r['log']} ({r['prior']}): {r['motion_rot']:.3f} deg off ({r['motion'].describe()}); "
+                    f"the answer {r['final_rot']:.3f} deg / {r['final_tr']:.3f} m {r['verdict']} from {r['refined']}"
+                    for r in got))
 
 
 def sweep_table(rows: list[dict]) -> str:

@@ -45,6 +45,8 @@ class HeadingPair:
     T_lidar: np.ndarray  # (4, 4) the second scan's pose in the first scan's frame (maps its points there)
     camera_dir: np.ndarray  # (3,) unit: where the camera centre went, in the first optical frame
     inliers: int  # essential-matrix inliers
+    camera_turn: np.ndarray | None = None  # (3,) rad: the second optical frame's rotation in the first, as a
+    # rotation vector (the essential matrix's; calib.geometry.hand_eye holds it to the LiDAR's turn)
 
     @property
     def baseline_m(self) -> float:
@@ -52,26 +54,27 @@ class HeadingPair:
 
 
 def camera_direction(image_a: np.ndarray, image_b: np.ndarray, camera: CameraModel
-                     ) -> tuple[np.ndarray | None, int, str]:
-    """(unit direction of camera b's centre in camera a's optical frame, inliers, "" or why not)."""
+                     ) -> tuple[np.ndarray | None, int, str, np.ndarray | None]:
+    """(unit direction of camera b's centre in camera a's optical frame, inliers, "" or why not, camera b's
+    rotation in camera a's frame as a rotation vector (rad) or None)."""
     grey = [cv2.cvtColor(np.asarray(im, np.uint8), cv2.COLOR_RGB2GRAY) for im in (image_a, image_b)]
     p = cv2.goodFeaturesToTrack(grey[0], TRACKS, 0.01, 7)
     if p is None or len(p) < MIN_INLIERS:
-        return None, 0, "too little texture to track"
+        return None, 0, "too little texture to track", None
     q, status, _ = cv2.calcOpticalFlowPyrLK(grey[0], grey[1], p, None, winSize=(21, 21), maxLevel=4)
     ok = status.ravel() == 1
     if ok.sum() < MIN_INLIERS:
-        return None, int(ok.sum()), f"only {int(ok.sum())} corners tracked into the next image"
+        return None, int(ok.sum()), f"only {int(ok.sum())} corners tracked into the next image", None
     xa, xb = (undistort_pixels(x[ok].reshape(-1, 2), camera) for x in (p, q))
     f = float(camera.K[0, 0])
     E, mask = cv2.findEssentialMat(xa, xb, np.eye(3), cv2.RANSAC, 0.999, RANSAC_PX / f)
     if E is None or E.shape != (3, 3):
-        return None, 0, "no essential matrix between the two images"
+        return None, 0, "no essential matrix between the two images", None
     n, R, t, _ = cv2.recoverPose(E, xa, xb, np.eye(3), mask=mask)
     if n < MIN_INLIERS or n < MIN_INLIER_RATIO * ok.sum():
-        return None, int(n), f"only {int(n)} of {int(ok.sum())} tracks fit one epipolar geometry"
-    c = -R.T @ t.ravel()  # x_b = R x_a + t: camera b's centre in a's frame
-    return c / np.linalg.norm(c), int(n), ""
+        return None, int(n), f"only {int(n)} of {int(ok.sum())} tracks fit one epipolar geometry", None
+    c = -R.T @ t.ravel()  # x_b = R x_a + t: camera b's centre in a's frame, R.T its rotation there
+    return c / np.linalg.norm(c), int(n), "", so3_log(R.T)
 
 
 def heading_pair(frame_a, frame_b) -> tuple[HeadingPair | None, str]:
@@ -89,10 +92,10 @@ def heading_pair(frame_a, frame_b) -> tuple[HeadingPair | None, str]:
         return None, f"the rig moved {np.linalg.norm(T[:3, 3]):.2f} m (needs {MIN_BASELINE_M} m)"
     if np.degrees(np.linalg.norm(so3_log(T[:3, :3]))) > MAX_PAIR_TURN_DEG:
         return None, "the rig turned too much between the frames"
-    direction, inliers, why = camera_direction(frame_a.image.pixels, frame_b.image.pixels, frame_a.camera)
+    direction, inliers, why, turn = camera_direction(frame_a.image.pixels, frame_b.image.pixels, frame_a.camera)
     if direction is None:
         return None, why
-    return HeadingPair(frame_a.index, T, direction, inliers), ""
+    return HeadingPair(frame_a.index, T, direction, inliers, turn), ""
 
 
 def usable_pairs(results: list[tuple[HeadingPair | None, str]]) -> tuple[list[HeadingPair], list[str]]:
