@@ -23,10 +23,10 @@ def heading_frames(log, plan, config) -> list[tuple[Frame, Frame]]:
     return decode_pairs(log, plan, heading_frame_indices(len(plan.pairs), config.heading_pairs))
 
 
-def turn_pairs(log, plan, records: list, config, taken: list, notes: list[str]) -> list:
+def turn_pairs(log, plan, records: list, config, taken: list, notes: list[str], progress=None) -> list:
     """Stage 2b: motion_heading.HeadingPair of up to ``turn_pairs`` consecutive pairs at the frames (stage 2's
     ``records``, their turn_dps) turning fastest, other than those in ``taken`` (stage 1c's pairs); a note where
-    any were measured. Stage 4 reads the rotation their turns give (hand_eye), stages 4-5 their directions of
+    any were measured (``progress(note)`` is told first). Stage 4 reads the rotation their turns give (hand_eye), stages 4-5 their directions of
     travel with stage 1c's (on a weaving drive 4 pairs had put a side camera's truth 5.1 deg from them, 20
     pairs 1.3 deg: docs/results.md, session 28)."""
     from calib.frame_workers import TaskPool, process_count
@@ -38,6 +38,8 @@ def turn_pairs(log, plan, records: list, config, taken: list, notes: list[str]) 
     wanted = [ij for ij in turning_pair_indices(np.array([r.index for r in measured], int),
                                                 np.array([r.turn_dps for r in measured]), len(plan.pairs),
                                                 config.turn_pairs + len(done)) if ij[0] not in done][:config.turn_pairs]
+    if wanted and progress is not None:
+        progress(f"measuring {len(wanted)} frame pairs where the rig turned fastest")
     frames = decode_pairs(log, plan, wanted)
     if not frames:
         return []

@@ -349,7 +349,8 @@ def _run_camera_once(log_path: str, camera_topic: str | None, lidar_topic: str |
         got = collect_estimates(spread_frames(log, plan, config.max_frames, config.candidate_factor, config.deskew,
                                               skipped), prior_T, estimator, config, progress,
                                 skipped, heading_frames(log, plan, config), len(plan.pairs))
-        got.heading += turn_pairs(log, plan, got.records, config, got.heading, got.notes)  # 2b: where it turned
+        got.heading += turn_pairs(log, plan, got.records, config, got.heading, got.notes,  # 2b: where it turned
+                                  lambda note: progress(len(got.frames), len(got.frames), note))
     if not got.frames:
         reasons = sorted({r.reason for r in got.records if r.reason})
         raise PipelineError(f"no frames left after selection ({len(got.records)} looked at): "

@@ -83,7 +83,7 @@ def motion_rotation(pairs: list) -> MotionRotation | None:
     if keep[is_turn].sum() < 2 or not keep[~is_turn].any():
         return None
     R = wahba(camera[keep], lidar[keep], weights[keep])
-    sigma_deg = worst_sigma_deg(R, lidar[keep], weights[keep]) * np.sqrt(max(1.0, _chi2_per_dof(
+    sigma_deg = worst_sigma_deg(R, lidar[keep], weights[keep]) * np.sqrt(max(1.0, _scatter_per_dof(
         R, camera[keep], lidar[keep], weights[keep], is_turn[keep])))
     if not sigma_deg <= MAX_SIGMA_DEG:
         return None
@@ -92,13 +92,14 @@ def motion_rotation(pairs: list) -> MotionRotation | None:
                           float(np.degrees(np.linalg.norm(turns, axis=1).sum())))
 
 
-def _chi2_per_dof(R: np.ndarray, a: np.ndarray, b: np.ndarray, w: np.ndarray, is_turn: np.ndarray) -> float:
-    """The weighted residuals' chi-square per degree of freedom (a turn has 3, a unit direction 2; the rotation
-    takes 3): above 1 where the pairs scatter more than the weights say (a low-resolution camera's essential
-    matrix: 320 x 240 pixels turned 0.1-0.85 deg from the LiDAR), and the 1-sigma grows by its square root."""
-    chi2 = float(np.sum(w * np.sum((a - b @ R.T) ** 2, axis=1)))
-    dof = 3 * int(is_turn.sum()) + 2 * int((~is_turn).sum()) - 3
-    return chi2 / dof if dof > 0 else np.inf
+def _scatter_per_dof(R: np.ndarray, a: np.ndarray, b: np.ndarray, w: np.ndarray, is_turn: np.ndarray) -> float:
+    """How much more the pairs scatter than the weights say: the median over the vectors of the weighted squared
+    residual per degree of freedom (a turn has 3, a unit direction 2), over its expected median (~0.74 where
+    the weights hold). A median, so that the one or two pairs just inside the outlier cut do not speak for the
+    rest; above 1 where every pair scatters more (a low-resolution camera's essential matrix: 320 x 240
+    pixels turned 0.1-0.85 deg from the LiDAR, and its answer 2.9 deg off), and the 1-sigma grows by its root."""
+    z = w * np.sum((a - b @ R.T) ** 2, axis=1) / np.where(is_turn, 3.0, 2.0)
+    return float(np.median(z)) / 0.74
 
 
 def wahba(a: np.ndarray, b: np.ndarray, w: np.ndarray) -> np.ndarray:
