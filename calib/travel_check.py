@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from calib.geometry.hand_eye import MotionRotation, motion_rotation
+from calib.geometry.hand_eye import MAX_SIGMA_DEG, MotionRotation, motion_rotation, turning_pair
 from calib.geometry.metrics import rotation_error_deg
 from calib.geometry.motion_heading import heading_correction, heading_error_deg
 from calib.quality import Verdict, widen_stated
@@ -114,6 +114,9 @@ def rig_rotation(pairs: list, enabled: bool, notes: list[str]) -> MotionRotation
     motion = motion_rotation(pairs) if enabled else None
     if motion is not None:
         notes.append(f"the rig's turns give the camera's rotation without the network or a prior: {motion.describe()}")
+    elif enabled and (turned := sum(turning_pair(p) for p in pairs)):
+        notes.append(f"the rig turned on {turned} of the frame pairs, but their turns, as the two sensors see them, do "
+                     f"not pin the camera's rotation to {MAX_SIGMA_DEG:g} deg (1-sigma): no start from them")
     return motion
 
 

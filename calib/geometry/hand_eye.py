@@ -64,10 +64,9 @@ def motion_rotation(pairs: list) -> MotionRotation | None:
         camera.append(np.asarray(p.camera_dir, np.float64))
         weights.append(np.radians(DIRECTION_SIGMA_DEG) ** -2)
         is_turn.append(False)
-        r_lidar = so3_log(p.T_lidar[:3, :3])
-        turn = getattr(p, "camera_turn", None)
-        if turn is None or np.degrees(np.linalg.norm(r_lidar)) < MIN_TURN_DEG:
+        if not turning_pair(p):
             continue
+        r_lidar, turn = so3_log(p.T_lidar[:3, :3]), p.camera_turn
         if abs(np.degrees(np.linalg.norm(turn) - np.linalg.norm(r_lidar))) > MAX_TURN_MISMATCH_DEG:
             continue
         lidar.append(r_lidar)
@@ -102,6 +101,11 @@ def _scatter_per_dof(R: np.ndarray, a: np.ndarray, b: np.ndarray, w: np.ndarray,
     return float(np.median(z)) / 0.74
 
 
+def turning_pair(pair) -> bool:
+    """Whether a HeadingPair's LiDAR turned MIN_TURN_DEG or more and its camera's turn was measured."""
+    return pair.camera_turn is not None and np.degrees(np.linalg.norm(so3_log(pair.T_lidar[:3, :3]))) >= MIN_TURN_DEG
+
+
 def wahba(a: np.ndarray, b: np.ndarray, w: np.ndarray) -> np.ndarray:
     """The rotation R minimising sum w_i |a_i - R b_i|^2 ((N, 3) vectors, (N,) weights), by SVD."""
     H = (b * w[:, None]).T @ a
@@ -134,4 +138,4 @@ def turning_pair_indices(indices: np.ndarray, turn_rates_dps: np.ndarray, num_pa
     return sorted(out)
 
 
-__all__ = ["MotionRotation", "motion_rotation", "turning_pair_indices", "wahba", "worst_sigma_deg"]
+__all__ = ["MotionRotation", "motion_rotation", "turning_pair", "turning_pair_indices", "wahba", "worst_sigma_deg"]

@@ -47,8 +47,14 @@ def test_planted_turns_give_the_rotation_exactly_and_with_noise_within_its_sigma
 
 
 def test_a_drive_that_does_not_turn_gives_no_rotation():
+    from calib.travel_check import rig_rotation
+
     rng = np.random.default_rng(1)
     assert motion_rotation(_pairs([0.1, -0.2, 0.05, 0.0, 0.15], rng)) is None  # turns below MIN_TURN_DEG
+    notes: list[str] = []
+    assert rig_rotation(_pairs([0.1, -0.2, 0.05], rng), True, notes) is None and notes == []  # nothing to say
+    assert rig_rotation(_pairs([1.0, 0.1, -0.8], rng), True, notes) is None  # too little turn to pin it: said
+    assert notes and notes[0].startswith("the rig turned on 2 of the frame pairs, but their turns"), notes
     assert motion_rotation([]) is None
     one = _pairs([2.0, 0.1, 0.0], rng)
     assert motion_rotation(one) is None  # one turn: fewer than two
