@@ -211,7 +211,7 @@ def second_starts(fusion: FusionResult | None, prior_T: np.ndarray | None, headi
             R_turned, turn_deg = turn_to_heading(prior_T[:3, :3], heading)
             if turn_deg > config.refine_max_rot_deg:
                 alts.append(("prior_heading", make_T(R_turned, prior_T[:3, 3]), *rotation_start))
-        if _beyond_reach(motion, [prior_T[:3, :3]] + [R for _, R in rotations], config):
+        if _beyond_reach(motion, [T[:3, :3] for _, T, *_ in alts] + [R for _, R in rotations], config):
             alts.append(("prior_motion", make_T(motion.R, prior_T[:3, 3]), *rotation_start))
     elif prior_T is None and config.refine_colocated:
         if heading and (config.heading_starts or config.heading_starts_beyond_reach):
