@@ -38,15 +38,19 @@ def turn_pairs(log, plan, records: list, config, taken: list, notes: list[str], 
     wanted = [ij for ij in turning_pair_indices(np.array([r.index for r in measured], int),
                                                 np.array([r.turn_dps for r in measured]), len(plan.pairs),
                                                 config.turn_pairs + len(done)) if ij[0] not in done][:config.turn_pairs]
-    if wanted and progress is not None:
-        progress(f"measuring {len(wanted)} frame pairs where the rig turned fastest")
-    frames = decode_pairs(log, plan, wanted)
-    if not frames:
+    if not wanted:
         return []
-    with TaskPool({"pair": heading_pair}, min(len(frames), process_count(config.workers))) as pool:
-        pairs = usable_pairs(pool.map("pair", frames))[0]
+    if progress is not None:
+        progress(f"measuring {len(wanted)} frame pairs where the rig turned fastest")
+    results, workers = [], min(len(wanted), process_count(config.workers))
+    with TaskPool({"pair": heading_pair}, workers) as pool:
+        for k in range(0, len(wanted), 2 * workers):  # a few pairs decoded at a time: a 4K camera's 32 images
+            results += pool.map("pair", decode_pairs(log, plan, wanted[k:k + 2 * workers]))  # would be ~0.8 GB
+    if not results:
+        return []
+    pairs = usable_pairs(results)[0]
     fastest = max(r.turn_dps for r in measured)
-    notes.append(f"{len(frames)} more consecutive frame pairs measured where the rig turned fastest (up to {fastest:.0f} "
+    notes.append(f"{len(results)} more consecutive frame pairs measured where the rig turned fastest (up to {fastest:.0f} "
                  f"deg/s), {len(pairs)} of them usable: their turns and directions of travel join the checks")
     return pairs
 
