@@ -47,6 +47,10 @@ START_NAMES = {"fused": "fused answer", "prior": "prior", "colocated": "co-locat
                "prior_translation": "prior-translation start", "prior_translation_median": "prior-translation median start",
                "prior_heading": "prior heading start", "colocated_motion": "co-located motion start",
                "prior_motion": "prior-translation motion start"}  # short, for notes and plot legends
+HEADING_MADE_STARTS = frozenset({"prior_heading", "colocated_motion", "prior_motion"})  # made from the
+# directions of travel the heading check holds the answer to (_with_rivals)
+NETWORK_FREE_STARTS = frozenset({"prior", "prior_heading", "colocated_motion", "prior_motion"})  # none of the
+# network's rotation in them (calibration.yaml's method.stages: "network (not used)")
 
 
 MEDIAN_START_MIN_DEG = 0.25  # the median rotation is a start of its own when this far from the fused one: the
@@ -255,13 +259,13 @@ def _pose_key(T: np.ndarray) -> bytes:
 
 def _with_rivals(alt, kind: str, others: list):
     """``alt`` (the chosen second start's RefineResult) with the all-frames optima of the other starts'
-    refinements (``others``: Refinement runs or None) as its ``rivals``, where the answer came from the prior
-    turned to the direction of travel or from the rig's turns: that start was made from the directions the
-    heading check holds the answer to, so the check is not independent of it, and the other starts' optima, where the frames'
-    image edges cannot tell them from it, are what the basin check widens the 1-sigma by instead; and the
-    basin check's restarts must come back to an optimum (``heading_made``). An optimum at its bounds or at an
-    implausible mount is no rival."""
-    if kind != "prior_heading" and not kind.endswith("_motion"):
+    refinements (``others``: Refinement runs or None) as its ``rivals``, where the answer came from one of
+    HEADING_MADE_STARTS (the prior turned to the direction of travel, the rig's turns): that start was made from
+    the directions the heading check holds the answer to, so the check is not independent of it, and the other
+    starts' optima, where the frames' image edges cannot tell them from it, are what the basin check widens the
+    1-sigma by instead; and the basin check's restarts must come back to an optimum (``heading_made``). An
+    optimum at its bounds or at an implausible mount is no rival."""
+    if kind not in HEADING_MADE_STARTS:
         return alt
     rivals = tuple(r.T_all for r in others if r is not None and r.T_all is not None and not r.optimum_at_bound
                    and plausible_mount(r.T_all))
@@ -334,4 +338,5 @@ def _refinement(frames: list, T_start: np.ndarray, config: RunConfig, notes: lis
         return None
 
 
-__all__ = ["START_LABELS", "START_NAMES", "refine_stage", "second_starts", "deviation", "every_frame"]
+__all__ = ["START_LABELS", "START_NAMES", "HEADING_MADE_STARTS", "NETWORK_FREE_STARTS", "refine_stage", "second_starts",
+           "deviation", "every_frame"]

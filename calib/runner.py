@@ -17,6 +17,7 @@ import yaml
 from calib.errors import InputError, OutputError, PipelineError
 from calib.export.atomic import atomic_write_text
 from calib.pipeline import START_LABELS, CameraRun, RunConfig, deviation, run_camera
+from calib.refine_starts import NETWORK_FREE_STARTS
 from calib.rolling_shutter import MAX_READOUT_MS
 
 EXIT_FAIL_VERDICT = 2
@@ -80,8 +81,8 @@ def build_calibration(run: CameraRun, log_name: str, method: dict):
     frame = run.all_frames[0]
     v = run.verdict
     if run.refine_start != "fused":  # the network's answer lost to a second start refined on image edges
-        unused = ("prior", "prior_heading", "prior_motion", "colocated_motion")  # starts with none of its rotation
-        network = "network (not used)" if run.refine_start in unused else "network (rotation start only)"
+        network = ("network (not used)" if run.refine_start in NETWORK_FREE_STARTS else
+                   "network (rotation start only)")
         method = {**method, "stages": [network, f"refine from {START_LABELS[run.refine_start]}"]}
     if run.joint:  # edges and NID disagreed: the answer is their joint optimum
         method = {**method, "stages": [*method["stages"], "joint refine (edges + NID)"]}

@@ -104,33 +104,26 @@ TURN_SWEEP = [(71, "hdl64", "fisheye"), (71, "hdl64", "wide"), (61, "hdl64", "si
 
 def turn_sweep_logs() -> list[tuple[Path, Path]]:
     """The TURN_SWEEP drives, made on first use."""
-    from calib.sim.writers import make_log
-
-    (CACHE / "turns").mkdir(parents=True, exist_ok=True)
-    logs = []
-    for seed, lidar, rig in TURN_SWEEP:
-        log = CACHE / "turns" / f"{'' if rig == 'kitti_like' else rig + '_'}seed{seed}_{lidar}_weave_40.mcap"
-        if not log.exists():
-            make_log(log, seed=seed, frames=40, lidar_model=lidar, camera=rig, image_encoding="jpeg",
-                     weave_m=1.5, weave_period_s=5.0)
-        logs.append((log, log.with_suffix("").with_suffix(".gt.yaml")))
-    return logs
+    return [_sim_log(CACHE / "turns", seed, lidar, 40, rig, "_weave", weave_m=1.5, weave_period_s=5.0)
+            for seed, lidar, rig in TURN_SWEEP]
 
 
 def seed_sweep_logs() -> list[tuple[Path, Path]]:
     """More synthetic drives beside the default ones (other streets, other LiDARs), made on first use."""
+    return [_sim_log(CACHE, seed, lidar, frames, mount[0] if mount else "kitti_like", "", write_tf=True)
+            for seed, lidar, frames, *mount in SEED_SWEEP]
+
+
+def _sim_log(folder: Path, seed: int, lidar: str, frames: int, rig: str, tag: str, **how) -> tuple[Path, Path]:
+    """(log, ground truth) of a `calib sim` drive named by its rig, seed, LiDAR, ``tag`` and frames, made on
+    first use (``how``: make_log's other settings)."""
     from calib.sim.writers import make_log
 
-    CACHE.mkdir(parents=True, exist_ok=True)
-    logs = []
-    for seed, lidar, frames, *mount in SEED_SWEEP:
-        rig = mount[0] if mount else "kitti_like"
-        log = CACHE / f"{'' if rig == 'kitti_like' else rig + '_'}seed{seed}_{lidar}_{frames}.mcap"
-        if not log.exists():
-            make_log(log, seed=seed, frames=frames, lidar_model=lidar, camera=rig, image_encoding="jpeg",
-                     write_tf=True)
-        logs.append((log, log.with_suffix("").with_suffix(".gt.yaml")))
-    return logs
+    folder.mkdir(parents=True, exist_ok=True)
+    log = folder / f"{'' if rig == 'kitti_like' else rig + '_'}seed{seed}_{lidar}{tag}_{frames}.mcap"
+    if not log.exists():
+        make_log(log, seed=seed, frames=frames, lidar_model=lidar, camera=rig, image_encoding="jpeg", **how)
+    return log, log.with_suffix("").with_suffix(".gt.yaml")
 
 
 def bench_one(log: Path, topic: str | None, T_gt: np.ndarray, prior, label: str, estimator, config: RunConfig) -> dict:

@@ -21,7 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from calib.geometry.se3 import so3_log
+from calib.geometry.se3 import nearest_rotation, so3_log
 
 TURN_SIGMA_DEG = 0.1  # a pair's rotation vector as the camera sees it against the LiDAR's (simulated: ~0.1)
 DIRECTION_SIGMA_DEG = 1.5  # a pair's direction of travel with the camera at the LiDAR's origin: 0.4-3.0 deg off
@@ -107,11 +107,9 @@ def turning_pair(pair) -> bool:
 
 
 def wahba(a: np.ndarray, b: np.ndarray, w: np.ndarray) -> np.ndarray:
-    """The rotation R minimising sum w_i |a_i - R b_i|^2 ((N, 3) vectors, (N,) weights), by SVD."""
-    H = (b * w[:, None]).T @ a
-    U, _, Vt = np.linalg.svd(H)
-    d = np.sign(np.linalg.det(Vt.T @ U.T))
-    return Vt.T @ np.diag([1.0, 1.0, d]) @ U.T
+    """The rotation R minimising sum w_i |a_i - R b_i|^2 ((N, 3) vectors, (N,) weights): the one maximising
+    trace(R^T sum w_i a_i b_i^T), the transpose of the rotation nearest to sum w_i b_i a_i^T."""
+    return nearest_rotation((b * w[:, None]).T @ a).T
 
 
 def worst_sigma_deg(R: np.ndarray, b: np.ndarray, w: np.ndarray) -> float:
