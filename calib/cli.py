@@ -192,16 +192,19 @@ def eval_cmd(data, protocol, weights, noise, occlusion, methods, out_dir, max_sa
 @click.option("--weave-period-s", default=9.0, show_default=True, help="... once every this many seconds.")
 @click.option("--image-encoding", default="jpeg", show_default=True, help="rgb8, jpeg, png, ...")
 @click.option("--tf/--no-tf", "write_tf", default=False, help="Write the true mounts to /tf_static.")
+@click.option("--point-times/--no-point-times", default=True, show_default=True,
+              help="Write each point's time in the sweep (the PointCloud2 field t), as Ouster's and newer Velodyne "
+                   "drivers do; without it, as KITTI's and nuScenes' clouds.")
 @_handle_errors
 def sim(output, seed, frames, camera, lidar_model, fmt, time_offset_ms, stamp_latency_ms, speed_swing, readout_ms,
-        weave_m, weave_period_s, image_encoding, write_tf) -> None:
+        weave_m, weave_period_s, image_encoding, write_tf, point_times) -> None:
     """Write a synthetic drive log with exact ground truth (OUTPUT plus OUTPUT's .gt.yaml)."""
     from calib.sim.writers import make_log
 
     paths = make_log(output, seed=seed, frames=frames, lidar_model=lidar_model, camera=camera, fmt=fmt,
                      time_offset_ms=time_offset_ms, image_encoding=image_encoding, write_tf=write_tf,
                      stamp_latency_ms=stamp_latency_ms, speed_swing_mps=speed_swing, readout_ms=readout_ms,
-                     weave_m=weave_m, weave_period_s=weave_period_s)
+                     weave_m=weave_m, weave_period_s=weave_period_s, point_times=point_times)
     click.echo(f"wrote {paths['log']} and {paths['ground_truth']}")
 
 

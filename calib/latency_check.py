@@ -251,8 +251,8 @@ def latency_check(scene, starts: list[tuple[str, np.ndarray]], workers: int = 0,
     common = dict(speeds_mps=lo_hi, mean_speed_mps=mean_speed, frames=len(has), max_turn_dps=turn)
     why = why_readout = ""
     if len(has) < MIN_FRAMES:
-        why = why_readout = (f"{len(has)} frames with a measured ego-motion (scans with per-point times and a "
-                             f"neighbouring scan; {MIN_FRAMES} needed)")
+        why = why_readout = (f"{len(has)} frames with a measured ego-motion (scans deskewed: with per-point times, "
+                             f"or timed from their sweep, and a neighbouring scan; {MIN_FRAMES} needed)")
     elif len({camera_key(scene[i].camera) for i in has}) > 1:
         why = why_readout = "the frames have several camera models"
     else:

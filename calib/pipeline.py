@@ -18,6 +18,7 @@ from calib.basin_check import apply_basin, basin_check, measured_from
 from calib.errors import PipelineError
 from calib.frame_workers import frame_rng
 from calib.fuse import MIN_FRAME_INLIERS, FrameEstimate, FusionResult, fuse_estimates
+from calib.geometry.ego_motion import deskew_notes
 from calib.geometry.motion_heading import heading_pair, usable_pairs
 from calib.geometry.pnp import solve_pnp_ransac
 from calib.geometry.se3 import T_CAM_LIDAR_FORWARD, invert, transform_points
@@ -165,7 +166,7 @@ def process_frame(frame: Frame, T_init: np.ndarray, estimator, config: RunConfig
     """Stage 1b-2 for one frame: deskew, network + PnP, thin for refinement."""
     t = time.perf_counter()
     rng = frame_rng(config.seed, frame.index)
-    fr, motion, why = _deskew(frame, config)
+    fr, motion, why = _deskew(frame, config, T_init)
     est, reason, n_matches, _ = estimate_frame(fr, T_init, estimator, config, rng)
     rec = FrameRecord(fr.index, fr.cloud.stamp_ns, "used" if est else "rejected", reason, num_matches=n_matches)
     if motion is not None and motion.ok:
@@ -181,8 +182,9 @@ def process_frame(frame: Frame, T_init: np.ndarray, estimator, config: RunConfig
         scene = prepare_frames([(thin.image.pixels, thin.camera, c.xyz, c.intensity, c.ring,
                                  thin.meta.get("depth_edges"), thin.meta.get("depth_edge_kinds"),
                                  thin.meta.get("depth_edge_spans"))], config.intensity_steps)[0]
-        if motion is not None and motion.ok and not why:  # what calib.latency_check moves the scan by
-            scene = replace(scene, twist=np.asarray(motion.twist, np.float64))
+        if fr.meta.get("point_times") in ("field", "sweep"):  # deskewed: what calib.latency_check moves it by (a
+            # scan left smeared would tell it, and a rolling shutter's readout, wrong)
+            scene = replace(scene, twist=np.asarray(motion.twist, np.float64), sweep=fr.meta.get("sweep"))
     rec.seconds = time.perf_counter() - t
     return FrameOutcome(thin, rec, est, f"scans not deskewed ({why})" if why else "", scene)
 
@@ -292,13 +294,14 @@ def collect_estimates(frames, prior_T, estimator, config: RunConfig, progress, s
     return out
 
 
-def _deskew(frame: Frame, config: RunConfig):
-    """Stage 1b: (the frame's scan at its image's time (calib.geometry.ego_motion), motion, why not or "")."""
+def _deskew(frame: Frame, config: RunConfig, T_view: np.ndarray):
+    """Stage 1b: (the frame's scan at its image's time (calib.geometry.ego_motion; a scan without per-point times
+    with the camera's view taken under ``T_view``, the run's start), motion, why not or "")."""
     from calib.geometry.ego_motion import deskew_frame
 
     if not config.deskew:  # iter_frames was not asked for neighbour scans either
         return frame, None, ""
-    return deskew_frame(frame, config.intensity_steps)
+    return deskew_frame(frame, config.intensity_steps, config.camera_latency_ms * 1e-3, T_view)
 
 
 def run_camera(log_path: str, camera_topic: str | None, lidar_topic: str | None, intrinsics,
@@ -355,10 +358,7 @@ def _run_camera_once(log_path: str, camera_topic: str | None, lidar_topic: str |
         reasons = sorted({r.reason for r in got.records if r.reason})
         raise PipelineError(f"no frames left after selection ({len(got.records)} looked at): "
                             + ("; ".join(reasons[:3]) or "the log has no synchronized frames"))
-    speeds = [r.speed_mps for r in got.records if np.isfinite(r.speed_mps)]
-    if speeds:
-        got.notes.append(f"{len(speeds)} of {len(got.frames)} scans deskewed to their image's time with "
-                         f"scan-to-scan ego-motion (median speed {np.median(speeds):.1f} m/s)")
+    got.notes += deskew_notes(got.frames, [r.speed_mps for r in got.records if np.isfinite(r.speed_mps)])
     if not got.estimates and (prior_T is None or not (config.refine and config.refine_from_prior)):
         raise PipelineError(f"PnP failed on {every_frame(len(got.frames))}; check the camera topic, "
                             "the intrinsics and the --init prior")

@@ -24,6 +24,7 @@ import numpy as np
 from calib.geometry.camera import project_points
 from calib.geometry.ego_motion import deskew
 from calib.geometry.se3 import transform_points
+from calib.sweep_anchor import anchor_change_m, anchor_scene
 
 MAX_READOUT_MS = 100.0  # a camera reads its rows out within a frame; 100 ms is a 10 Hz camera's whole frame
 ROW_PASSES = 2  # rows taken again at the moved points (the second pass moved them < 1 mm on the bench's drives)
@@ -128,19 +129,28 @@ def refine_at_rows(scene, readout_ms: float, T_ref: np.ndarray | None, notes: li
     (correct_for_readout) and ``refine()`` (returning a tuple whose second item is the answer) run on it; where
     that answer would move the points beyond RESIDUAL_M from where T_ref's rows put them (row_time_change_m), the
     scene is moved again from where it was, with the rows under the answer, and refine() run once more (its first
-    notes dropped). Returns (refine()'s result, the extrinsic the rows were taken under or None)."""
+    notes dropped). Scans timed from their sweep have the camera's view centre taken under the same extrinsic
+    first, and again likewise (calib.sweep_anchor). Returns (refine()'s result, the extrinsic the rows were taken
+    under or None)."""
     kept = scene_points(scene)
     mark = len(notes)
+    anchored = anchor_scene(scene, T_ref, notes)
     T_rows = correct_for_readout(scene, readout_ms, T_ref, notes)
     out = refine()
     change = 0.0 if T_rows is None else row_time_change_m(scene, T_rows, out[1], readout_ms)
-    if change <= RESIDUAL_M:
+    moved = anchor_change_m(scene, T_ref, out[1]) if anchored else 0.0
+    if max(change, moved) <= RESIDUAL_M:
         return out, T_rows
     restore_points(scene, kept)
     del notes[mark:]
+    anchor_scene(scene, out[1], notes)
     T_rows = correct_for_readout(scene, readout_ms, out[1], notes)
-    notes.append(f"the rows were taken again under the refined answer (under the first start they would have moved "
-                 f"the points {100 * change:.1f} cm more; {100 * RESIDUAL_M:g} cm allowed), and refined again")
+    if change > RESIDUAL_M:
+        notes.append(f"the rows were taken again under the refined answer (under the first start they would have moved "
+                     f"the points {100 * change:.1f} cm more; {100 * RESIDUAL_M:g} cm allowed), and refined again")
+    if moved > RESIDUAL_M:
+        notes.append(f"the camera's view centre in the scans' sweeps was taken again under the refined answer (it "
+                     f"moves the scans {100 * moved:.1f} cm; {100 * RESIDUAL_M:g} cm allowed), and refined again")
     return refine(), T_rows
 
 

@@ -54,7 +54,7 @@ class RunConfig:
     # half its translation bound off it, keep the best (oblique_40: from it alone, one run in two ended 0.34 m off)
     workers: int = 0  # processes for stage 2's frames and the refinement's independent solves (0: one per
     # core, up to 8); answers do not depend on it
-    deskew: bool = True  # move each scan to its image's time with scan-to-scan ego-motion (needs point times)
+    deskew: bool = True  # move each scan to its image's time with scan-to-scan ego-motion (its points' times, or the sweep's)
     intensity_steps: bool = True  # stage 4: image edges also matched by the steps of LiDAR intensity along a ring
     # (lane paint, signs, windows: calib/geometry/lidar_edges.py). With range_image's bins on each ring's firings
     # (session 21), of 39 bench runs each within 0.2 deg / 3 cm: no prior 27 (24 with neither change), 1 deg prior

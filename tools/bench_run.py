@@ -108,6 +108,29 @@ def turn_sweep_logs() -> list[tuple[Path, Path]]:
             for seed, lidar, rig in TURN_SWEEP]
 
 
+UNTIMED_SWEEP = [(13, "hdl64", "kitti_like", 8.0, 0.0, 16), (13, "hdl64", "kitti_like", 15.0, 0.0, 16),
+                 (21, "vlp32c", "kitti_like", 15.0, 0.0, 16), (61, "hdl64", "side", 8.0, -25.0, 16),
+                 (61, "hdl64", "side", 8.0, 0.0, 16), (61, "vlp32c", "rear", 8.0, 0.0, 16),
+                 (71, "hdl64", "fisheye", 8.0, 0.0, 40)]
+# (seed, LiDAR, rig, speed m/s, camera exposure minus the LiDAR's forward-facing instant (ms), frames), each drive
+# written twice, with its points' times and without (session 29; calib/geometry/spin_timing.py): the side camera
+# exposed as the LiDAR faces it (-25 ms: nuScenes' triggering) and as it faces forward (KITTI's: its view's points
+# then 25 ms from its image), the rear camera's view across the sweep's seam, the fisheye drive weaving 1.5 m
+# every 5 s (its turns need each scan's motion)
+
+
+def untimed_sweep_logs() -> list[tuple[Path, Path]]:
+    """The UNTIMED_SWEEP drives, each as (timed, untimed) logs one after the other, made on first use."""
+    out = []
+    for seed, lidar, rig, speed, offset, frames in UNTIMED_SWEEP:
+        weave = {"weave_m": 1.5, "weave_period_s": 5.0} if frames > 16 else {}
+        tag = f"_{speed:g}mps_{offset:+g}ms" + ("_weave" if weave else "")
+        for timed in (True, False):
+            out.append(_sim_log(CACHE / "untimed", seed, lidar, frames, rig, tag + ("" if timed else "_untimed"),
+                                speed_mps=speed, time_offset_ms=offset, point_times=timed, **weave))
+    return out
+
+
 def seed_sweep_logs() -> list[tuple[Path, Path]]:
     """More synthetic drives beside the default ones (other streets, other LiDARs), made on first use."""
     return [_sim_log(CACHE, seed, lidar, frames, mount[0] if mount else "kitti_like", "", write_tf=True)
@@ -238,6 +261,8 @@ def main() -> None:
                     help="also the drives of SEED_SWEEP (other streets and LiDARs; `calib sim` logs, made on first use)")
     ap.add_argument("--turn-sweep", action="store_true",
                     help="also the drives of TURN_SWEEP (weaving: the rotation the rig's turns give; made on first use)")
+    ap.add_argument("--untimed-sweep", action="store_true",
+                    help="also the drives of UNTIMED_SWEEP, with and without their points' times (made on first use)")
     args = ap.parse_args()
     from calib.model.api import load_estimator
 
@@ -247,6 +272,8 @@ def main() -> None:
         logs += seed_sweep_logs()
     if args.turn_sweep:
         logs += turn_sweep_logs()
+    if args.untimed_sweep:
+        logs += untimed_sweep_logs()
     overrides = {k: yaml.safe_load(v) for k, v in (kv.split("=", 1) for kv in args.set)}
     config = RunConfig.from_dict({"max_frames": args.max_frames, **overrides})
     if overrides:

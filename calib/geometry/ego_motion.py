@@ -162,43 +162,112 @@ def estimate_ego_motion(xyz: np.ndarray, neighbour_xyz: np.ndarray, dt_s: float)
     return motion
 
 
-def deskew_frame(frame: Frame, intensity_steps: bool = False) -> tuple[Frame, EgoMotion | None, str]:
+def deskew_frame(frame: Frame, intensity_steps: bool = False, latency_s: float = 0.0,
+                 T_view: np.ndarray | None = None) -> tuple[Frame, EgoMotion | None, str]:
     """The frame with its scan moved to the camera's exposure time, its motion, and why not ("" when done).
 
     Uses (and drops) ``frame.meta["neighbour_cloud"]`` (calib.io.iter_frames ``neighbour_scans=True``).
     The reference time is the image stamp (``gap_ns`` after the scan stamp): the extrinsic relates the two
-    sensors at one instant. A scan without per-point times or without a neighbour is returned as it is.
+    sensors at one instant. A scan without a neighbour (or whose motion cannot be measured) is returned as it is.
     The scan's depth edges (calib.geometry.lidar_edges) are found on the RAW scan, where neighbouring
     cells of the range image are neighbouring firings (deskewed, near points move across the azimuth
     cells of far ones by parallax and fake or hide range jumps), then deskewed with the time of their
     foreground point: ``meta["depth_edges"]`` (E, 3), their kinds ``meta["depth_edge_kinds"]`` (E,) and
     half-spans ``meta["depth_edge_spans"]`` (E, 3), which calib.refine_scene.prepare_frames takes. With
     ``intensity_steps`` and an intensity field, the scan's intensity steps come after them (lidar_edges.scan_edges).
+
+    A scan without per-point times (KITTI's .bin, nuScenes', older Velodyne drivers) has the LiDAR facing the
+    camera's view centre at the image's stamp as logged, ``latency_s`` before the exposure (a camera triggered
+    as the LiDAR sweeps past it, as KITTI's and nuScenes' are). Where its storage order follows the sweep,
+    each point's time comes from its azimuth (calib.geometry.spin_timing; the view centre under ``T_view``, the
+    run's start) and it is deskewed; otherwise it is taken as measured at that instant, moved by its motion
+    over ``latency_s`` only, the smear across the view left in. ``meta["point_times"]``: "field", "sweep" or
+    "none"; ``meta["sweep"]``: (SweepTiming, T_view) where from the sweep; ``meta["view_smear_m"]``: how far
+    the car moved while the LiDAR swept the view, where neither.
     """
     neighbour = frame.meta.pop("neighbour_cloud", None)
     cloud = frame.cloud
-    if cloud.time_s is None:
-        return frame, None, "the scan has no per-point time field"
     if neighbour is None:
         return frame, None, "no neighbouring scan on the LiDAR topic"
-    motion = estimate_ego_motion(cloud.xyz, neighbour.xyz, (neighbour.stamp_ns - cloud.stamp_ns) * 1e-9)
+    dt_s = (neighbour.stamp_ns - cloud.stamp_ns) * 1e-9
+    motion = estimate_ego_motion(cloud.xyz, neighbour.xyz, dt_s)
     if not motion.ok:
         return frame, motion, motion.reason
     t_ref = frame.gap_ns * 1e-9
-    xyz = deskew(cloud.xyz, cloud.time_s, motion.twist, t_ref).astype(np.float32)
     # scan lines from the raw scan: deskewing moves points across the azimuth seam the storage order shows
     ring = cloud.ring if cloud.ring is not None else scan_lines(cloud.xyz).astype(np.int16)
+    extra = {"point_times": "field"}
+    point_times = cloud.time_s
+    if point_times is None:
+        point_times, extra = _times_from_sweep(frame, abs(dt_s), t_ref + float(latency_s), T_view, motion)
+    xyz = deskew(cloud.xyz, point_times, motion.twist, t_ref).astype(np.float32)
     raw = np.asarray(cloud.xyz, np.float64)
     near = row_norms(raw) > MIN_EDGE_RANGE_M  # as calib.refine_scene.prepare_frames
     inten = None if cloud.intensity is None else cloud.intensity[near]
     edges, idx, kinds, spans = scan_edges(raw[near], ring[near], inten, intensity_steps)
-    times = cloud.time_s[near][idx]
+    times = point_times[near][idx]
     moved = deskew(edges, times, motion.twist, t_ref)
     spans = deskew(edges + spans, times, motion.twist, t_ref) - moved  # each span's end moves with its point
-    out = replace(cloud, xyz=xyz, time_s=np.full(len(xyz), t_ref, np.float32), ring=ring)
+    out = replace(cloud, xyz=xyz, time_s=None if cloud.time_s is None else np.full(len(xyz), t_ref, np.float32),
+                  ring=ring)
     meta = {**frame.meta, "deskewed_to_s": t_ref, "depth_edges": moved, "depth_edge_kinds": kinds,
-            "depth_edge_spans": spans}
+            "depth_edge_spans": spans, **extra}
     return replace(frame, cloud=out, meta=meta), motion, ""
 
 
-__all__ = ["deskew_frame", "EgoMotion", "deskew", "estimate_ego_motion", "register"]
+def _times_from_sweep(frame: Frame, sweep_s: float, at_s: float, T_view: np.ndarray | None, motion: EgoMotion
+                      ) -> tuple[np.ndarray, dict]:
+    """A scan without per-point times: (its points' times relative to its stamp, deskew_frame's meta on them).
+    Only a published ring field tells where one ring ends and the next begins (scan_lines' are guesses)."""
+    from calib.geometry.spin_timing import point_times_s, seam_in_view, sweep_timing
+
+    view_deg = _view_width_deg(frame.camera)
+    timing, phase, why = sweep_timing(frame.cloud.xyz, frame.cloud.ring, sweep_s)
+    if timing is not None and T_view is None:
+        why = "no extrinsic to find the camera's view under"
+    elif timing is not None and seam_in_view(timing, T_view, view_deg):
+        why = f"its seam (where the sweep begins, {timing.seam_deg:.0f} deg) lies in the camera's view"
+    if why:
+        return np.full(len(frame.cloud), at_s), {"point_times": "none", "why_no_times": why,
+                                                 "view_smear_m": motion.speed_mps * sweep_s * view_deg / 360.0}
+    return point_times_s(timing, phase, T_view, at_s), {"point_times": "sweep", "sweep": (timing, T_view)}
+
+
+def _view_width_deg(camera) -> float:
+    """The angle between the rays of the middle row's first and last pixels (through the camera's own lens model)."""
+    from calib.geometry.camera import pixel_rays
+
+    y = (camera.height - 1) / 2.0
+    a, b = pixel_rays(np.array([[0.0, y], [camera.width - 1.0, y]]), camera)
+    return float(np.degrees(np.arccos(np.clip(a @ b / (np.linalg.norm(a) * np.linalg.norm(b)), -1.0, 1.0))))
+
+
+def deskew_notes(frames: list[Frame], speeds: list[float]) -> list[str]:
+    """The run's notes on stage 1b over its ``frames`` (deskew_frame's meta) and the measured ``speeds``."""
+    if not speeds:
+        return []
+    kinds = [f.meta.get("point_times") for f in frames]
+    speed = f"median speed {np.median(speeds):.1f} m/s"
+    notes = []
+    if "field" in kinds:
+        notes.append(f"{kinds.count('field')} of {len(frames)} scans deskewed to their image's time with scan-to-scan "
+                     f"ego-motion ({speed})")
+    if "sweep" in kinds:
+        timing = next(f.meta["sweep"][0] for f in frames if f.meta.get("point_times") == "sweep")
+        notes.append(f"{kinds.count('sweep')} of {len(frames)} scans have no per-point times: each point's time taken "
+                     f"from its azimuth in the sweep (stored in firing order, turning "
+                     f"{'counter-clockwise' if timing.direction > 0 else 'clockwise'} from {timing.seam_deg:.0f} deg), "
+                     "the LiDAR facing the camera's view centre at the image's stamp (a camera triggered as the LiDAR "
+                     f"sweeps past it), and deskewed with scan-to-scan ego-motion ({speed})")
+    if "none" in kinds:
+        left = [f for f in frames if f.meta.get("point_times") == "none"]
+        whys = [f.meta["why_no_times"] for f in left]
+        notes.append(f"{len(left)} of {len(frames)} scans have no per-point times and none could be taken from the sweep "
+                     f"({max(set(whys), key=whys.count)}): each taken as measured at its image's stamp (a camera "
+                     f"triggered as the LiDAR sweeps past it), its motion measured ({speed}) but not deskewed: the car "
+                     f"moved {100 * np.median([f.meta['view_smear_m'] for f in left]):.0f} cm while the LiDAR swept the "
+                     "camera's view, its edges up to half that off (a driver that publishes per-point times removes it)")
+    return notes
+
+
+__all__ = ["deskew_frame", "deskew_notes", "EgoMotion", "deskew", "estimate_ego_motion", "register"]

@@ -92,13 +92,41 @@ def summarize_log(path: str | Path, intrinsics: CameraModel | str | Path | None 
             chosen["camera"], chosen["lidar"] = choose_topics(log, None, None)
         except CalibError as err:
             chosen["error"] = str(err)
+        points = [_lidar_points(log, lidar, _median_period(stamps[lidar])) for lidar in lidars]
         tfs = []
         for (parent, child), T in sorted(edges.items()):
             tfs.append({"parent": parent, "child": child, "translation_m": T[:3, 3].round(6).tolist(),
                         "quat_xyzw": np.round(quat_xyzw_from_R(T[:3, :3]), 6).tolist()})
         return {"log": str(path), "format": log.fmt, "duration_s": round(duration_s, 3),
-                "topics": topics, "cameras": cam_out, "lidars": lidars, "sync": pairs, "would_use": chosen,
-                "static_transforms": tfs}
+                "topics": topics, "cameras": cam_out, "lidars": lidars, "lidar_points": points, "sync": pairs,
+                "would_use": chosen, "static_transforms": tfs}
+
+
+def _lidar_points(log, topic: str, period_ns: float | None) -> dict[str, Any]:
+    """What the first scan on ``topic`` holds: its fields, points, and where its points' times come from (its time
+    field; its sweep, calib.geometry.spin_timing; or neither, with why)."""
+    from calib.geometry.spin_timing import sweep_timing
+    from calib.io.pointcloud import decode_pointcloud2
+
+    entry: dict[str, Any] = {"topic": topic, "fields": [], "points": 0, "point_times": None, "error": None}
+    first = next(iter(log.raw_messages([topic])), None)
+    if first is None:
+        entry["error"] = "no messages"
+        return entry
+    try:
+        msg = log.decode(topic, first[2])
+        cloud = decode_pointcloud2(msg)
+    except CalibError as err:
+        entry["error"] = str(err)
+        return entry
+    entry["fields"], entry["points"] = [str(f.name) for f in msg.fields], len(cloud)
+    if cloud.time_s is not None:
+        entry["point_times"] = "field"
+    else:
+        timing, _, why = sweep_timing(cloud.xyz, cloud.ring, (period_ns or 1e8) * 1e-9)
+        entry["point_times"] = (f"none: each taken from its sweep ({'counter-clockwise' if timing.direction > 0 else 'clockwise'} "
+                                f"from {timing.seam_deg:.0f} deg)" if timing else f"none, nor from its sweep: {why}")
+    return entry
 
 
 def format_summary(summary: dict[str, Any]) -> str:
@@ -122,6 +150,10 @@ def format_summary(summary: dict[str, Any]) -> str:
                       f"{K[0][0]:.1f} {K[1][1]:.1f} {K[0][2]:.1f} {K[1][2]:.1f}")
         else:
             t.add_row(cam["topic"], cam["error"] or "-", "-", "-", "-")
+    con.print(t)
+    t = Table("lidar", "fields", "points", "point times", title="lidars")
+    for p in summary["lidar_points"]:
+        t.add_row(p["topic"], " ".join(p["fields"]) or "-", str(p["points"]), p["point_times"] or p["error"] or "-")
     con.print(t)
     t = Table("camera", "lidar", "pairs", "dropped", "tol ms", "gap ms min/med/p90/max", "tf prior", "problem", title="sync")
     for p in summary["sync"]:

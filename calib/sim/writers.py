@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 from collections.abc import Iterable, Iterator
+from dataclasses import replace
 from pathlib import Path
 
 import cv2
@@ -65,7 +66,7 @@ def make_log(out_path: str | Path, seed: int = 0, frames: int = 77, lidar_model:
              column_scale: float = 1.0, camera_topic: str = "/camera/image_raw", lidar_topic: str = "/lidar/points",
              write_tf: bool = False, nthreads: int = 0, speed_swing_mps: float = 0.0,
              stamp_latency_ms: float = 0.0, weave_m: float | None = None, weave_period_s: float = 9.0,
-             readout_ms: float = 0.0) -> dict[str, Path]:
+             readout_ms: float = 0.0, point_times: bool = True) -> dict[str, Path]:
     """Simulate a drive and write it as a real log plus its ground truth; returns {"log", "ground_truth"}.
 
     camera: a rig preset (``kitti_like``, ``small``) or a Rig; lidar_model overrides the rig's LiDAR.
@@ -75,6 +76,7 @@ def make_log(out_path: str | Path, seed: int = 0, frames: int = 77, lidar_model:
     the car's weave across its lane (default: a gentle one drawn per seed); readout_ms: a rolling shutter's
     readout time, first row to last (0: global shutter; the stamp is the middle row's exposure).
     write_tf: also write /tf_static base_link -> lidar and base_link -> camera frames (the true poses).
+    point_times: False writes the clouds without their points' times (as KITTI's and nuScenes' are).
     """
     if fmt not in LOG_FORMATS:
         raise InputError(f"unknown log format {fmt!r}: use one of {', '.join(LOG_FORMATS)}")
@@ -96,6 +98,8 @@ def make_log(out_path: str | Path, seed: int = 0, frames: int = 77, lidar_model:
                            column_scale=column_scale, camera_frame_id=cam_frame, lidar_frame_id=lidar_frame,
                            nthreads=nthreads, speed_swing_mps=speed_swing_mps, stamp_latency_ms=stamp_latency_ms,
                            weave_m=weave_m, weave_period_s=weave_period_s, readout_ms=readout_ms)
+    if not point_times:
+        drive = (replace(f, cloud=replace(f.cloud, time_s=None)) for f in drive)
     write_log(out_path, _keep_first(drive, first), fmt, camera_topic=camera_topic, lidar_topic=lidar_topic,
               image_encoding=image_encoding, static_tf=static_tf, write_camera_info=True)
     meta = {"seed": int(seed), "frames": int(frames), "rig": rig.name, "lidar_model": rig.lidar_model,
@@ -107,6 +111,8 @@ def make_log(out_path: str | Path, seed: int = 0, frames: int = 77, lidar_model:
         meta.update(readout_ms=float(readout_ms))
     if weave_m is not None:
         meta.update(weave_m=float(weave_m), weave_period_s=float(weave_period_s))
+    if not point_times:
+        meta.update(point_times=False)
     gt = write_ground_truth(gt_path_for(out_path), first[0], out_path.name, meta, camera_topic, lidar_topic)
     return {"log": out_path, "ground_truth": gt}
 

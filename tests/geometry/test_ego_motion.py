@@ -90,8 +90,30 @@ def test_what_cannot_be_deskewed_says_why(drive):
     rng = np.random.default_rng(0)
     m = estimate_ego_motion(rng.uniform(-20, 20, (20000, 3)), rng.uniform(-20, 20, (20000, 3)), 0.1)
     assert not m.ok and m.reason
-    no_time = type(a)(a.index, type(a.cloud)(a.cloud.xyz), a.image, a.camera, meta={"neighbour_cloud": b.cloud})
-    frame, motion, why = deskew_frame(no_time)
-    assert frame is no_time and motion is None and "no per-point time" in why
     frame, motion, why = deskew_frame(type(a)(a.index, a.cloud, a.image, a.camera))
     assert motion is None and "no neighbouring scan" in why
+    far = replace(b.cloud, stamp_ns=a.cloud.stamp_ns + 900_000_000)
+    frame, motion, why = deskew_frame(replace(a, meta={"neighbour_cloud": far}))
+    assert "ms away" in why and not motion.ok and "deskewed_to_s" not in frame.meta
+
+
+def test_a_scan_without_point_times_is_taken_at_its_image_stamp(drive):
+    """Where its sweep cannot give its points' times (here: no extrinsic to find the camera's view under;
+    calib.geometry.spin_timing and tests/geometry/test_spin_timing.py the rest), its motion is measured all
+    the same; it is moved by it over a latency only; the view's smear is stated."""
+    a, b = drive
+    no_time = replace(a, cloud=replace(a.cloud, time_s=None))
+    frame, motion, why = deskew_frame(replace(no_time, meta={"neighbour_cloud": b.cloud}))
+    assert why == "" and motion.ok and abs(motion.speed_mps - 8.0) < 0.2
+    assert frame.meta["point_times"] == "none" and frame.cloud.time_s is None
+    assert frame.meta["why_no_times"] == "no extrinsic to find the camera's view under"
+    np.testing.assert_array_equal(frame.cloud.xyz, a.cloud.xyz)  # taken at its image's stamp: where it was
+    assert len(frame.meta["depth_edges"]) > 1000  # found on the raw scan, as a deskewed one's
+    dt = (b.cloud.stamp_ns - a.cloud.stamp_ns) * 1e-9
+    hfov = 2 * np.degrees(np.arctan(a.camera.width / 2 / a.camera.K[0, 0]))  # KITTI-like: no distortion
+    assert frame.meta["view_smear_m"] == pytest.approx(motion.speed_mps * dt * hfov / 360, rel=0.01)
+    late, _, _ = deskew_frame(replace(no_time, meta={"neighbour_cloud": b.cloud}), latency_s=0.02)
+    shift = late.cloud.xyz.astype(np.float64) - a.cloud.xyz
+    np.testing.assert_allclose(np.median(shift, axis=0), 0.02 * motion.twist[3:], atol=2e-3)  # exp(latency xi) p
+    timed, _, _ = deskew_frame(replace(a, meta={"neighbour_cloud": b.cloud}))
+    assert timed.meta["point_times"] == "field" and "view_smear_m" not in timed.meta

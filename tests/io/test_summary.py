@@ -59,3 +59,32 @@ def test_summary_reports_missing_camera_info_and_ambiguity(tmp_path):
                                                   "no CameraInfo for /b/image_raw: pass --intrinsics cam.yaml"]
     assert s["would_use"]["error"].endswith("pass --camera /a/image_raw")
     assert "no CameraInfo" in format_summary(s)
+
+
+def test_summary_says_where_each_lidars_point_times_come_from(tmp_path):
+    """Its time field; else its sweep, where its points are stored in firing order; else neither, and why."""
+    from dataclasses import replace
+
+    from calib.types import PointCloud
+
+    def firing_order(frame):  # 16 beams fired together, 1000 firings turning clockwise from behind, 20 m away
+        az = np.repeat(np.pi - 2 * np.pi * np.arange(1000) / 1000, 16)
+        el = np.tile(np.radians(np.linspace(-15, 15, 16)), 1000)
+        xyz = 20 * np.c_[np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)]
+        return replace(frame, cloud=PointCloud(xyz.astype(np.float32), None, None, frame.cloud.stamp_ns, "lidar"))
+
+    kinds = {"timed": {}, "untimed": {"with_time": False}}
+    got = {}
+    for name, kw in kinds.items():
+        path = write_log(tmp_path / f"{name}.mcap", (make_frame(i, **kw) for i in range(3)), "mcap-ros2")
+        got[name], = summarize_log(path)["lidar_points"]
+    path = write_log(tmp_path / "swept.mcap", (firing_order(make_frame(i, with_time=False)) for i in range(3)), "mcap-ros2")
+    s = summarize_log(path)
+    got["swept"], = s["lidar_points"]
+    assert got["timed"] == {"topic": "/lidar/points", "fields": ["x", "y", "z", "intensity", "t"], "points": 64,
+                            "point_times": "field", "error": None}
+    assert got["untimed"]["fields"] == ["x", "y", "z", "intensity"]
+    assert got["untimed"]["point_times"] == "none, nor from its sweep: too few returns (64) to follow its sweep"
+    assert got["swept"]["points"] == 16000
+    assert got["swept"]["point_times"] == "none: each taken from its sweep (clockwise from 180 deg)"
+    assert "each taken from its sweep" in format_summary(s)

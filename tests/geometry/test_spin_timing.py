@@ -1,0 +1,101 @@
+"""Points' times from a spinning LiDAR's sweep, for clouds published without them: exact on the simulator's
+firing order, the same ring by ring, refused where the order does not follow a sweep or the seam is in view."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from calib.geometry.ego_motion import deskew_frame
+from calib.geometry.se3 import make_T
+from calib.geometry.spin_timing import (
+    SweepTiming,
+    anchor_move_s,
+    point_times_s,
+    seam_in_view,
+    sweep_timing,
+    view_azimuth_deg,
+)
+from calib.sim.meshes import rot_z
+
+
+@pytest.fixture(scope="module")
+def drive():
+    """Two consecutive scans at 8 m/s, turning at ~20 deg/s (weaving), with the simulator's per-point times: a sweep starts
+    facing backwards and turns clockwise; the scan's stamp and the camera's exposure are when it faces forward."""
+    from calib.sim.rig import get_rig
+    from calib.sim.sequence import simulate_drive
+
+    return list(simulate_drive(3, 5, get_rig("kitti_like"), speed_mps=8.0, motion_distortion=True, nthreads=2,
+                               weave_m=0.3, weave_period_s=1.6))[3:]  # turning fastest there
+
+
+def test_firing_order_gives_each_points_time(drive):
+    a = drive[0]
+    sweep_s = (drive[1].cloud.stamp_ns - a.cloud.stamp_ns) * 1e-9
+    timing, phase, why = sweep_timing(a.cloud.xyz, None, sweep_s)  # the simulator's firing order, no ring field
+    assert why == "" and timing.direction == -1 and abs(timing.seam_deg - 180.0) < 1.0
+    # the camera looks forward: its view centre is faced half a sweep in, at the stamp (the image's: gap 0)
+    assert a.gap_ns == 0 and abs(view_azimuth_deg(a.T_cam_lidar_gt)) < 5.0
+    t = point_times_s(timing, phase, a.T_cam_lidar_gt, 0.0)
+    err = t - a.cloud.time_s
+    near = np.linalg.norm(a.cloud.xyz, axis=1) > 1.0
+    view_off = timing.phase(view_azimuth_deg(a.T_cam_lidar_gt)) - 0.5  # the camera's few degrees off forward
+    assert np.percentile(np.abs(err[near] + view_off * sweep_s), 99) < 1e-4  # to 0.1 ms but for the seam's few
+    # stored ring by ring (KITTI's .bin, an organised cloud) the same times come out
+    order = np.argsort(a.meta["ring"], kind="stable")
+    t2, p2, why2 = sweep_timing(a.cloud.xyz[order], a.meta["ring"][order], sweep_s)
+    assert why2 == "" and t2.direction == timing.direction and abs(t2.seam_deg - timing.seam_deg) < 0.2
+    assert np.percentile(np.abs(p2 - phase[order]), 99) < 1e-3
+    # ring by ring without a ring field (KITTI's .bin): where each ring begins cannot be told
+    assert sweep_timing(a.cloud.xyz[order], None, sweep_s)[2].startswith("its points are stored ring by ring")
+
+
+def test_an_order_that_is_no_sweep_is_refused(drive):
+    a = drive[0]
+    rng = np.random.default_rng(0)
+    shuffled = rng.permutation(len(a.cloud.xyz))
+    timing, phase, why = sweep_timing(a.cloud.xyz[shuffled], a.meta["ring"][shuffled], 0.1)
+    assert timing is None and phase is None and "not stored in firing order" in why
+    timing, _, why = sweep_timing(a.cloud.xyz[:300], a.meta["ring"][:300], 0.1)
+    assert timing is None and "too few returns" in why
+
+
+def test_the_seam_in_view_and_the_view_centre_taken_again():
+    timing = SweepTiming(seam_deg=180.0, direction=-1, sweep_s=0.1)
+    forward = make_T(np.array([[0.0, -1.0, 0.0], [0.0, 0.0, -1.0], [1.0, 0.0, 0.0]]), np.zeros(3))
+    assert abs(view_azimuth_deg(forward)) < 1e-9
+    back = forward @ make_T(rot_z(np.pi), np.zeros(3))  # the camera turned to face backwards
+    left = forward @ make_T(rot_z(-np.pi / 2), np.zeros(3))  # (T_cam_lidar R: the camera turned by R^T)
+    assert abs(abs(view_azimuth_deg(back)) - 180.0) < 1e-9 and abs(view_azimuth_deg(left) - 90.0) < 1e-9
+    assert not seam_in_view(timing, forward, 90.0) and seam_in_view(timing, back, 90.0)
+    # turning clockwise from behind, the LiDAR faces left a quarter sweep after the seam, forward half a sweep
+    assert timing.phase(90.0) == pytest.approx(0.25) and timing.phase(0.0) == pytest.approx(0.5)
+    assert anchor_move_s(timing, forward, left) == pytest.approx(-0.025)  # faced 25 ms earlier: times 25 ms later
+    assert anchor_move_s(timing, back, forward) == pytest.approx(-0.05) or anchor_move_s(timing, back, forward) == \
+        pytest.approx(0.05)  # across the seam: half a sweep either way
+
+
+def test_a_scan_without_times_is_deskewed_from_its_sweep(drive):
+    """With the camera's view where it is, the scan comes out where its logged times put it (the turn too); with
+    its seam in view it is taken as it is, and says why."""
+    a, b = drive
+    timed, motion, _ = deskew_frame(replace(a, meta={"neighbour_cloud": b.cloud}))
+    untimed = replace(a, cloud=replace(a.cloud, time_s=None))
+    swept, motion2, why = deskew_frame(replace(untimed, meta={"neighbour_cloud": b.cloud}), T_view=a.T_cam_lidar_gt)
+    assert why == "" and swept.meta["point_times"] == "sweep" and np.array_equal(motion.twist, motion2.twist)
+    assert motion.yaw_rate_dps > 10.0  # the scan turns as well as moves
+    gap = np.linalg.norm(swept.cloud.xyz - timed.cloud.xyz, axis=1)
+    raw = np.linalg.norm(a.cloud.xyz - timed.cloud.xyz, axis=1)
+    assert np.percentile(raw, 90) > 0.2 and np.percentile(gap, 99) < 0.003, (np.percentile(raw, 90), np.percentile(gap, 99))
+    # (the camera a few degrees off forward: the times' constant differs by that, a few mm at 8 m/s)
+    edges = np.linalg.norm(swept.meta["depth_edges"] - timed.meta["depth_edges"], axis=1)
+    assert np.percentile(edges, 99) < 0.005
+    timing, T_view = swept.meta["sweep"]
+    assert T_view is a.T_cam_lidar_gt and timing.direction == -1
+    back = a.T_cam_lidar_gt @ make_T(rot_z(np.pi), np.zeros(3))
+    kept, _, why = deskew_frame(replace(untimed, meta={"neighbour_cloud": b.cloud}), T_view=back)
+    assert why == "" and kept.meta["point_times"] == "none" and "seam" in kept.meta["why_no_times"]
+    np.testing.assert_array_equal(kept.cloud.xyz, a.cloud.xyz)
