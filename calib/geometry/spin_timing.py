@@ -88,9 +88,12 @@ def sweep_timing(xyz: np.ndarray, ring: np.ndarray | None, sweep_s: float
         counted = (group[1:] == group[:-1]) & (np.abs(step) > MIN_STEP_DEG) & (np.abs(step) < MAX_STEP_DEG)
         turns = float(np.sum(step[counted])) / 360.0
         share = float(np.mean(np.sign(step[counted]) == np.sign(turns))) if counted.any() else 0.0
-    else:
+    elif abs(turns) > ONE_TURN[1]:
         return None, None, (f"its points are stored ring by ring (the azimuth turns {abs(turns):.0f} times over the "
                             "cloud) and it has no ring field to tell where each ring begins")
+    else:
+        return None, None, (f"its azimuth turns {abs(turns):.2f} times over the cloud in storage order, not once round "
+                            "as a sweep's firing order does (a cropped or re-sorted cloud), and it has no ring field")
     if share < MIN_TURNING:
         return None, None, (f"its points are not stored in firing order (only {share:.0%} of its steps along the "
                             f"sweep turn one way, {MIN_TURNING:.0%} needed)")

@@ -61,6 +61,9 @@ def test_an_order_that_is_no_sweep_is_refused(drive):
     assert timing is None and phase is None and "not stored in firing order" in why
     timing, _, why = sweep_timing(a.cloud.xyz[:300], a.meta["ring"][:300], 0.1)
     assert timing is None and "too few returns" in why
+    front = np.abs(np.arctan2(a.cloud.xyz[:, 1], a.cloud.xyz[:, 0])) < np.pi / 4  # cropped to the front quarter
+    timing, _, why = sweep_timing(a.cloud.xyz[front], None, 0.1)
+    assert timing is None and "not once round" in why
 
 
 def test_the_seam_in_view_and_the_view_centre_taken_again():
