@@ -199,7 +199,9 @@ def deskew_frame(frame: Frame, intensity_steps: bool = False, latency_s: float =
     extra = {"point_times": "field"}
     point_times = cloud.time_s
     if point_times is None:
-        point_times, extra = _times_from_sweep(frame, abs(dt_s), t_ref + float(latency_s), T_view, motion)
+        period_ns = frame.meta.get("lidar_period_ns")  # the topic's median spacing: a dropped scan doubles dt_s
+        point_times, extra = _times_from_sweep(frame, period_ns * 1e-9 if period_ns else abs(dt_s),
+                                               t_ref + float(latency_s), T_view, motion)
     xyz = deskew(cloud.xyz, point_times, motion.twist, t_ref).astype(np.float32)
     raw = np.asarray(cloud.xyz, np.float64)
     near = row_norms(raw) > MIN_EDGE_RANGE_M  # as calib.refine_scene.prepare_frames

@@ -98,6 +98,10 @@ def test_a_scan_without_times_is_deskewed_from_its_sweep(drive):
     assert np.percentile(edges, 99) < 0.005
     timing, T_view = swept.meta["sweep"]
     assert T_view is a.T_cam_lidar_gt and timing.direction == -1
+    assert timing.sweep_s == pytest.approx((b.cloud.stamp_ns - a.cloud.stamp_ns) * 1e-9)
+    # the sweep's period is the topic's spacing where the log's reader gives it (a dropped scan doubles a pair's)
+    meta = {"neighbour_cloud": b.cloud, "lidar_period_ns": 99_000_000}
+    assert deskew_frame(replace(untimed, meta=meta), T_view=a.T_cam_lidar_gt)[0].meta["sweep"][0].sweep_s == 0.099
     back = a.T_cam_lidar_gt @ make_T(rot_z(np.pi), np.zeros(3))
     kept, _, why = deskew_frame(replace(untimed, meta={"neighbour_cloud": b.cloud}), T_view=back)
     assert why == "" and kept.meta["point_times"] == "none" and "seam" in kept.meta["why_no_times"]
