@@ -178,10 +178,11 @@ def deskew_frame(frame: Frame, intensity_steps: bool = False, latency_s: float =
 
     A scan without per-point times (KITTI's .bin, nuScenes', older Velodyne drivers) has the LiDAR facing the
     camera's view centre at the image's stamp as logged, ``latency_s`` before the exposure (a camera triggered
-    as the LiDAR sweeps past it, as KITTI's and nuScenes' are). Where its storage order follows the sweep,
+    as the LiDAR sweeps past it, as KITTI's and nuScenes' are): at the log's median gap (``meta["median_gap_ns"]``,
+    from calib.io.iter_frames; the frame's own gap where absent) from the scan's stamp, or a sweep from it. Where its storage order follows the sweep,
     each point's time comes from its azimuth (calib.geometry.spin_timing; the view centre under ``T_view``, the
-    run's start) and it is deskewed; otherwise it is taken as measured at that instant, moved by its motion
-    over ``latency_s`` only, the smear across the view left in. ``meta["point_times"]``: "field", "sweep" or
+    run's start) and it is deskewed; otherwise it is taken as measured all at that instant and moved by its
+    motion to the exposure, the smear across the view left in. ``meta["point_times"]``: "field", "sweep" or
     "none"; ``meta["sweep"]``: (SweepTiming, T_view) where from the sweep; ``meta["view_smear_m"]``: how far
     the car moved while the LiDAR swept the view, where neither.
     """
@@ -200,8 +201,13 @@ def deskew_frame(frame: Frame, intensity_steps: bool = False, latency_s: float =
     point_times = cloud.time_s
     if point_times is None:
         period_ns = frame.meta.get("lidar_period_ns")  # the topic's median spacing: a dropped scan doubles dt_s
-        point_times, extra = _times_from_sweep(frame, period_ns * 1e-9 if period_ns else abs(dt_s),
-                                               t_ref + float(latency_s), T_view, motion)
+        sweep_s = period_ns * 1e-9 if period_ns else abs(dt_s)
+        # the LiDAR faces the camera's view centre at the log's median gap from its scans' stamps (a camera
+        # triggered by its pass: every gap that one, or a sweep from it; a free-running one: each frame then
+        # deskewed to its own image's instant all the same, the median a constant the latency check measures)
+        median_s = frame.meta.get("median_gap_ns", frame.gap_ns) * 1e-9
+        faced_s = median_s + sweep_s * np.round((t_ref - median_s) / sweep_s) + float(latency_s)
+        point_times, extra = _times_from_sweep(frame, sweep_s, faced_s, T_view, motion)
     xyz = deskew(cloud.xyz, point_times, motion.twist, t_ref).astype(np.float32)
     raw = np.asarray(cloud.xyz, np.float64)
     near = row_norms(raw) > MIN_EDGE_RANGE_M  # as calib.refine_scene.prepare_frames

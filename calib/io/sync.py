@@ -423,7 +423,8 @@ def _decode_pair(log: Log, plan: SyncPlan, pair: SyncPair, halves: dict[str, tup
         raise IntrinsicsError(f"intrinsics from {plan.intrinsics_source} are for {camera.width}x{camera.height} but "
                               f"{plan.camera_topic} images are {image.width}x{image.height}: pass matching --intrinsics")
     meta = {"scan_log_time_ns": scan_log_ns, "image_log_time_ns": image_log_ns, "scan_seq": pair.scan_seq,
-            "image_seq": pair.image_seq, "lidar_period_ns": plan.lidar_period_ns}
+            "image_seq": pair.image_seq, "lidar_period_ns": plan.lidar_period_ns,
+            "median_gap_ns": int(np.median([p.gap_ns for p in plan.pairs]))}
     if _NEIGHBOUR in halves:
         meta["neighbour_cloud"] = decode_pointcloud2(log.decode(plan.lidar_topic, halves[_NEIGHBOUR][1]), xyz_only=True)
     return Frame(

@@ -8,7 +8,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from calib.geometry.ego_motion import deskew_frame
+from calib.geometry.ego_motion import deskew, deskew_frame
 from calib.geometry.se3 import make_T
 from calib.geometry.spin_timing import (
     SweepTiming,
@@ -102,6 +102,13 @@ def test_a_scan_without_times_is_deskewed_from_its_sweep(drive):
     # the sweep's period is the topic's spacing where the log's reader gives it (a dropped scan doubles a pair's)
     meta = {"neighbour_cloud": b.cloud, "lidar_period_ns": 99_000_000}
     assert deskew_frame(replace(untimed, meta=meta), T_view=a.T_cam_lidar_gt)[0].meta["sweep"][0].sweep_s == 0.099
+    # a free-running camera: the LiDAR faces the view centre at the log's median gap, this image 20 ms after it
+    # (its scan then moved by its motion over those 20 ms); one a whole sweep from it is on the same beat
+    for median_ns, moved_s in ((a.gap_ns - 20_000_000, 0.02), (a.gap_ns - int(round(1e9 * timing.sweep_s)), 0.0)):
+        meta = {"neighbour_cloud": b.cloud, "median_gap_ns": median_ns}
+        free, _, _ = deskew_frame(replace(untimed, meta=meta), T_view=a.T_cam_lidar_gt)
+        want = deskew(swept.cloud.xyz, np.full(len(a.cloud), -moved_s), motion.twist)
+        assert np.percentile(np.linalg.norm(free.cloud.xyz - want, axis=1), 99) < 1e-4
     back = a.T_cam_lidar_gt @ make_T(rot_z(np.pi), np.zeros(3))
     kept, _, why = deskew_frame(replace(untimed, meta={"neighbour_cloud": b.cloud}), T_view=back)
     assert why == "" and kept.meta["point_times"] == "none" and "seam" in kept.meta["why_no_times"]
