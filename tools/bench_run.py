@@ -111,23 +111,25 @@ def turn_sweep_logs() -> list[tuple[Path, Path]]:
 UNTIMED_SWEEP = [(13, "hdl64", "kitti_like", 8.0, 0.0, 16), (13, "hdl64", "kitti_like", 15.0, 0.0, 16),
                  (21, "vlp32c", "kitti_like", 15.0, 0.0, 16), (61, "hdl64", "side", 8.0, -25.0, 16),
                  (61, "hdl64", "side", 8.0, 0.0, 16), (61, "vlp32c", "rear", 8.0, 0.0, 16),
-                 (71, "hdl64", "fisheye", 8.0, 0.0, 40)]
-# (seed, LiDAR, rig, speed m/s, camera exposure minus the LiDAR's forward-facing instant (ms), frames), each drive
-# written twice, with its points' times and without (session 29; calib/geometry/spin_timing.py): the side camera
-# exposed as the LiDAR faces it (-25 ms: nuScenes' triggering) and as it faces forward (KITTI's: its view's points
-# then 25 ms from its image), the rear camera's view across the sweep's seam, the fisheye drive weaving 1.5 m
-# every 5 s (its turns need each scan's motion)
+                 (71, "hdl64", "fisheye", 8.0, 0.0, 40, "weave"), (61, "hdl64", "side", 8.0, 0.0, 40, "swing")]
+# (seed, LiDAR, rig, speed m/s, camera exposure minus the LiDAR's forward-facing instant (ms), frames[, how]), each
+# drive written twice, with its points' times and without (session 29; calib/geometry/spin_timing.py): the side
+# camera exposed as the LiDAR faces it (-25 ms: nuScenes' triggering) and as it faces forward (KITTI's: its view's
+# points then 25 ms from its image, to the run a latency), the rear camera's view across the sweep's seam, the
+# fisheye drive weaving 1.5 m every 5 s (its turns need each scan's motion), the last side drive's speed swinging
+# 5 m/s either side (where the latency check can tell those 25 ms)
+UNTIMED_HOW = {"weave": {"weave_m": 1.5, "weave_period_s": 5.0}, "swing": {"speed_swing_mps": 5.0}}
 
 
 def untimed_sweep_logs() -> list[tuple[Path, Path]]:
     """The UNTIMED_SWEEP drives, each as (timed, untimed) logs one after the other, made on first use."""
     out = []
-    for seed, lidar, rig, speed, offset, frames in UNTIMED_SWEEP:
-        weave = {"weave_m": 1.5, "weave_period_s": 5.0} if frames > 16 else {}
-        tag = f"_{speed:g}mps_{offset:+g}ms" + ("_weave" if weave else "")
+    for seed, lidar, rig, speed, offset, frames, *how in UNTIMED_SWEEP:
+        tag = f"_{speed:g}mps_{offset:+g}ms" + "".join(f"_{h}" for h in how)
+        settings = {k: v for h in how for k, v in UNTIMED_HOW[h].items()}
         for timed in (True, False):
             out.append(_sim_log(CACHE / "untimed", seed, lidar, frames, rig, tag + ("" if timed else "_untimed"),
-                                speed_mps=speed, time_offset_ms=offset, point_times=timed, **weave))
+                                speed_mps=speed, time_offset_ms=offset, point_times=timed, **settings))
     return out
 
 
