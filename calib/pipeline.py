@@ -65,6 +65,7 @@ class FrameRecord:
     seconds: float = 0.0
     speed_mps: float = float("nan")  # ego speed from scan-to-scan registration (nan: scan not deskewed)
     turn_dps: float = float("nan")  # ... and its rate of turn (deg/s)
+    point_times: str = ""  # where its deskewing took its points' times: field, sweep, none (not deskewed), or ""
 
 
 @dataclass
@@ -170,7 +171,7 @@ def process_frame(frame: Frame, T_init: np.ndarray, estimator, config: RunConfig
     est, reason, n_matches, _ = estimate_frame(fr, T_init, estimator, config, rng)
     rec = FrameRecord(fr.index, fr.cloud.stamp_ns, "used" if est else "rejected", reason, num_matches=n_matches)
     if motion is not None and motion.ok:
-        rec.speed_mps, rec.turn_dps = motion.speed_mps, motion.yaw_rate_dps
+        rec.speed_mps, rec.turn_dps, rec.point_times = motion.speed_mps, motion.yaw_rate_dps, fr.meta["point_times"]
     if est is not None:
         rec.T_cam_lidar, rec.num_inliers, rec.rmse_px = est.T_cam_lidar, est.num_inliers, est.rmse_px
     thin = thin_frame(fr, config.refine_points, rng)

@@ -31,11 +31,11 @@ def frames_csv(run) -> str:
     out = io.StringIO()
     w = csv.writer(out)
     w.writerow(["frame", "stamp_ns", "status", "reason", "matches", "inliers", "rmse_px", "points_in_view", "texture",
-                "seconds", "speed_mps", "turn_dps", "x_m", "y_m", "z_m", "qx", "qy", "qz", "qw", "dev_rot_deg", "dev_trans_m"])
+                "seconds", "speed_mps", "turn_dps", "point_times", "x_m", "y_m", "z_m", "qx", "qy", "qz", "qw", "dev_rot_deg", "dev_trans_m"])
     for r in run.records:
         row = [r.index, r.stamp_ns, r.status, r.reason, r.num_matches, r.num_inliers, f"{r.rmse_px:.3f}",
                r.points_in_view, f"{r.texture:.3e}", f"{r.seconds:.3f}", f"{r.speed_mps:.2f}",
-               f"{r.turn_dps:.2f}"]
+               f"{r.turn_dps:.2f}", r.point_times]
         if r.T_cam_lidar is not None:
             d = delta_between(run.T_final, r.T_cam_lidar)
             row += [f"{v:.5f}" for v in r.T_cam_lidar[:3, 3]]

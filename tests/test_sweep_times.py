@@ -55,6 +55,8 @@ def test_scans_without_point_times_are_deskewed_from_their_sweep(untimed_log, tm
     # its motion was measured as a timed LiDAR's is: frames.csv has each frame's speed, the latency check ran
     cal = build_calibration(run, "untimed.mcap", {"weights": "ground-truth-matcher", "sha256": "", "stages": []})
     write_outputs(tmp_path, run, cal, config, False, "camera", "untimed.mcap")
-    speeds = [float(r["speed_mps"]) for r in csv.DictReader((tmp_path / "frames.csv").open())]
+    rows = list(csv.DictReader((tmp_path / "frames.csv").open()))
+    speeds = [float(r["speed_mps"]) for r in rows]
     assert len(speeds) == 10 and all(abs(s - 12.0) < 0.3 for s in speeds), speeds
+    assert {r["point_times"] for r in rows} == {"sweep"}
     assert any(n.startswith("the camera's latency was not measured: the frames move too alike") for n in run.notes)
