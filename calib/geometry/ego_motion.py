@@ -178,11 +178,11 @@ def deskew_frame(frame: Frame, intensity_steps: bool = False, latency_s: float =
 
     A scan without per-point times (KITTI's .bin, nuScenes', older Velodyne drivers) has the LiDAR facing the
     camera's view centre at the image's stamp as logged, ``latency_s`` before the exposure (a camera triggered
-    as the LiDAR sweeps past it, as KITTI's and nuScenes' are): at the log's median gap (``meta["median_gap_ns"]``,
-    from calib.io.iter_frames; the frame's own gap where absent) from the scan's stamp, or a sweep from it. Where its storage order follows the sweep,
-    each point's time comes from its azimuth (calib.geometry.spin_timing; the view centre under ``T_view``, the
-    run's start) and it is deskewed; otherwise it is taken as measured all at that instant and moved by its
-    motion to the exposure, the smear across the view left in. ``meta["point_times"]``: "field", "sweep" or
+    as the LiDAR sweeps past it, as KITTI's and nuScenes' are): at the log's median gap from the scans' stamps
+    (``meta["median_gap_ns"]``, from calib.io.iter_frames; the frame's own gap where absent), or a sweep from it.
+    Where its storage order follows the sweep, each point's time comes from its azimuth (calib.geometry.spin_timing;
+    the view centre under ``T_view``, the run's start) and it is deskewed; otherwise it is taken as measured all
+    at that instant and moved by its motion to the exposure, the smear across the view left in. ``meta["point_times"]``: "field", "sweep" or
     "none"; ``meta["sweep"]``: (SweepTiming, T_view) where from the sweep; ``meta["view_smear_m"]``: how far
     the car moved while the LiDAR swept the view, where neither.
     """
@@ -265,14 +265,16 @@ def deskew_notes(frames: list[Frame], speeds: list[float]) -> list[str]:
         notes.append(f"{kinds.count('sweep')} of {len(frames)} scans have no per-point times: each point's time taken "
                      f"from its azimuth in the sweep (stored in firing order, turning "
                      f"{'counter-clockwise' if timing.direction > 0 else 'clockwise'} from {timing.seam_deg:.0f} deg), "
-                     "the LiDAR facing the camera's view centre at the image's stamp (a camera triggered as the LiDAR "
-                     f"sweeps past it), and deskewed with scan-to-scan ego-motion ({speed})")
+                     "the LiDAR facing the camera's view centre at the images' stamps (a camera triggered as the LiDAR "
+                     f"sweeps past it; at their median gap from the scans'), and deskewed with scan-to-scan ego-motion "
+                     f"({speed})")
     if "none" in kinds:
         left = [f for f in frames if f.meta.get("point_times") == "none"]
         whys = [f.meta["why_no_times"] for f in left]
         notes.append(f"{len(left)} of {len(frames)} scans have no per-point times and none could be taken from the sweep "
-                     f"({max(set(whys), key=whys.count)}): each taken as measured at its image's stamp (a camera "
-                     f"triggered as the LiDAR sweeps past it), its motion measured ({speed}) but not deskewed: the car "
+                     f"({max(set(whys), key=whys.count)}): each taken as measured as the LiDAR faced the camera's view "
+                     f"centre (at its image's stamp with a camera triggered by its pass), its motion measured ({speed}) "
+                     "but not deskewed: the car "
                      f"moved {100 * np.median([f.meta['view_smear_m'] for f in left]):.0f} cm while the LiDAR swept the "
                      "camera's view, its edges up to half that off (a driver that publishes per-point times removes it)")
     return notes
