@@ -113,3 +113,35 @@ def test_a_scan_without_times_is_deskewed_from_its_sweep(drive):
     kept, _, why = deskew_frame(replace(untimed, meta={"neighbour_cloud": b.cloud}), T_view=back)
     assert why == "" and kept.meta["point_times"] == "none" and "seam" in kept.meta["why_no_times"]
     np.testing.assert_array_equal(kept.cloud.xyz, a.cloud.xyz)
+
+
+# nuScenes' exposures before its LiDAR's stamp (ms), from the sample's file names in ../shared/data/real
+# (n015-2018-07-24-11-22-45+0800__<sensor>__<microseconds>; LIDAR_TOP 1532402927647951)
+NUSCENES_EXPOSURE_MS = {"/cam_front/image": 35.491, "/cam_front_right/image": 27.612, "/cam_front_left/image": 43.107,
+                        "/cam_back/image": 10.426, "/cam_back_left/image": 0.528, "/cam_back_right/image": 20.058}
+
+
+def test_nuscenes_sweep_read_from_its_order_times_its_six_cameras():
+    """A real sweep (nuScenes' HDL-32E, sample_logs/real: no per-point times, no ring field as written): read from
+    its storage order, it turns clockwise at 20 Hz, and with each camera exposed as the LiDAR faced its view centre
+    (calib's assumption) the six exposures come out where the dataset logged them, to 0.05 ms of one another
+    (the LiDAR's stamp a constant from where the sweep is read to end)."""
+    from pathlib import Path
+
+    import yaml
+
+    from calib.io import iter_frames
+
+    log = Path(__file__).resolve().parents[2] / "sample_logs" / "real" / "nuscenes_6cam.mcap"
+    truth = yaml.safe_load(log.with_suffix("").with_suffix(".gt.yaml").read_text())["cameras"]
+    cloud = next(iter_frames(str(log), camera_topic="/cam_front/image")).cloud
+    assert cloud.time_s is None and cloud.ring is None
+    timing, _, why = sweep_timing(cloud.xyz, None, 0.05)
+    assert why == "" and timing.direction == -1
+    ahead = {t: (1.0 - timing.phase(view_azimuth_deg(np.array(c["T_cam_lidar"])))) * 50.0 for t, c in truth.items()}
+    residual = np.array([NUSCENES_EXPOSURE_MS[t] - ahead[t] for t in truth])
+    assert len(residual) == 6 and np.ptp(residual) < 0.05, residual
+    assert abs(residual.mean()) < 3.0  # the LiDAR stamped within 3 ms of the sweep's end as read
+    # the back-left camera looks across the seam: its scans are not timed
+    seams = {t for t, c in truth.items() if seam_in_view(timing, np.array(c["T_cam_lidar"]), 70.0)}
+    assert seams == {"/cam_back_left/image"}
