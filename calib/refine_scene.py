@@ -190,8 +190,8 @@ class SceneFrame:
     edge_kind: np.ndarray  # (E,) lidar_edges.ALONG_RING / ACROSS_RINGS, or -1 (unknown: any edge)
     edge_span: np.ndarray | None = None  # (E, 3) half-span of each (the contour lies on edge_xyz +- it), or None
     twist: np.ndarray | None = None  # (6,) the LiDAR's body twist [w rad/s, v m/s] at its scan (ego_motion), or None
-    sweep: tuple | None = None  # (spin_timing.SweepTiming, T_view) where its points' times came from its sweep
-    # with the camera's view under T_view (ego_motion.deskew_frame), else None
+    sweep: tuple | None = None  # (spin_timing.SweepTiming, T_view, follows_view, stamp phase) where its points'
+    # times came from its sweep, the stamp placed by the camera's view under T_view (ego_motion.deskew_frame)
 
 
 def camera_key(camera: CameraModel) -> tuple:

@@ -176,15 +176,16 @@ def deskew_frame(frame: Frame, intensity_steps: bool = False, latency_s: float =
     half-spans ``meta["depth_edge_spans"]`` (E, 3), which calib.refine_scene.prepare_frames takes. With
     ``intensity_steps`` and an intensity field, the scan's intensity steps come after them (lidar_edges.scan_edges).
 
-    A scan without per-point times (KITTI's .bin, nuScenes', older Velodyne drivers) has the LiDAR facing the
-    camera's view centre at the image's stamp as logged, ``latency_s`` before the exposure (a camera triggered
-    as the LiDAR sweeps past it, as KITTI's and nuScenes' are): at the log's median gap from the scans' stamps
-    (``meta["median_gap_ns"]``, from calib.io.iter_frames; the frame's own gap where absent), or a sweep from it.
-    Where its storage order follows the sweep, each point's time comes from its azimuth (calib.geometry.spin_timing;
-    the view centre under ``T_view``, the run's start) and it is deskewed; otherwise it is taken as measured all
-    at that instant and moved by its motion to the exposure, the smear across the view left in. ``meta["point_times"]``: "field", "sweep" or
-    "none"; ``meta["sweep"]``: (SweepTiming, T_view) where from the sweep; ``meta["view_smear_m"]``: how far
-    the car moved while the LiDAR swept the view, where neither.
+    A scan without per-point times (KITTI's .bin, nuScenes', older Velodyne drivers), where its storage order
+    follows its sweep, has each point's time from its azimuth (calib.geometry.spin_timing), the scan's stamp
+    placed in the sweep by where the images fall in it: a camera triggered by the LiDAR's pass (as KITTI's and
+    nuScenes' are) is exposed as the LiDAR faces its view centre (under ``T_view``, the run's start) at its stamp
+    as logged, ``latency_s`` after the exposure; with a free-running camera the scans are taken as stamped at
+    their last firing. Otherwise the scan is taken as measured all at once, at the image's stamp as logged, and
+    moved by its motion to the exposure, the smear across the view left in. ``meta["point_times"]``: "field",
+    "sweep" or "none"; ``meta["sweep"]``: (SweepTiming, T_view, whether the stamp's phase follows the camera's
+    view, that phase) where from the sweep; ``meta["view_smear_m"]``: how far the car moved while the LiDAR swept
+    the view, where neither.
     """
     neighbour = frame.meta.pop("neighbour_cloud", None)
     cloud = frame.cloud
@@ -201,13 +202,8 @@ def deskew_frame(frame: Frame, intensity_steps: bool = False, latency_s: float =
     point_times = cloud.time_s
     if point_times is None:
         period_ns = frame.meta.get("lidar_period_ns")  # the topic's median spacing: a dropped scan doubles dt_s
-        sweep_s = period_ns * 1e-9 if period_ns else abs(dt_s)
-        # the LiDAR faces the camera's view centre at the log's median gap from its scans' stamps (a camera
-        # triggered by its pass: every gap that one, or a sweep from it; a free-running one: each frame then
-        # deskewed to its own image's instant all the same, the median a constant the latency check measures)
-        median_s = frame.meta.get("median_gap_ns", frame.gap_ns) * 1e-9
-        faced_s = median_s + sweep_s * np.round((t_ref - median_s) / sweep_s) + float(latency_s)
-        point_times, extra = _times_from_sweep(frame, sweep_s, faced_s, T_view, motion)
+        point_times, extra = _times_from_sweep(frame, period_ns * 1e-9 if period_ns else abs(dt_s), float(latency_s),
+                                               T_view, motion)
     xyz = deskew(cloud.xyz, point_times, motion.twist, t_ref).astype(np.float32)
     raw = np.asarray(cloud.xyz, np.float64)
     near = row_norms(raw) > MIN_EDGE_RANGE_M  # as calib.refine_scene.prepare_frames
@@ -223,22 +219,24 @@ def deskew_frame(frame: Frame, intensity_steps: bool = False, latency_s: float =
     return replace(frame, cloud=out, meta=meta), motion, ""
 
 
-def _times_from_sweep(frame: Frame, sweep_s: float, at_s: float, T_view: np.ndarray | None, motion: EgoMotion
+def _times_from_sweep(frame: Frame, sweep_s: float, latency_s: float, T_view: np.ndarray | None, motion: EgoMotion
                       ) -> tuple[np.ndarray, dict]:
     """A scan without per-point times: (its points' times relative to its stamp, deskew_frame's meta on them).
-    Only a published ring field tells where one ring ends and the next begins (scan_lines' are guesses)."""
-    from calib.geometry.spin_timing import point_times_s, seam_in_view, sweep_timing
+    Only a published ring field tells where one ring ends and the next begins (scan_lines' are guesses). Where
+    its images fall in the sweep comes from calib.io.iter_frames (``meta["gap_phase_ns"]``, ``["gap_coherence"]``;
+    the frame's own gap, triggered, where absent), as logged: ``latency_s`` after the exposures."""
+    from calib.geometry.spin_timing import point_times_s, stamp_phase, sweep_timing
 
     view_deg = _view_width_deg(frame.camera)
     timing, phase, why = sweep_timing(frame.cloud.xyz, frame.cloud.ring, sweep_s)
-    if timing is not None and T_view is None:
-        why = "no extrinsic to find the camera's view under"
-    elif timing is not None and seam_in_view(timing, T_view, view_deg):
-        why = f"its seam (where the sweep begins, {timing.seam_deg:.0f} deg) lies in the camera's view"
-    if why:
-        return np.full(len(frame.cloud), at_s), {"point_times": "none", "why_no_times": why,
-                                                 "view_smear_m": motion.speed_mps * sweep_s * view_deg / 360.0}
-    return point_times_s(timing, phase, T_view, at_s), {"point_times": "sweep", "sweep": (timing, T_view)}
+    if timing is not None:
+        gap_s = frame.meta.get("gap_phase_ns", frame.gap_ns) * 1e-9 + latency_s
+        stamp, follows_view, why = stamp_phase(timing, T_view, view_deg, gap_s, frame.meta.get("gap_coherence", 1.0))
+    if why:  # all at the instant the LiDAR faced the camera: the image's stamp as logged
+        return np.full(len(frame.cloud), frame.gap_ns * 1e-9 + latency_s), {
+            "point_times": "none", "why_no_times": why, "view_smear_m": motion.speed_mps * sweep_s * view_deg / 360.0}
+    return point_times_s(timing, phase, stamp), {"point_times": "sweep",
+                                                  "sweep": (timing, T_view, follows_view, stamp)}
 
 
 def _view_width_deg(camera) -> float:
@@ -261,20 +259,22 @@ def deskew_notes(frames: list[Frame], speeds: list[float]) -> list[str]:
         notes.append(f"{kinds.count('field')} of {len(frames)} scans deskewed to their image's time with scan-to-scan "
                      f"ego-motion ({speed})")
     if "sweep" in kinds:
-        timing = next(f.meta["sweep"][0] for f in frames if f.meta.get("point_times") == "sweep")
+        timing, _, follows_view, stamp = next(f.meta["sweep"] for f in frames if f.meta.get("point_times") == "sweep")
+        how = (f"the images all at one point of the sweep (a camera triggered by the LiDAR's pass, exposed as it "
+               f"faced the camera's view centre): the scans stamped {stamp:.0%} into their sweep" if follows_view else
+               "the images anywhere in the sweep (a free-running camera): the scans taken as stamped at their last "
+               "firing")
         notes.append(f"{kinds.count('sweep')} of {len(frames)} scans have no per-point times: each point's time taken "
                      f"from its azimuth in the sweep (stored in firing order, turning "
                      f"{'counter-clockwise' if timing.direction > 0 else 'clockwise'} from {timing.seam_deg:.0f} deg), "
-                     "the LiDAR facing the camera's view centre at the images' stamps (a camera triggered as the LiDAR "
-                     f"sweeps past it; at their median gap from the scans'), and deskewed with scan-to-scan ego-motion "
-                     f"({speed})")
+                     f"{how}; deskewed with scan-to-scan ego-motion ({speed})")
     if "none" in kinds:
         left = [f for f in frames if f.meta.get("point_times") == "none"]
         whys = [f.meta["why_no_times"] for f in left]
         notes.append(f"{len(left)} of {len(frames)} scans have no per-point times and none could be taken from the sweep "
-                     f"({max(set(whys), key=whys.count)}): each taken as measured as the LiDAR faced the camera's view "
-                     f"centre (at its image's stamp with a camera triggered by its pass), its motion measured ({speed}) "
-                     "but not deskewed: the car "
+                     f"({max(set(whys), key=whys.count)}): each taken as measured all at its image's stamp (where a "
+                     f"camera triggered by the LiDAR's pass sees it), its motion measured ({speed}) but not deskewed: "
+                     "the car "
                      f"moved {100 * np.median([f.meta['view_smear_m'] for f in left]):.0f} cm while the LiDAR swept the "
                      "camera's view, its edges up to half that off (a driver that publishes per-point times removes it)")
     return notes

@@ -29,6 +29,11 @@ CHUNKS = 360  # firing order is followed over this many runs of returns (jitter 
 MIN_RANGE_M = 1.0  # nearer returns are the vehicle itself
 SEAM_SHARE = 1000  # the seam: where each group's first thousandth of returns face (a firing or two of a 64-beam one)
 END_SHARE = 0.1  # a group's first and last tenth in firing order: where returns past the seam sit
+MIN_COHERENCE = 0.9  # the images' gap_coherence from which the camera is taken as triggered by the LiDAR's pass
+# (images within ~7 % of a sweep either side of one point of it; a free-running camera's spread over all of it)
+STAMP_WINDOW = (0.1, 1.1)  # a stamp's phase is taken in it: drivers stamp a scan at (or just after) its last
+# firing more often than within its first tenth (ROS's velodyne and rslidar drivers by default; nuScenes' 0.97)
+FREE_RUNNING_STAMP = 1.0  # where the camera is not triggered, the scans are taken as stamped at their last firing
 ASTRAY_PHASE = 0.25  # a return whose phase lies this far from its place in the order is astray
 MAX_ASTRAY = 0.05  # more returns astray, and the order is not a steady sweep (gaps in the returns move places a little)
 
@@ -118,6 +123,27 @@ def _wrapped(deg: np.ndarray) -> np.ndarray:
     return (deg + 180.0) % 360.0 - 180.0
 
 
+def stamp_phase(timing: SweepTiming, T_view: np.ndarray | None, view_deg: float, gap_phase_s: float,
+                coherence: float) -> tuple[float | None, bool, str]:
+    """(where in its sweep a scan is stamped, 0..1 of a turn; whether that follows the camera's view; "") or
+    (None, False, why not), from where the images fall in the sweep.
+
+    A camera triggered by the LiDAR's pass (``coherence``, gap_phase's, at least MIN_COHERENCE: every image at one
+    point of the sweep, ``gap_phase_s`` from the scans' stamps as logged) is exposed as the LiDAR faces its view
+    centre (under ``T_view``), which puts the stamp ``gap_phase_s`` after that (modulo a turn, taken within
+    STAMP_WINDOW); it cannot be told where the seam lies in the camera's view (which side of it the crossing
+    was). A free-running camera's images fall anywhere in the sweep, and the scans are taken as stamped at their
+    last firing (FREE_RUNNING_STAMP)."""
+    if coherence < MIN_COHERENCE:
+        return FREE_RUNNING_STAMP, False, ""
+    if T_view is None:
+        return None, False, "no extrinsic to find the camera's view under"
+    if seam_in_view(timing, T_view, view_deg):
+        return None, False, f"its seam (where the sweep begins, {timing.seam_deg:.0f} deg) lies in the camera's view"
+    s = float(timing.phase(view_azimuth_deg(T_view))) - gap_phase_s / timing.sweep_s
+    return (s - STAMP_WINDOW[0]) % 1.0 + STAMP_WINDOW[0], True, ""
+
+
 def seam_in_view(timing: SweepTiming, T_cam_lidar: np.ndarray, view_deg: float) -> bool:
     """Whether the sweep's seam lies within the camera's horizontal view (``view_deg`` wide) under ``T_cam_lidar``."""
     p = float(timing.phase(view_azimuth_deg(T_cam_lidar)))
@@ -125,17 +151,18 @@ def seam_in_view(timing: SweepTiming, T_cam_lidar: np.ndarray, view_deg: float) 
     return p < half or p > 1.0 - half
 
 
-def point_times_s(timing: SweepTiming, phase: np.ndarray, T_cam_lidar: np.ndarray, at_s: float) -> np.ndarray:
-    """(N,) each point's time (s, relative to the scan's stamp) with the camera's view centre faced at ``at_s``."""
-    return at_s + (np.asarray(phase, np.float64) - float(timing.phase(view_azimuth_deg(T_cam_lidar)))) * timing.sweep_s
+def point_times_s(timing: SweepTiming, phase: np.ndarray, stamp: float) -> np.ndarray:
+    """(N,) each point's time (s, relative to the scan's stamp), the scan stamped at phase ``stamp`` of its sweep."""
+    return (np.asarray(phase, np.float64) - float(stamp)) * timing.sweep_s
 
 
 def anchor_move_s(timing: SweepTiming, T_from: np.ndarray, T_to: np.ndarray) -> float:
-    """How much earlier (s) every point's time becomes when the view centre is taken under ``T_to`` instead of
-    ``T_from`` (the scan then moves by its twist over minus this: ``deskew(xyz, -dt, twist, 0)``)."""
+    """How much earlier (s) every point's time becomes when the view centre a triggered camera's stamp phase was
+    taken under (stamp_phase) is ``T_to``'s instead of ``T_from``'s (the scan then moves by its twist over minus
+    this: ``deskew(xyz, -dt, twist, 0)``)."""
     d = float(timing.phase(view_azimuth_deg(T_to)) - timing.phase(view_azimuth_deg(T_from)))
     return ((d + 0.5) % 1.0 - 0.5) * timing.sweep_s  # the nearer way round: across the seam it is a guess either way
 
 
-__all__ = ["SweepTiming", "anchor_move_s", "azimuth_deg", "point_times_s", "seam_in_view", "sweep_timing",
-           "view_azimuth_deg"]
+__all__ = ["SweepTiming", "anchor_move_s", "azimuth_deg", "point_times_s", "seam_in_view", "stamp_phase",
+           "sweep_timing", "view_azimuth_deg"]

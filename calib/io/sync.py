@@ -92,6 +92,17 @@ def gap_stats_ms(gaps_ns: np.ndarray) -> dict[str, float]:
     return {"min": float(a.min()), "median": float(np.median(a)), "p90": float(np.percentile(a, 90)), "max": float(a.max())}
 
 
+def gap_phase(plan: SyncPlan) -> dict[str, float]:
+    """Where in the LiDAR's period its images fall: ``gap_phase_ns``, the circular mean of the pairs' gaps modulo
+    the period (-period/2..period/2), and ``gap_coherence``, its resultant length (1: every image at one point of
+    the sweep, a camera triggered by the LiDAR; near 0: a free-running camera). Empty without a period."""
+    if not plan.lidar_period_ns or not plan.pairs:
+        return {}
+    angle = 2 * np.pi * np.array([p.gap_ns for p in plan.pairs], np.float64) / plan.lidar_period_ns
+    mean = np.mean(np.exp(1j * angle))
+    return {"gap_phase_ns": float(np.angle(mean) / (2 * np.pi) * plan.lidar_period_ns), "gap_coherence": float(abs(mean))}
+
+
 def _median_period(stamps: np.ndarray) -> int | None:
     d = np.diff(np.sort(stamps))
     d = d[d > 0]
@@ -423,8 +434,7 @@ def _decode_pair(log: Log, plan: SyncPlan, pair: SyncPair, halves: dict[str, tup
         raise IntrinsicsError(f"intrinsics from {plan.intrinsics_source} are for {camera.width}x{camera.height} but "
                               f"{plan.camera_topic} images are {image.width}x{image.height}: pass matching --intrinsics")
     meta = {"scan_log_time_ns": scan_log_ns, "image_log_time_ns": image_log_ns, "scan_seq": pair.scan_seq,
-            "image_seq": pair.image_seq, "lidar_period_ns": plan.lidar_period_ns,
-            "median_gap_ns": int(np.median([p.gap_ns for p in plan.pairs]))}
+            "image_seq": pair.image_seq, "lidar_period_ns": plan.lidar_period_ns, **gap_phase(plan)}
     if _NEIGHBOUR in halves:
         meta["neighbour_cloud"] = decode_pointcloud2(log.decode(plan.lidar_topic, halves[_NEIGHBOUR][1]), xyz_only=True)
     return Frame(

@@ -66,12 +66,16 @@ class Trajectory:
         return T if len(t) > 1 else T[0]
 
 
+LIDAR_STAMPS = {"forward": 0.5, "end": 1.0}  # where in its sweep a scan is stamped: facing forward (the default,
+# KITTI-like), or at its last firing (ROS's Velodyne drivers by default, nuScenes)
+
+
 def simulate_drive(seed: int, num_frames: int, rig: Rig, time_offset_ms: float = 0.0, speed_mps: float = 8.0,
                    rate_hz: float = 10.0, motion_distortion: bool = True, start_stamp_ns: int = 1_700_000_000_000_000_000,
                    column_scale: float = 1.0, camera_frame_id: str = "camera_optical",
                    lidar_frame_id: str = "lidar", nthreads: int = 0, keep_depth: bool = False,
                    speed_swing_mps: float = 0.0, stamp_latency_ms: float = 0.0, weave_m: float | None = None,
-                   weave_period_s: float = 9.0, readout_ms: float = 0.0) -> Iterator[Frame]:
+                   weave_period_s: float = 9.0, readout_ms: float = 0.0, lidar_stamp: str = "forward") -> Iterator[Frame]:
     """Yield ``num_frames`` synchronized Frames of one drive; ``Frame.meta`` holds the world poses.
 
     Deterministic per seed. ``T_cam_lidar_gt`` is the rig's ground truth on every frame; ``gap_ns`` is the
@@ -80,10 +84,13 @@ def simulate_drive(seed: int, num_frames: int, rig: Rig, time_offset_ms: float =
     (Trajectory). ``weave_m``: the weave's amplitude (default: drawn, 0-0.5 m) over ``weave_period_s``: 1.5 m over
     5 s turns the car at up to 0.3 rad/s. ``readout_ms``: a rolling shutter's readout, top row to bottom row
 (0: a global shutter). ``keep_depth`` adds the camera's z-depth image (H, W) f32 (m, inf = sky)
-    as ``meta["depth"]``.
+    as ``meta["depth"]``. ``lidar_stamp``: "end" stamps each scan at its sweep's last firing instead of its
+    forward-facing instant (the camera's exposure as before: the gaps then half a sweep less).
     """
     if num_frames < 1:
         raise InputError(f"num_frames must be >= 1, got {num_frames}")
+    if lidar_stamp not in LIDAR_STAMPS:
+        raise InputError(f"lidar_stamp must be one of {', '.join(LIDAR_STAMPS)}, got {lidar_stamp!r}")
     if not 0.0 <= readout_ms <= 100.0:
         raise InputError(f"readout_ms must lie in [0, 100] (a camera reads its rows out within a frame), got {readout_ms}")
     rng = np.random.default_rng([int(seed), 0xD21E])
@@ -119,13 +126,16 @@ def simulate_drive(seed: int, num_frames: int, rig: Rig, time_offset_ms: float =
         radiance, depth = render_radiance(scene, rig.camera, rows, light)
         pixels = develop(radiance, imaging, rng, meter_mask=np.isfinite(depth))
         extra = {"depth": depth.astype(np.float32)} if keep_depth else {}
-        stamp = start_stamp_ns + int(round((t0 + model.period_s / 2) * 1e9))
+        into = LIDAR_STAMPS[lidar_stamp] * model.period_s  # the stamp's time into the sweep
+        stamp = start_stamp_ns + int(round((t0 + into) * 1e9))
         cam_stamp = start_stamp_ns + int(round((t_cam + stamp_latency_ms * 1e-3) * 1e9))
-        time_s = (scan.time_s - model.period_s / 2).astype(np.float32)
+        time_s = (scan.time_s - into).astype(np.float32)
         cloud = PointCloud(scan.xyz, scan.intensity, time_s, stamp, lidar_frame_id)
+        if lidar_stamp != "forward":
+            T_wl = traj.pose(t0 + into) @ rig.T_vehicle_lidar
         yield Frame(i, cloud, Image(pixels, cam_stamp, camera_frame_id), rig.camera, cam_stamp - stamp,
                     T_cam_lidar_gt=T_cl.copy(),
-                    meta={"T_world_lidar": T_wl, "T_world_cam": T_wc, "T_world_vehicle": traj.pose(t0 + model.period_s / 2),
+                    meta={"T_world_lidar": T_wl, "T_world_cam": T_wc, "T_world_vehicle": traj.pose(t0 + into),
                           "seed": int(seed), "lidar_model": rig.lidar_model, "ring": scan.ring, **extra})
 
 

@@ -15,6 +15,7 @@ from calib.geometry.spin_timing import (
     anchor_move_s,
     point_times_s,
     seam_in_view,
+    stamp_phase,
     sweep_timing,
     view_azimuth_deg,
 )
@@ -37,12 +38,13 @@ def test_firing_order_gives_each_points_time(drive):
     sweep_s = (drive[1].cloud.stamp_ns - a.cloud.stamp_ns) * 1e-9
     timing, phase, why = sweep_timing(a.cloud.xyz, None, sweep_s)  # the simulator's firing order, no ring field
     assert why == "" and timing.direction == -1 and abs(timing.seam_deg - 180.0) < 1.0
-    # the camera looks forward: its view centre is faced half a sweep in, at the stamp (the image's: gap 0)
+    # the camera looks forward and is exposed at the scan's stamp (gap 0): the stamp is half a sweep in
     assert a.gap_ns == 0 and abs(view_azimuth_deg(a.T_cam_lidar_gt)) < 5.0
-    t = point_times_s(timing, phase, a.T_cam_lidar_gt, 0.0)
-    err = t - a.cloud.time_s
-    near = np.linalg.norm(a.cloud.xyz, axis=1) > 1.0
+    stamp, follows_view, why = stamp_phase(timing, a.T_cam_lidar_gt, 80.0, 0.0, 1.0)
     view_off = timing.phase(view_azimuth_deg(a.T_cam_lidar_gt)) - 0.5  # the camera's few degrees off forward
+    assert why == "" and follows_view and stamp == pytest.approx(0.5 + view_off)
+    err = point_times_s(timing, phase, stamp) - a.cloud.time_s
+    near = np.linalg.norm(a.cloud.xyz, axis=1) > 1.0
     assert np.percentile(np.abs(err[near] + view_off * sweep_s), 99) < 1e-4  # to 0.1 ms but for the seam's few
     # stored ring by ring (KITTI's .bin, an organised cloud) the same times come out
     order = np.argsort(a.meta["ring"], kind="stable")
@@ -96,19 +98,26 @@ def test_a_scan_without_times_is_deskewed_from_its_sweep(drive):
     # (the camera a few degrees off forward: the times' constant differs by that, a few mm at 8 m/s)
     edges = np.linalg.norm(swept.meta["depth_edges"] - timed.meta["depth_edges"], axis=1)
     assert np.percentile(edges, 99) < 0.005
-    timing, T_view = swept.meta["sweep"]
-    assert T_view is a.T_cam_lidar_gt and timing.direction == -1
+    timing, T_view, follows_view, stamp = swept.meta["sweep"]
+    assert T_view is a.T_cam_lidar_gt and timing.direction == -1 and follows_view and abs(stamp - 0.5) < 0.01
     assert timing.sweep_s == pytest.approx((b.cloud.stamp_ns - a.cloud.stamp_ns) * 1e-9)
     # the sweep's period is the topic's spacing where the log's reader gives it (a dropped scan doubles a pair's)
     meta = {"neighbour_cloud": b.cloud, "lidar_period_ns": 99_000_000}
     assert deskew_frame(replace(untimed, meta=meta), T_view=a.T_cam_lidar_gt)[0].meta["sweep"][0].sweep_s == 0.099
-    # a free-running camera: the LiDAR faces the view centre at the log's median gap, this image 20 ms after it
-    # (its scan then moved by its motion over those 20 ms); one a whole sweep from it is on the same beat
-    for median_ns, moved_s in ((a.gap_ns - 20_000_000, 0.02), (a.gap_ns - int(round(1e9 * timing.sweep_s)), 0.0)):
-        meta = {"neighbour_cloud": b.cloud, "median_gap_ns": median_ns}
-        free, _, _ = deskew_frame(replace(untimed, meta=meta), T_view=a.T_cam_lidar_gt)
-        want = deskew(swept.cloud.xyz, np.full(len(a.cloud), -moved_s), motion.twist)
-        assert np.percentile(np.linalg.norm(free.cloud.xyz - want, axis=1), 99) < 1e-4
+    # a triggered camera whose images come 25 ms after a scan's stamp, looking where the sweep is 25 ms before its
+    # middle (nuScenes' front cameras against the scan before): that scan was stamped at its sweep's end, 100 ms
+    # after the crossing its points saw, not 25 ms before (its points a whole sweep older than the image)
+    left = a.T_cam_lidar_gt @ make_T(rot_z(-np.pi / 2), np.zeros(3))
+    meta = {"neighbour_cloud": b.cloud, "gap_phase_ns": 25e6, "gap_coherence": 1.0}
+    late = deskew_frame(replace(untimed, meta=meta), T_view=left)[0].meta["sweep"]
+    assert late[2] and abs(late[3] - 1.0) < 0.01
+    # a free-running camera (its images anywhere in the sweep): the scan taken as stamped at its last firing,
+    # half a sweep later than this one's (each point's time half a sweep earlier: moved by its twist over that)
+    meta = {"neighbour_cloud": b.cloud, "gap_phase_ns": 0.0, "gap_coherence": 0.3}
+    free, _, _ = deskew_frame(replace(untimed, meta=meta), T_view=a.T_cam_lidar_gt)
+    assert free.meta["sweep"][2:] == (False, 1.0)
+    want = deskew(a.cloud.xyz, a.cloud.time_s - 0.5 * timing.sweep_s, motion.twist)
+    assert np.percentile(np.linalg.norm(free.cloud.xyz - want, axis=1), 99) < 3e-3
     back = a.T_cam_lidar_gt @ make_T(rot_z(np.pi), np.zeros(3))
     kept, _, why = deskew_frame(replace(untimed, meta={"neighbour_cloud": b.cloud}), T_view=back)
     assert why == "" and kept.meta["point_times"] == "none" and "seam" in kept.meta["why_no_times"]

@@ -5,10 +5,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from calib.errors import InputError
 from calib.geometry.camera import pixel_rays, project_lidar
 from calib.geometry.se3 import invert
 from calib.sim.render import SimScene
-from calib.sim.rig import small
+from calib.sim.rig import get_rig, small
 from calib.sim.sampler import SimSampler
 from calib.sim.sequence import simulate_drive
 
@@ -146,3 +147,18 @@ def test_a_rolling_shutter_exposes_each_row_at_its_own_instant() -> None:
         then = next(simulate_drive(3, 1, rig, time_offset_ms=offset_ms, **kw)).meta["depth"]  # wherever the car is)
         assert agree(rolling.meta["depth"][row], then[row]) > 0.99
         assert agree(glob.meta["depth"][row], then[row]) < moved  # the car moved 45 cm
+
+
+def test_scans_stamped_at_their_sweeps_end() -> None:
+    """lidar_stamp="end": the same sweep, its stamp half a sweep later, its points' times half a sweep earlier
+    against it (the last firing at 0), the camera's exposure where it was."""
+    rig = get_rig("small")
+    kw = dict(speed_mps=8.0, column_scale=0.5, nthreads=2)
+    forward, end = (next(simulate_drive(3, 1, rig, lidar_stamp=s, **kw)) for s in ("forward", "end"))
+    assert end.cloud.stamp_ns - forward.cloud.stamp_ns == 50_000_000 and end.gap_ns == forward.gap_ns - 50_000_000
+    assert end.image.stamp_ns == forward.image.stamp_ns
+    np.testing.assert_array_equal(end.cloud.xyz, forward.cloud.xyz)
+    np.testing.assert_allclose(end.cloud.time_s, forward.cloud.time_s - 0.05, atol=1e-7)
+    assert -0.1 <= end.cloud.time_s.min() and end.cloud.time_s.max() <= 0.0
+    with pytest.raises(InputError, match="lidar_stamp must be one of"):
+        next(simulate_drive(3, 1, rig, lidar_stamp="start", **kw))
