@@ -112,15 +112,17 @@ UNTIMED_SWEEP = [(13, "hdl64", "kitti_like", 8.0, 0.0, 16), (13, "hdl64", "kitti
                  (21, "vlp32c", "kitti_like", 15.0, 0.0, 16), (61, "hdl64", "side", 8.0, -25.0, 16),
                  (61, "hdl64", "side", 8.0, 0.0, 16), (61, "vlp32c", "rear", 8.0, 0.0, 16),
                  (71, "hdl64", "fisheye", 8.0, 0.0, 40, "weave"), (61, "hdl64", "side", 8.0, 0.0, 40, "swing"),
-                 (61, "hdl64", "side", 8.0, -25.0, 16, "end"), (13, "hdl64", "kitti_like", 15.0, 0.0, 16, "end")]
+                 (61, "hdl64", "side", 8.0, -25.0, 16, "end"), (13, "hdl64", "kitti_like", 15.0, 0.0, 16, "end"),
+                 (61, "vlp32c", "rear", 8.0, -49.0, 16, "end")]
 # (seed, LiDAR, rig, speed m/s, camera exposure minus the LiDAR's forward-facing instant (ms), frames[, how]), each
 # drive written twice, with its points' times and without (session 29; calib/geometry/spin_timing.py): the side
 # camera exposed as the LiDAR faces it (-25 ms: nuScenes' triggering) and as it faces forward (KITTI's: its view's
 # points then 25 ms from its image, to the run a latency), the rear camera's view across the sweep's seam, the
 # fisheye drive weaving 1.5 m every 5 s (its turns need each scan's motion), a side drive's speed swinging 5 m/s
-# either side (where the latency check can tell those 25 ms), and two drives whose scans are stamped at their
+# either side (where the latency check can tell those 25 ms), and three drives whose scans are stamped at their
 # sweep's end (ROS's Velodyne drivers, nuScenes: a side camera's image then nearest the scan before the one its
-# crossing is in, as nuScenes' front cameras are; a forward one's half a sweep from both)
+# crossing is in, as nuScenes' front cameras are; a forward one's half a sweep from both; a rear camera exposed
+# as the LiDAR faces it, the sweep's seam across its view, as nuScenes' back-left camera)
 UNTIMED_HOW = {"weave": {"weave_m": 1.5, "weave_period_s": 5.0}, "swing": {"speed_swing_mps": 5.0},
                "end": {"lidar_stamp": "end"}}
 

@@ -7,9 +7,9 @@ direction from the order its returns are stored in; calib then takes each point'
 LiDAR facing each camera's view centre at that camera's exposure (a camera triggered by the LiDAR's pass). The
 dataset's file names carry each sensor's stamp. This prints, per camera, its exposure before the LiDAR's stamp as
 logged beside the one the inferred sweep predicts (the camera exposed as the LiDAR faced its view centre, under
-the dataset's extrinsic; the LiDAR's stamp a constant from the sweep's end, the mean over the six), and whether
-calib would time that camera's scans (not where the sweep's seam lies in its view). Validation only: nothing in
-calib is fitted to it.
+the dataset's extrinsic; the LiDAR's stamp a constant from the sweep's end, the mean over the six), and where in
+the sweep calib places the scans' stamp from that camera's images (spin_timing.stamp_phase: one value for all six
+if the model holds). Validation only: nothing in calib is fitted to it.
 """
 
 from __future__ import annotations
@@ -24,10 +24,9 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from calib.geometry.spin_timing import seam_in_view, sweep_timing, view_azimuth_deg  # noqa: E402
+from calib.geometry.spin_timing import stamp_phase, sweep_timing, view_azimuth_deg  # noqa: E402
 
 SWEEP_S = 0.05  # nuScenes' LiDAR turns at 20 Hz
-VIEW_DEG = 70.0  # its cameras' horizontal view
 
 
 def main() -> None:
@@ -54,15 +53,15 @@ def main() -> None:
         T_static = np.array(f["T_lidar_to_cam_static"])
         predicted = (1.0 - timing.phase(view_azimuth_deg(T_static))) * SWEEP_S  # before a stamp at the sweep's end
         logged = (lidar_us - _stamp_us(f["image"])) * 1e-6
-        rows.append((f["frame_id"], predicted, logged, seam_in_view(timing, T_static, VIEW_DEG)))
+        stamp = stamp_phase(timing, T_static, -logged, 1.0)[0]  # calib's, from this camera's images (all there)
+        rows.append((f["frame_id"], predicted, logged, stamp))
     offset = float(np.mean([r[2] - r[1] for r in rows]))
     print(f"the LiDAR's stamp {1e3 * offset:+.2f} ms from the sweep's end (the mean over the six)\n")
     print("| camera | exposure before the LiDAR's stamp: logged (ms) | from the sweep (ms) | difference, less the mean "
-          "(ms) | timed from the sweep |")
+          "(ms) | the scans' stamp calib places from it (of a turn) |")
     print("|---|---|---|---|---|")
-    for name, p, m, seam in rows:
-        print(f"| {name} | {1e3 * m:.2f} | {1e3 * (p + offset):.2f} | {1e3 * (m - p - offset):+.2f} | "
-              f"{'no: the seam is in its view' if seam else 'yes'} |")
+    for name, p, m, stamp in rows:
+        print(f"| {name} | {1e3 * m:.2f} | {1e3 * (p + offset):.2f} | {1e3 * (m - p - offset):+.2f} | {stamp:.3f} |")
 
 
 def _stamp_us(path: str) -> int:

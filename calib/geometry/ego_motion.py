@@ -231,7 +231,7 @@ def _times_from_sweep(frame: Frame, sweep_s: float, latency_s: float, T_view: np
     timing, phase, why = sweep_timing(frame.cloud.xyz, frame.cloud.ring, sweep_s)
     if timing is not None:
         gap_s = frame.meta.get("gap_phase_ns", frame.gap_ns) * 1e-9 + latency_s
-        stamp, follows_view, why = stamp_phase(timing, T_view, view_deg, gap_s, frame.meta.get("gap_coherence", 1.0))
+        stamp, follows_view, why = stamp_phase(timing, T_view, gap_s, frame.meta.get("gap_coherence", 1.0))
     if why:  # all at the instant the LiDAR faced the camera: the image's stamp as logged
         return np.full(len(frame.cloud), frame.gap_ns * 1e-9 + latency_s), {
             "point_times": "none", "why_no_times": why, "view_smear_m": motion.speed_mps * sweep_s * view_deg / 360.0}

@@ -4,15 +4,16 @@ A spinning LiDAR publishes its returns in firing order (Velodyne's packets, nuSc
 along each ring the azimuth turns one way, from the sweep's seam (where one scan ends and the next begins)
 round to it again. The fraction of the sweep a point is into (its phase) is its azimuth from the seam in the
 direction of the turn; times the sweep's period (the scans' spacing) it is the point's time, up to a constant.
-The constant is taken so that the LiDAR faced the camera's view centre at the image's stamp as logged
-(calib.geometry.ego_motion.deskew_frame's assumption for such scans, true of a camera triggered as the LiDAR
-sweeps past it: KITTI's, nuScenes'). The view centre comes from a reference extrinsic: the run's start at
-stage 1b (its prior, or the start sweep's pick); stage 4 moves each scan on where the answer looks elsewhere
-(``anchor_move_s``: a shift of the whole scan's times, the scan moved by its twist over it).
+The constant is where in its sweep the scan is stamped (``stamp_phase``), from where the images fall in the
+sweep: a camera triggered by the LiDAR's pass (KITTI's, nuScenes': every image at one point of the sweep) is
+exposed as the LiDAR faces its view centre, at its stamp as logged, which places the scans' stamp; with a
+free-running camera the scans are taken as stamped at their last firing. The view centre comes from a reference
+extrinsic: the run's start at stage 1b (its prior, or the start sweep's pick); stage 4 moves each scan on where
+the answer looks elsewhere (``anchor_move_s``: a shift of the whole scan's times, the scan moved by its twist over
+it; calib/sweep_anchor.py).
 
-Where the order does not follow a sweep (a cloud sorted or filtered, a solid-state LiDAR's pattern), or the
-seam lies in the camera's view (half its points then a sweep from the other half, one way or the other, which
-the stamps cannot tell), no times are inferred: the scan is used as it is, and the run says why.
+Where the order does not follow a sweep (a cloud sorted or filtered, a solid-state LiDAR's pattern), no times are
+inferred: the scan is used as it is, and the run says why.
 """
 
 from __future__ import annotations
@@ -123,32 +124,23 @@ def _wrapped(deg: np.ndarray) -> np.ndarray:
     return (deg + 180.0) % 360.0 - 180.0
 
 
-def stamp_phase(timing: SweepTiming, T_view: np.ndarray | None, view_deg: float, gap_phase_s: float,
-                coherence: float) -> tuple[float | None, bool, str]:
+def stamp_phase(timing: SweepTiming, T_view: np.ndarray | None, gap_phase_s: float, coherence: float
+                ) -> tuple[float | None, bool, str]:
     """(where in its sweep a scan is stamped, 0..1 of a turn; whether that follows the camera's view; "") or
     (None, False, why not), from where the images fall in the sweep.
 
     A camera triggered by the LiDAR's pass (``coherence``, gap_phase's, at least MIN_COHERENCE: every image at one
     point of the sweep, ``gap_phase_s`` from the scans' stamps as logged) is exposed as the LiDAR faces its view
     centre (under ``T_view``), which puts the stamp ``gap_phase_s`` after that (modulo a turn, taken within
-    STAMP_WINDOW); it cannot be told where the seam lies in the camera's view (which side of it the crossing
-    was). A free-running camera's images fall anywhere in the sweep, and the scans are taken as stamped at their
-    last firing (FREE_RUNNING_STAMP)."""
+    STAMP_WINDOW). The seam may lie in the camera's view: the points either side of it are then a sweep apart in
+    time, as they were measured. A free-running camera's images fall anywhere in the sweep, and the scans are
+    taken as stamped at their last firing (FREE_RUNNING_STAMP)."""
     if coherence < MIN_COHERENCE:
         return FREE_RUNNING_STAMP, False, ""
     if T_view is None:
         return None, False, "no extrinsic to find the camera's view under"
-    if seam_in_view(timing, T_view, view_deg):
-        return None, False, f"its seam (where the sweep begins, {timing.seam_deg:.0f} deg) lies in the camera's view"
     s = float(timing.phase(view_azimuth_deg(T_view))) - gap_phase_s / timing.sweep_s
     return (s - STAMP_WINDOW[0]) % 1.0 + STAMP_WINDOW[0], True, ""
-
-
-def seam_in_view(timing: SweepTiming, T_cam_lidar: np.ndarray, view_deg: float) -> bool:
-    """Whether the sweep's seam lies within the camera's horizontal view (``view_deg`` wide) under ``T_cam_lidar``."""
-    p = float(timing.phase(view_azimuth_deg(T_cam_lidar)))
-    half = min(view_deg, 359.0) / 720.0
-    return p < half or p > 1.0 - half
 
 
 def point_times_s(timing: SweepTiming, phase: np.ndarray, stamp: float) -> np.ndarray:
@@ -164,5 +156,5 @@ def anchor_move_s(timing: SweepTiming, T_from: np.ndarray, T_to: np.ndarray) -> 
     return ((d + 0.5) % 1.0 - 0.5) * timing.sweep_s  # the nearer way round: across the seam it is a guess either way
 
 
-__all__ = ["SweepTiming", "anchor_move_s", "azimuth_deg", "point_times_s", "seam_in_view", "stamp_phase",
+__all__ = ["SweepTiming", "anchor_move_s", "azimuth_deg", "point_times_s", "stamp_phase",
            "sweep_timing", "view_azimuth_deg"]

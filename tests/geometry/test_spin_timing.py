@@ -14,7 +14,6 @@ from calib.geometry.spin_timing import (
     SweepTiming,
     anchor_move_s,
     point_times_s,
-    seam_in_view,
     stamp_phase,
     sweep_timing,
     view_azimuth_deg,
@@ -40,7 +39,7 @@ def test_firing_order_gives_each_points_time(drive):
     assert why == "" and timing.direction == -1 and abs(timing.seam_deg - 180.0) < 1.0
     # the camera looks forward and is exposed at the scan's stamp (gap 0): the stamp is half a sweep in
     assert a.gap_ns == 0 and abs(view_azimuth_deg(a.T_cam_lidar_gt)) < 5.0
-    stamp, follows_view, why = stamp_phase(timing, a.T_cam_lidar_gt, 80.0, 0.0, 1.0)
+    stamp, follows_view, why = stamp_phase(timing, a.T_cam_lidar_gt, 0.0, 1.0)
     view_off = timing.phase(view_azimuth_deg(a.T_cam_lidar_gt)) - 0.5  # the camera's few degrees off forward
     assert why == "" and follows_view and stamp == pytest.approx(0.5 + view_off)
     err = point_times_s(timing, phase, stamp) - a.cloud.time_s
@@ -68,19 +67,26 @@ def test_an_order_that_is_no_sweep_is_refused(drive):
     assert timing is None and "not once round" in why
 
 
-def test_the_seam_in_view_and_the_view_centre_taken_again():
+def test_the_stamp_placed_by_a_triggered_camera_and_the_view_centre_taken_again():
     timing = SweepTiming(seam_deg=180.0, direction=-1, sweep_s=0.1)
     forward = make_T(np.array([[0.0, -1.0, 0.0], [0.0, 0.0, -1.0], [1.0, 0.0, 0.0]]), np.zeros(3))
     assert abs(view_azimuth_deg(forward)) < 1e-9
     back = forward @ make_T(rot_z(np.pi), np.zeros(3))  # the camera turned to face backwards
     left = forward @ make_T(rot_z(-np.pi / 2), np.zeros(3))  # (T_cam_lidar R: the camera turned by R^T)
     assert abs(abs(view_azimuth_deg(back)) - 180.0) < 1e-9 and abs(view_azimuth_deg(left) - 90.0) < 1e-9
-    assert not seam_in_view(timing, forward, 90.0) and seam_in_view(timing, back, 90.0)
     # turning clockwise from behind, the LiDAR faces left a quarter sweep after the seam, forward half a sweep
     assert timing.phase(90.0) == pytest.approx(0.25) and timing.phase(0.0) == pytest.approx(0.5)
+    # a forward camera's images at the scans' stamps: stamped half a sweep in; 50 ms before them: at the end
+    assert stamp_phase(timing, forward, 0.0, 1.0) == (pytest.approx(0.5), True, "")
+    assert stamp_phase(timing, forward, -0.05, 1.0)[0] == pytest.approx(1.0)
+    # a back camera's (the seam in its view), 50 ms after a stamp at the sweep's middle: the same stamp either side
+    assert stamp_phase(timing, back, 0.05, 1.0)[0] == pytest.approx(0.5)
+    assert stamp_phase(timing, back @ make_T(rot_z(0.01), np.zeros(3)), 0.05, 1.0)[0] == pytest.approx(0.5, abs=0.01)
+    # a free-running camera: stamped at the last firing, whatever it looks at; no extrinsic: no stamp
+    assert stamp_phase(timing, left, 0.013, 0.2) == (1.0, False, "")
+    assert stamp_phase(timing, None, 0.0, 1.0)[0] is None
     assert anchor_move_s(timing, forward, left) == pytest.approx(-0.025)  # faced 25 ms earlier: times 25 ms later
-    assert anchor_move_s(timing, back, forward) == pytest.approx(-0.05) or anchor_move_s(timing, back, forward) == \
-        pytest.approx(0.05)  # across the seam: half a sweep either way
+    assert abs(anchor_move_s(timing, back, forward)) == pytest.approx(0.05)  # across the seam: half a sweep either way
 
 
 def test_a_scan_without_times_is_deskewed_from_its_sweep(drive):
@@ -118,10 +124,14 @@ def test_a_scan_without_times_is_deskewed_from_its_sweep(drive):
     assert free.meta["sweep"][2:] == (False, 1.0)
     want = deskew(a.cloud.xyz, a.cloud.time_s - 0.5 * timing.sweep_s, motion.twist)
     assert np.percentile(np.linalg.norm(free.cloud.xyz - want, axis=1), 99) < 3e-3
+    # a camera looking back across the seam, exposed as the LiDAR faced it (at the sweep's start, 50 ms before
+    # this scan's stamp): the scan's points either side of the seam a sweep apart, as they were measured
     back = a.T_cam_lidar_gt @ make_T(rot_z(np.pi), np.zeros(3))
-    kept, _, why = deskew_frame(replace(untimed, meta={"neighbour_cloud": b.cloud}), T_view=back)
-    assert why == "" and kept.meta["point_times"] == "none" and "seam" in kept.meta["why_no_times"]
-    np.testing.assert_array_equal(kept.cloud.xyz, a.cloud.xyz)
+    meta = {"neighbour_cloud": b.cloud, "gap_phase_ns": -50e6, "gap_coherence": 1.0}
+    seen, _, why = deskew_frame(replace(untimed, meta=meta), T_view=back)
+    assert why == "" and seen.meta["point_times"] == "sweep" and abs(seen.meta["sweep"][3] - 0.5) < 0.01
+    gap = np.linalg.norm(seen.cloud.xyz - timed.cloud.xyz, axis=1)
+    assert np.percentile(gap, 99) < 0.01, np.percentile(gap, 99)
 
 
 # nuScenes' exposures before its LiDAR's stamp (ms), from the sample's file names in ../shared/data/real
@@ -151,6 +161,7 @@ def test_nuscenes_sweep_read_from_its_order_times_its_six_cameras():
     residual = np.array([NUSCENES_EXPOSURE_MS[t] - ahead[t] for t in truth])
     assert len(residual) == 6 and np.ptp(residual) < 0.05, residual
     assert abs(residual.mean()) < 3.0  # the LiDAR stamped within 3 ms of the sweep's end as read
-    # the back-left camera looks across the seam: its scans are not timed
-    seams = {t for t, c in truth.items() if seam_in_view(timing, np.array(c["T_cam_lidar"]), 70.0)}
-    assert seams == {"/cam_back_left/image"}
+    # calib's stamp for each camera's runs, from its exposure's place (its images all there): 1.5 ms from the end
+    for t, c in truth.items():
+        stamp, follows_view, _ = stamp_phase(timing, np.array(c["T_cam_lidar"]), -NUSCENES_EXPOSURE_MS[t] * 1e-3, 1.0)
+        assert follows_view and abs(stamp - (1.0 + residual.mean() / 50.0)) < 0.002, (t, stamp)
