@@ -153,7 +153,8 @@ def anchor_move_s(timing: SweepTiming, T_from: np.ndarray, T_to: np.ndarray) -> 
     taken under (stamp_phase) is ``T_to``'s instead of ``T_from``'s (the scan then moves by its twist over minus
     this: ``deskew(xyz, -dt, twist, 0)``)."""
     d = float(timing.phase(view_azimuth_deg(T_to)) - timing.phase(view_azimuth_deg(T_from)))
-    return ((d + 0.5) % 1.0 - 0.5) * timing.sweep_s  # the nearer way round: across the seam it is a guess either way
+    return ((d + 0.5) % 1.0 - 0.5) * timing.sweep_s  # the nearer way round: a view moved across the seam moves a
+    # little, not a sweep (the stamp's phase then just outside STAMP_WINDOW, as stage 1b's choice of turn holds)
 
 
 __all__ = ["SweepTiming", "anchor_move_s", "azimuth_deg", "point_times_s", "stamp_phase",
