@@ -19,7 +19,7 @@ the truth it moved 0.14 deg there instead of 0.41, and from the network's rotati
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import cv2
 import numpy as np
@@ -192,6 +192,13 @@ class SceneFrame:
     twist: np.ndarray | None = None  # (6,) the LiDAR's body twist [w rad/s, v m/s] at its scan (ego_motion), or None
     sweep: tuple | None = None  # (spin_timing.SweepTiming, T_view, follows_view, stamp phase) where its points'
     # times came from its sweep, the stamp placed by the camera's view under T_view (ego_motion.deskew_frame)
+
+    def moved(self, move) -> SceneFrame:
+        """This frame with its points, depth edges and the ends of their spans each put through ``move`` ((N, 3)
+        LiDAR points -> the same moved: a rolling shutter's rows, a sweep's anchor); the maps shared, not copied."""
+        edges = move(self.edge_xyz)
+        spans = None if self.edge_span is None else move(self.edge_xyz + self.edge_span) - edges
+        return replace(self, xyz=move(self.xyz).astype(self.xyz.dtype, copy=False), edge_xyz=edges, edge_span=spans)
 
 
 def camera_key(camera: CameraModel) -> tuple:

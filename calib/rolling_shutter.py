@@ -58,12 +58,7 @@ def correct_scene(scene, T_cam_lidar: np.ndarray, readout_ms: float) -> int:
     for i, f in enumerate(scene):
         if f.twist is None or readout_s == 0.0:
             continue
-        edges = shutter_moved(f.edge_xyz, f.twist, T_cam_lidar, f.camera, readout_s)
-        spans = f.edge_span
-        if spans is not None:
-            spans = shutter_moved(f.edge_xyz + spans, f.twist, T_cam_lidar, f.camera, readout_s) - edges
-        xyz = shutter_moved(f.xyz, f.twist, T_cam_lidar, f.camera, readout_s).astype(f.xyz.dtype, copy=False)
-        scene[i] = replace(f, xyz=xyz, edge_xyz=edges, edge_span=spans)
+        scene[i] = f.moved(lambda xyz, f=f: shutter_moved(xyz, f.twist, T_cam_lidar, f.camera, readout_s))
         moved += 1
     return moved
 

@@ -5,14 +5,13 @@ triggered by the LiDAR's pass, the scan's stamp is placed in the sweep by the Li
 centre at the image's stamp (calib.geometry.spin_timing.stamp_phase, ego_motion.deskew_frame). At stage 1b the
 view centre is the run's start's (a prior, or the start sweep's pick), which may look elsewhere than the answer:
 each degree of azimuth between them is 1/360 of a sweep (0.28 ms at 10 Hz, 2 mm at 8 m/s) by which every point's
-time is off. (A free-running camera's scans are taken as stamped at their last firing: nothing to take again.) Stage 4 takes the view centre again under a reference extrinsic (the one a rolling
-shutter's rows are taken under: rolling_shutter.reference_extrinsic) and, where the answer looks elsewhere
-again, under the answer (rolling_shutter.refine_at_rows): the whole scan moved by its twist over the change.
+time is off (a free-running camera's scans are taken as stamped at their last firing: nothing to take again).
+Stage 4 takes the view centre again under a reference extrinsic (the one a rolling shutter's rows are taken under:
+rolling_shutter.reference_extrinsic) and, where the answer looks elsewhere again, under the answer
+(rolling_shutter.refine_at_rows): the whole scan moved by its twist over the change.
 """
 
 from __future__ import annotations
-
-from dataclasses import replace
 
 import numpy as np
 
@@ -31,13 +30,7 @@ def anchor_scene(scene, T_ref: np.ndarray | None, notes: list[str]) -> int:
             continue
         timing, T_view = f.sweep[:2]
         dt = anchor_move_s(timing, T_view, T_ref)
-        shift = -np.full(1, dt)
-        edges = deskew(f.edge_xyz, np.broadcast_to(shift, len(f.edge_xyz)), f.twist)
-        spans = f.edge_span
-        if spans is not None:
-            spans = deskew(f.edge_xyz + spans, np.broadcast_to(shift, len(spans)), f.twist) - edges
-        xyz = deskew(f.xyz, np.broadcast_to(shift, len(f.xyz)), f.twist).astype(f.xyz.dtype, copy=False)
-        scene[i] = replace(f, xyz=xyz, edge_xyz=edges, edge_span=spans)
+        scene[i] = f.moved(lambda xyz, f=f, dt=dt: deskew(xyz, np.full(len(xyz), -dt), f.twist))
         moved += 1
         most = max(most, abs(dt) * float(np.linalg.norm(f.twist[3:])))
     if most > 1e-3:
