@@ -129,6 +129,13 @@ def pixel_rays(uv: np.ndarray, camera: CameraModel) -> np.ndarray:
     return rays / np.linalg.norm(rays, axis=1, keepdims=True)
 
 
+def horizontal_view_deg(camera: CameraModel) -> float:
+    """The angle between the rays of the middle row's first and last pixels (through the camera's own lens model)."""
+    y = (camera.height - 1) / 2.0
+    a, b = pixel_rays(np.array([[0.0, y], [camera.width - 1.0, y]]), camera)
+    return float(np.degrees(np.arccos(np.clip(a @ b, -1.0, 1.0))))
+
+
 def resize_camera(camera: CameraModel, sx: float, sy: float) -> CameraModel:
     """Intrinsics of the image resized by (sx, sy); pixel-corner convention (OpenCV resize)."""
     K = camera.K.copy()

@@ -225,9 +225,10 @@ def _times_from_sweep(frame: Frame, sweep_s: float, latency_s: float, T_view: np
     Only a published ring field tells where one ring ends and the next begins (scan_lines' are guesses). Where
     its images fall in the sweep comes from calib.io.iter_frames (``meta["gap_phase_ns"]``, ``["gap_coherence"]``;
     the frame's own gap, triggered, where absent), as logged: ``latency_s`` after the exposures."""
+    from calib.geometry.camera import horizontal_view_deg
     from calib.geometry.spin_timing import point_times_s, stamp_phase, sweep_timing
 
-    view_deg = _view_width_deg(frame.camera)
+    view_deg = horizontal_view_deg(frame.camera)
     timing, phase, why = sweep_timing(frame.cloud.xyz, frame.cloud.ring, sweep_s)
     if timing is not None:
         gap_s = frame.meta.get("gap_phase_ns", frame.gap_ns) * 1e-9 + latency_s
@@ -237,15 +238,6 @@ def _times_from_sweep(frame: Frame, sweep_s: float, latency_s: float, T_view: np
             "point_times": "none", "why_no_times": why, "view_smear_m": motion.speed_mps * sweep_s * view_deg / 360.0}
     return point_times_s(timing, phase, stamp), {"point_times": "sweep",
                                                   "sweep": (timing, T_view, follows_view, stamp)}
-
-
-def _view_width_deg(camera) -> float:
-    """The angle between the rays of the middle row's first and last pixels (through the camera's own lens model)."""
-    from calib.geometry.camera import pixel_rays
-
-    y = (camera.height - 1) / 2.0
-    a, b = pixel_rays(np.array([[0.0, y], [camera.width - 1.0, y]]), camera)
-    return float(np.degrees(np.arccos(np.clip(a @ b / (np.linalg.norm(a) * np.linalg.norm(b)), -1.0, 1.0))))
 
 
 def deskew_notes(frames: list[Frame], speeds: list[float]) -> list[str]:

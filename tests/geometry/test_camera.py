@@ -75,3 +75,14 @@ def test_resize_and_crop_keep_projection_consistent():
     crop = crop_camera(cam, 100, 20, 512, 160)
     uv_c, _ = project_points(xyz, crop)
     assert np.allclose(uv_c, uv - [100, 20]) and crop.width == 512
+
+
+def test_horizontal_view_through_the_lens():
+    from calib.geometry.camera import horizontal_view_deg
+
+    K = np.array([[721.5, 0.0, 609.6], [0.0, 721.5, 172.9], [0.0, 0.0, 1.0]])
+    pinhole = CameraModel(K, np.zeros(5), 1242, 375, "plumb_bob")
+    want = np.degrees(np.arctan(609.6 / 721.5) + np.arctan((1241 - 609.6) / 721.5))
+    assert horizontal_view_deg(pinhole) == pytest.approx(want, abs=0.05)  # (undistort_pixels iterates)
+    barrel = CameraModel(K, np.array([-0.3, 0.1, 0.0, 0.0, 0.0]), 1242, 375, "plumb_bob")
+    assert horizontal_view_deg(barrel) > want + 5.0  # the same pixels see wider through a barrel-distorted lens
