@@ -14,7 +14,7 @@ import numpy as np
 
 from calib.frame_workers import frame_rng
 from calib.geometry.motion_heading import heading_error_deg, heading_yaw_start
-from calib.geometry.se3 import T_CAM_LIDAR_FORWARD, deviation, make_T, so3_exp
+from calib.geometry.se3 import T_CAM_LIDAR_FORWARD, deviation, make_T, optical_axis_yaw, so3_exp
 from calib.types import Frame
 
 FITTED_START = "yaw fitted to the direction of travel"  # start_candidates' label of that start
@@ -54,12 +54,8 @@ def start_candidates(prior_T: np.ndarray | None, count: int, heading: list = ())
                     (label, T) for label, T in labelled if heading_error_deg(T, heading) <= HEADING_KEEP_DEG]
         return labelled
 
-    def axis_yaw(T: np.ndarray) -> float:  # the optical axis' heading in the LiDAR frame
-        z = T[:3, :3].T @ np.array([0.0, 0.0, 1.0])
-        return float(np.arctan2(z[1], z[0]))
-
-    yaw = axis_yaw(prior_T)
-    off = [abs((axis_yaw(T) - yaw + np.pi) % (2 * np.pi) - np.pi) for T in hyps]
+    yaw = optical_axis_yaw(prior_T)
+    off = [abs((optical_axis_yaw(T) - yaw + np.pi) % (2 * np.pi) - np.pi) for T in hyps]
     return [("the --init prior", prior_T)] + [labelled[k] for k in np.argsort(off, kind="stable")[:2]]
 
 

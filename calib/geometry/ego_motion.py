@@ -257,8 +257,7 @@ def deskew_notes(frames: list[Frame], speeds: list[float]) -> list[str]:
                "the images anywhere in the sweep (a free-running camera): the scans taken as stamped at their last "
                "firing")
         notes.append(f"{kinds.count('sweep')} of {len(frames)} scans have no per-point times: each point's time taken "
-                     f"from its azimuth in the sweep (stored in firing order, turning "
-                     f"{'counter-clockwise' if timing.direction > 0 else 'clockwise'} from {timing.seam_deg:.0f} deg), "
+                     f"from its azimuth in the sweep (stored in firing order, turning {timing.describe()}), "
                      f"{how}; deskewed with scan-to-scan ego-motion ({speed})")
     if "none" in kinds:
         left = [f for f in frames if f.meta.get("point_times") == "none"]

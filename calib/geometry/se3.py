@@ -202,6 +202,12 @@ def nearest_rotation(M: np.ndarray) -> np.ndarray:
     return U @ D @ Vt
 
 
+def optical_axis_yaw(T_cam_lidar: np.ndarray) -> float:
+    """Heading (rad, atan2(y, x)) of the camera's optical axis (camera z) in the LiDAR frame: R^T e_z."""
+    z = np.asarray(T_cam_lidar, np.float64)[:3, :3].T @ np.array([0.0, 0.0, 1.0])
+    return float(np.arctan2(z[1], z[0]))
+
+
 def is_rigid(T: np.ndarray, tol: float = 1e-4) -> bool:
     """True when T is a finite 4x4 with an orthonormal, det +1 rotation and a [0 0 0 1] last row."""
     T = np.asarray(T, dtype=np.float64)

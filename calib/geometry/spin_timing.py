@@ -22,6 +22,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from calib.geometry.se3 import optical_axis_yaw
+
 MIN_STEP_DEG, MAX_STEP_DEG = 0.01, 5.0  # a ring's azimuth steps that count: beyond jitter, short of a gap's jump
 MIN_TURNING = 0.9  # the share of its steps along the sweep that must turn one way (the simulator's 1.0)
 MIN_RETURNS = 1000  # fewer cannot tell an order from chance
@@ -47,6 +49,9 @@ class SweepTiming:
     direction: int  # +1: counter-clockwise seen from above (azimuth growing), -1: clockwise
     sweep_s: float  # one turn (the spacing of consecutive scans)
 
+    def describe(self) -> str:
+        return f"{'counter-clockwise' if self.direction > 0 else 'clockwise'} from {self.seam_deg:.0f} deg"
+
     def phase(self, azimuth_deg) -> np.ndarray:
         """Fraction of the sweep (0..1) at which the LiDAR faced ``azimuth_deg``."""
         return np.mod(self.direction * (np.asarray(azimuth_deg, np.float64) - self.seam_deg), 360.0) / 360.0
@@ -58,9 +63,8 @@ def azimuth_deg(xyz: np.ndarray) -> np.ndarray:
 
 
 def view_azimuth_deg(T_cam_lidar: np.ndarray) -> float:
-    """Azimuth (LiDAR frame) of the camera's optical axis."""
-    axis = np.asarray(T_cam_lidar, np.float64)[2, :3]  # the optical axis (camera z) in the LiDAR frame: R^T e_z
-    return float(np.degrees(np.arctan2(axis[1], axis[0])))
+    """Azimuth (deg, LiDAR frame) of the camera's optical axis."""
+    return float(np.degrees(optical_axis_yaw(T_cam_lidar)))
 
 
 def sweep_timing(xyz: np.ndarray, ring: np.ndarray | None, sweep_s: float

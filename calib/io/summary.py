@@ -124,8 +124,8 @@ def _lidar_points(log, topic: str, period_ns: float | None) -> dict[str, Any]:
         entry["point_times"] = "field"
     else:
         timing, _, why = sweep_timing(cloud.xyz, cloud.ring, (period_ns or 1e8) * 1e-9)
-        entry["point_times"] = (f"none: each taken from its sweep ({'counter-clockwise' if timing.direction > 0 else 'clockwise'} "
-                                f"from {timing.seam_deg:.0f} deg)" if timing else f"none, nor from its sweep: {why}")
+        entry["point_times"] = (f"none: each taken from its sweep ({timing.describe()})" if timing
+                                else f"none, nor from its sweep: {why}")
     return entry
 
 

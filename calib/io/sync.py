@@ -68,6 +68,7 @@ class SyncPlan:
     dropped: int  # scans with no image within tolerance (or whose nearest image went to a closer scan)
     use_receive_time: bool
     gap_stats_ms: dict[str, float] = field(default_factory=dict)  # |gap| of kept pairs: min, median, p90, max
+    gap_phase: dict[str, float] = field(default_factory=dict)  # where in the LiDAR's period the images fall (gap_phase)
     camera_frame_id: str = ""  # header.frame_id of the first image / scan (to look up a tf_static prior)
     lidar_frame_id: str = ""
     # log time of every message on the camera / LiDAR topic in log order (iter_frames addresses the chosen
@@ -92,15 +93,15 @@ def gap_stats_ms(gaps_ns: np.ndarray) -> dict[str, float]:
     return {"min": float(a.min()), "median": float(np.median(a)), "p90": float(np.percentile(a, 90)), "max": float(a.max())}
 
 
-def gap_phase(plan: SyncPlan) -> dict[str, float]:
+def gap_phase(gaps_ns: np.ndarray, lidar_period_ns: int | None) -> dict[str, float]:
     """Where in the LiDAR's period its images fall: ``gap_phase_ns``, the circular mean of the pairs' gaps modulo
     the period (-period/2..period/2), and ``gap_coherence``, its resultant length (1: every image at one point of
     the sweep, a camera triggered by the LiDAR; near 0: a free-running camera). Empty without a period."""
-    if not plan.lidar_period_ns or not plan.pairs:
+    if not lidar_period_ns or not len(gaps_ns):
         return {}
-    angle = 2 * np.pi * np.array([p.gap_ns for p in plan.pairs], np.float64) / plan.lidar_period_ns
+    angle = 2 * np.pi * np.asarray(gaps_ns, np.float64) / lidar_period_ns
     mean = np.mean(np.exp(1j * angle))
-    return {"gap_phase_ns": float(np.angle(mean) / (2 * np.pi) * plan.lidar_period_ns), "gap_coherence": float(abs(mean))}
+    return {"gap_phase_ns": float(np.angle(mean) / (2 * np.pi) * lidar_period_ns), "gap_coherence": float(abs(mean))}
 
 
 def _median_period(stamps: np.ndarray) -> int | None:
@@ -315,6 +316,7 @@ def plan_from_stamps(
         camera_period_ns=_median_period(image_ns), num_scans=int(scan_ns.size), num_images=int(image_ns.size),
         dropped=int(scan_ns.size - kept.size), use_receive_time=use_receive_time,
         gap_stats_ms=gap_stats_ms(np.array([p.gap_ns for p in pairs], dtype=np.int64)),
+        gap_phase=gap_phase(np.array([p.gap_ns for p in pairs], dtype=np.int64), lidar_period),
     )
 
 
@@ -434,7 +436,7 @@ def _decode_pair(log: Log, plan: SyncPlan, pair: SyncPair, halves: dict[str, tup
         raise IntrinsicsError(f"intrinsics from {plan.intrinsics_source} are for {camera.width}x{camera.height} but "
                               f"{plan.camera_topic} images are {image.width}x{image.height}: pass matching --intrinsics")
     meta = {"scan_log_time_ns": scan_log_ns, "image_log_time_ns": image_log_ns, "scan_seq": pair.scan_seq,
-            "image_seq": pair.image_seq, "lidar_period_ns": plan.lidar_period_ns, **gap_phase(plan)}
+            "image_seq": pair.image_seq, "lidar_period_ns": plan.lidar_period_ns, **plan.gap_phase}
     if _NEIGHBOUR in halves:
         meta["neighbour_cloud"] = decode_pointcloud2(log.decode(plan.lidar_topic, halves[_NEIGHBOUR][1]), xyz_only=True)
     return Frame(
