@@ -198,16 +198,20 @@ def eval_cmd(data, protocol, weights, noise, occlusion, methods, out_dir, max_sa
 @click.option("--lidar-stamp", type=click.Choice(["forward", "end"]), default="forward", show_default=True,
               help="Where in its sweep each scan is stamped: facing forward (KITTI-like) or at its last firing (ROS's "
                    "Velodyne drivers, nuScenes).")
+@click.option("--ego-body", type=click.Choice(["none", "hood"]), default="none", show_default=True,
+              help="Draw the ego vehicle's body into the lower part of every image (a bonnet under a forward "
+                   "camera, a boot lid under a rear one), as real cars' cameras see it.")
 @_handle_errors
 def sim(output, seed, frames, camera, lidar_model, fmt, time_offset_ms, stamp_latency_ms, speed_swing, readout_ms,
-        weave_m, weave_period_s, image_encoding, write_tf, point_times, lidar_stamp) -> None:
+        weave_m, weave_period_s, image_encoding, write_tf, point_times, lidar_stamp, ego_body) -> None:
     """Write a synthetic drive log with exact ground truth (OUTPUT plus OUTPUT's .gt.yaml)."""
     from calib.sim.writers import make_log
 
     paths = make_log(output, seed=seed, frames=frames, lidar_model=lidar_model, camera=camera, fmt=fmt,
                      time_offset_ms=time_offset_ms, image_encoding=image_encoding, write_tf=write_tf,
                      stamp_latency_ms=stamp_latency_ms, speed_swing_mps=speed_swing, readout_ms=readout_ms,
-                     weave_m=weave_m, weave_period_s=weave_period_s, point_times=point_times, lidar_stamp=lidar_stamp)
+                     weave_m=weave_m, weave_period_s=weave_period_s, point_times=point_times, lidar_stamp=lidar_stamp,
+                     ego_body=ego_body)
     click.echo(f"wrote {paths['log']} and {paths['ground_truth']}")
 
 

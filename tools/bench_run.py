@@ -139,6 +139,19 @@ def untimed_sweep_logs() -> list[tuple[Path, Path]]:
     return out
 
 
+EGO_BODY_SWEEP = [(13, "hdl64", "kitti_like"), (21, "vlp32c", "kitti_like"), (37, "hdl64", "kitti_like"),
+                  (61, "hdl64", "rear"), (67, "vlp32c", "rear"), (71, "hdl64", "wide"), (71, "hdl64", "fisheye")]
+# (seed, LiDAR, rig): 16-frame drives of SEED_SWEEP's (or its mounts), each also written with the ego vehicle's
+# body in the lower part of its images (session 30; calib.sim.ego_body: a bonnet under the forward cameras, a
+# boot lid under the rear one, as nuScenes' back camera sees its car)
+
+
+def ego_body_sweep_logs() -> list[tuple[Path, Path]]:
+    """The EGO_BODY_SWEEP drives, each as (without, with the body) logs one after the other, made on first use."""
+    return [_sim_log(CACHE / "ego_body", seed, lidar, 16, rig, f"_{body}", ego_body=body)
+            for seed, lidar, rig in EGO_BODY_SWEEP for body in ("none", "hood")]
+
+
 def seed_sweep_logs() -> list[tuple[Path, Path]]:
     """More synthetic drives beside the default ones (other streets, other LiDARs), made on first use."""
     return [_sim_log(CACHE, seed, lidar, frames, mount[0] if mount else "kitti_like", "", write_tf=True)
@@ -271,6 +284,9 @@ def main() -> None:
                     help="also the drives of TURN_SWEEP (weaving: the rotation the rig's turns give; made on first use)")
     ap.add_argument("--untimed-sweep", action="store_true",
                     help="also the drives of UNTIMED_SWEEP, with and without their points' times (made on first use)")
+    ap.add_argument("--ego-body-sweep", action="store_true",
+                    help="also the drives of EGO_BODY_SWEEP, without and with the ego vehicle's body in view (made on "
+                         "first use)")
     args = ap.parse_args()
     from calib.model.api import load_estimator
 
@@ -282,6 +298,8 @@ def main() -> None:
         logs += turn_sweep_logs()
     if args.untimed_sweep:
         logs += untimed_sweep_logs()
+    if args.ego_body_sweep:
+        logs += ego_body_sweep_logs()
     overrides = {k: yaml.safe_load(v) for k, v in (kv.split("=", 1) for kv in args.set)}
     config = RunConfig.from_dict({"max_frames": args.max_frames, **overrides})
     if overrides:

@@ -20,6 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from calib.errors import InputError
+from calib.sim.ego_body import EGO_BODIES, composite_body, hood_mesh
 from calib.sim.imaging import develop, random_imaging
 from calib.sim.lidar import get_lidar_model
 from calib.sim.render import SimScene, random_lighting, render_lidar, render_radiance
@@ -75,7 +76,8 @@ def simulate_drive(seed: int, num_frames: int, rig: Rig, time_offset_ms: float =
                    column_scale: float = 1.0, camera_frame_id: str = "camera_optical",
                    lidar_frame_id: str = "lidar", nthreads: int = 0, keep_depth: bool = False,
                    speed_swing_mps: float = 0.0, stamp_latency_ms: float = 0.0, weave_m: float | None = None,
-                   weave_period_s: float = 9.0, readout_ms: float = 0.0, lidar_stamp: str = "forward") -> Iterator[Frame]:
+                   weave_period_s: float = 9.0, readout_ms: float = 0.0, lidar_stamp: str = "forward",
+                   ego_body: str = "none") -> Iterator[Frame]:
     """Yield ``num_frames`` synchronized Frames of one drive; ``Frame.meta`` holds the world poses.
 
     Deterministic per seed. ``T_cam_lidar_gt`` is the rig's ground truth on every frame; ``gap_ns`` is the
@@ -85,7 +87,8 @@ def simulate_drive(seed: int, num_frames: int, rig: Rig, time_offset_ms: float =
     5 s turns the car at up to 0.3 rad/s. ``readout_ms``: a rolling shutter's readout, top row to bottom row
 (0: a global shutter). ``keep_depth`` adds the camera's z-depth image (H, W) f32 (m, inf = sky)
     as ``meta["depth"]``. ``lidar_stamp``: "end" stamps each scan at its sweep's last firing instead of its
-    forward-facing instant (the camera's exposure as before: the gaps then half a sweep less).
+    forward-facing instant (the camera's exposure as before: the gaps then half a sweep less). ``ego_body``:
+    "hood" draws the ego vehicle's body into the lower part of every image (calib.sim.ego_body), "none" not.
     """
     if num_frames < 1:
         raise InputError(f"num_frames must be >= 1, got {num_frames}")
@@ -93,6 +96,9 @@ def simulate_drive(seed: int, num_frames: int, rig: Rig, time_offset_ms: float =
         raise InputError(f"lidar_stamp must be one of {', '.join(LIDAR_STAMPS)}, got {lidar_stamp!r}")
     if not 0.0 <= readout_ms <= 100.0:
         raise InputError(f"readout_ms must lie in [0, 100] (a camera reads its rows out within a frame), got {readout_ms}")
+    if ego_body not in EGO_BODIES:
+        raise InputError(f"ego_body must be one of {', '.join(EGO_BODIES)}, got {ego_body!r}")
+    body = SimScene(hood_mesh(rig.camera), nthreads) if ego_body == "hood" else None
     rng = np.random.default_rng([int(seed), 0xD21E])
     duration = num_frames / rate_hz
     world = make_world(seed, length_m=max(240.0, speed_mps * duration + 80.0))
@@ -124,6 +130,8 @@ def simulate_drive(seed: int, num_frames: int, rig: Rig, time_offset_ms: float =
             H = rig.camera.height
             rows = traj.pose(t_cam + readout_ms * 1e-3 * (np.arange(H) / (H - 1) - 0.5)) @ rig.T_vehicle_cam
         radiance, depth = render_radiance(scene, rig.camera, rows, light)
+        if body is not None:
+            radiance, depth = composite_body(radiance, depth, body, rig.camera, rows, light)
         pixels = develop(radiance, imaging, rng, meter_mask=np.isfinite(depth))
         extra = {"depth": depth.astype(np.float32)} if keep_depth else {}
         into = LIDAR_STAMPS[lidar_stamp] * model.period_s  # the stamp's time into the sweep

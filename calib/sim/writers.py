@@ -66,7 +66,8 @@ def make_log(out_path: str | Path, seed: int = 0, frames: int = 77, lidar_model:
              column_scale: float = 1.0, camera_topic: str = "/camera/image_raw", lidar_topic: str = "/lidar/points",
              write_tf: bool = False, nthreads: int = 0, speed_swing_mps: float = 0.0,
              stamp_latency_ms: float = 0.0, weave_m: float | None = None, weave_period_s: float = 9.0,
-             readout_ms: float = 0.0, point_times: bool = True, lidar_stamp: str = "forward") -> dict[str, Path]:
+             readout_ms: float = 0.0, point_times: bool = True, lidar_stamp: str = "forward",
+             ego_body: str = "none") -> dict[str, Path]:
     """Simulate a drive and write it as a real log plus its ground truth; returns {"log", "ground_truth"}.
 
     camera: a rig preset (``kitti_like``, ``small``) or a Rig; lidar_model overrides the rig's LiDAR.
@@ -77,7 +78,8 @@ def make_log(out_path: str | Path, seed: int = 0, frames: int = 77, lidar_model:
     readout time, first row to last (0: global shutter; the stamp is the middle row's exposure).
     write_tf: also write /tf_static base_link -> lidar and base_link -> camera frames (the true poses).
     point_times: False writes the clouds without their points' times (as KITTI's and nuScenes' are);
-    lidar_stamp: where in its sweep each scan is stamped ("forward" or "end": calib.sim.sequence.simulate_drive).
+    lidar_stamp: where in its sweep each scan is stamped ("forward" or "end": calib.sim.sequence.simulate_drive);
+    ego_body: "hood" draws the ego vehicle's body into the images' lower part (calib.sim.ego_body).
     """
     if fmt not in LOG_FORMATS:
         raise InputError(f"unknown log format {fmt!r}: use one of {', '.join(LOG_FORMATS)}")
@@ -99,7 +101,7 @@ def make_log(out_path: str | Path, seed: int = 0, frames: int = 77, lidar_model:
                            column_scale=column_scale, camera_frame_id=cam_frame, lidar_frame_id=lidar_frame,
                            nthreads=nthreads, speed_swing_mps=speed_swing_mps, stamp_latency_ms=stamp_latency_ms,
                            weave_m=weave_m, weave_period_s=weave_period_s, readout_ms=readout_ms,
-                           lidar_stamp=lidar_stamp)
+                           lidar_stamp=lidar_stamp, ego_body=ego_body)
     if not point_times:
         drive = (replace(f, cloud=replace(f.cloud, time_s=None)) for f in drive)
     write_log(out_path, _keep_first(drive, first), fmt, camera_topic=camera_topic, lidar_topic=lidar_topic,
@@ -117,6 +119,8 @@ def make_log(out_path: str | Path, seed: int = 0, frames: int = 77, lidar_model:
         meta.update(point_times=False)
     if lidar_stamp != "forward":
         meta.update(lidar_stamp=lidar_stamp)
+    if ego_body != "none":
+        meta.update(ego_body=ego_body)
     gt = write_ground_truth(gt_path_for(out_path), first[0], out_path.name, meta, camera_topic, lidar_topic)
     return {"log": out_path, "ground_truth": gt}
 
