@@ -16,6 +16,7 @@ import numpy as np
 
 from calib.basin_check import apply_basin, basin_check, measured_from
 from calib.errors import PipelineError
+from calib.focal_check import focal_check, judge_focal
 from calib.frame_workers import frame_rng
 from calib.fuse import MIN_FRAME_INLIERS, FrameEstimate, FusionResult, fuse_estimates
 from calib.geometry.ego_motion import deskew_notes
@@ -99,6 +100,7 @@ class CameraRun:
     readout_ms: float = 0.0  # the rolling shutter's readout its scans were moved with (calib.rolling_shutter)
     readout_first: LatencyResult | None = None  # a readout found on a first pass, stages 4-5 then run again over it
     motion: object = None  # hand_eye.MotionRotation: the rotation the rig's turns give, or None (travel_check)
+    focal: object = None  # focal_check.FocalCheck of the answer, or None where it did not run
 
 
 # ------------------------------------------------------------------------------------------ stage 2
@@ -435,6 +437,8 @@ def _refine_and_judge(plan, got: _Collected, fusion: FusionResult | None, no_pos
     if start != "fused":  # WARN at best so far: lifted where evidence independent of image edges agrees
         confirm_second_start(verdict, refine, check, heading_err, prior_T, T_final, fusion is not None, got.notes)
     advise_longer_drive(verdict, len(got.frames), config.max_frames)
+    focal = focal_check(scene, refine, T_final, config, config.workers) if config.refine and config.focal_check else None
+    judge_focal(verdict, focal, got.notes)  # last: no check after it lifts what it says
     note_rig_rotation(motion, T_final, got.notes)
     latency = None
     if config.refine and config.latency_check:
@@ -469,6 +473,7 @@ def _refine_and_judge(plan, got: _Collected, fusion: FusionResult | None, no_pos
         heading_err_deg=heading_err,
         latency=latency,
         motion=motion,
+        focal=focal,
         camera_latency_ms=config.camera_latency_ms,
         readout_ms=config.readout_ms,
         timings={"network_s": t_net - t0, "fuse_s": t_fuse - t_net, "refine_s": t_refine - t_fuse,

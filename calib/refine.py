@@ -329,6 +329,20 @@ class Refinement:
     def score(self, T: np.ndarray, groups: list[_Group] | None = None) -> float:
         return _objective(T, self.groups if groups is None else groups, len(SCALES) - 1, self.nid_weight)
 
+    def with_camera(self, change) -> list[_Group]:
+        """The groups with each camera model put through ``change`` (CameraModel -> CameraModel: another focal
+        length, calib.focal_check), the same points and maps (nothing copied)."""
+        return [replace(g, camera=change(g.camera)) for g in self.groups]
+
+    def frame_scores(self, T: np.ndarray, groups: list[_Group] | None = None) -> np.ndarray:
+        """(n,) each frame's mean fine-scale edge cost at ``T`` over this refinement's points (``groups``: with
+        another camera, with_camera), nan where none is in view: paired per frame (basin_check.paired_lead)."""
+        out = np.full(self.n, np.nan)
+        s, n, ids = _edge_sums(T, [g for g in (self.groups if groups is None else groups) if len(g.edge_xyz)],
+                               len(SCALES) - 1)
+        out[ids[n > 0]] = s[n > 0] / n[n > 0]
+        return out
+
     def optimum_jobs(self) -> list[tuple]:
         """The all-frames solve and its restarts."""
         return [(self.groups, T_s, *self.bounds) for T_s in [self.T_init, *self.starts]]

@@ -113,9 +113,10 @@ def _stage_plot(stages: dict[str, np.ndarray], T_final: np.ndarray) -> bytes:
 
 
 def _profile_plot(profile: np.ndarray, cost: np.ndarray, applied: float, estimate: float, what: str, none: str,
-                  title: str) -> bytes:
+                  title: str, unit: str = "ms") -> bytes:
     """The frames' mean edge cost against a timing of the camera (calib.latency_check's profiles: its latency,
-    its rolling shutter's readout): the minimum is what the frames point at; a flat curve, frames that cannot tell."""
+    its rolling shutter's readout) or its focal length (calib.focal_check): the minimum is what the frames point
+    at; a flat curve, frames that cannot tell."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -123,10 +124,10 @@ def _profile_plot(profile: np.ndarray, cost: np.ndarray, applied: float, estimat
 
     fig, ax = plt.subplots(figsize=(6, 3))
     ax.plot(profile, cost, "-o", ms=3, color="tab:blue")
-    ax.axvline(0.0, color="tab:red", ls="--", lw=1, label=f"{none} (0 ms)")
+    ax.axvline(0.0, color="tab:red", ls="--", lw=1, label=f"{none} (0 {unit})")
     if applied:
-        ax.axvline(applied, color="tab:green", lw=1, label=f"this run's ({applied:.1f} ms)")
-    ax.axvline(estimate, color="black", lw=1, ls=":", label=f"estimate ({estimate:.1f} ms)")
+        ax.axvline(applied, color="tab:green", lw=1, label=f"this run's ({applied:.1f} {unit})")
+    ax.axvline(estimate, color="black", lw=1, ls=":", label=f"estimate ({estimate:.1f} {unit})")
     ax.set(xlabel=what, ylabel="mean edge cost (lower fits better)")
     ax.grid(alpha=0.3)
     ax.legend(fontsize=7)
@@ -136,9 +137,17 @@ def _profile_plot(profile: np.ndarray, cost: np.ndarray, applied: float, estimat
 
 
 def _timing_plots(out, run) -> list[str]:
-    """plots/latency.png and plots/readout.png where the latency check drew them; their report.md lines."""
+    """plots/latency.png and plots/readout.png where the latency check drew them, plots/focal.png where the focal
+    check named the intrinsics; their report.md lines."""
     found = getattr(run, "latency", None)
     lines = []
+    focal = getattr(run, "focal", None)
+    if focal is not None and focal.off:
+        atomic_write_bytes(out / "plots" / "focal.png", _profile_plot(
+            (np.array(focal.tried) - 1) * 100, np.array(focal.scores), 0.0, (focal.scale - 1) * 100,
+            "focal length, over the one given (%)", "the intrinsics given",
+            "image edges against the camera's focal length (the extrinsic solved again at each)", unit="%"))
+        lines.append("![focal length](plots/focal.png)")
     if found is not None and found.profile_ms is not None:
         atomic_write_bytes(out / "plots" / "latency.png", _profile_plot(
             found.profile_ms, found.profile_cost, run.camera_latency_ms, run.camera_latency_ms + found.latency_ms,

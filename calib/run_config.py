@@ -70,6 +70,8 @@ class RunConfig:
     basin_jitter_m: float = 0.05  # ... the starts lie a good prior's error off (the bench's 1 deg / 5 cm prior)
     basin_move: bool = True  # ... and an optimum among them the frames clearly prefer becomes the answer (108 bench
     # runs: 72 within 0.2 deg / 3 cm against 69 without, 3 PASS beyond it against 4; docs/results.md, session 16)
+    focal_check: bool = True  # stage 5: image edges solved again at a focal length 1.5 % shorter and longer; intrinsics
+    # the frames clearly do not fit are named (intrinsics 2 % long: a PASS 19 cm off; calib/focal_check.py)
     camera_latency_ms: float = 0.0  # the camera's stamps minus its exposures, on the LiDAR's clock
     # (--camera-latency-ms): images are paired with scans, and scans deskewed, at stamp - latency
     latency_check: bool = True  # stage 5: the latency solved with the extrinsic where the frames move differently;

@@ -170,9 +170,10 @@ def _sim_log(folder: Path, seed: int, lidar: str, frames: int, rig: str, tag: st
     return log, log.with_suffix("").with_suffix(".gt.yaml")
 
 
-def bench_one(log: Path, topic: str | None, T_gt: np.ndarray, prior, label: str, estimator, config: RunConfig) -> dict:
+def bench_one(log: Path, topic: str | None, T_gt: np.ndarray, prior, label: str, estimator, config: RunConfig,
+              intrinsics=None) -> dict:
     t0 = time.perf_counter()
-    run = run_camera(str(log), topic, None, None, prior, estimator, config, lambda *a: None)
+    run = run_camera(str(log), topic, None, intrinsics, prior, estimator, config, lambda *a: None)
     dt = time.perf_counter() - t0
     per_frame = [pose_errors(T_gt, e.T_cam_lidar) for e in run.estimates]
     row = {
@@ -197,6 +198,7 @@ def bench_one(log: Path, topic: str | None, T_gt: np.ndarray, prior, label: str,
         "prior_heading_tried": any(n.startswith("the direction of travel turns the --init prior") for n in run.notes),
         "motion": run.motion,  # the rotation the rig's turns gave (hand_eye.MotionRotation), or None
         "motion_rot": rotation_error_deg(run.motion.R, T_gt[:3, :3]) if run.motion is not None else float("nan"),
+        "focal": run.focal,  # focal_check.FocalCheck, or None
     }
     return row
 
