@@ -64,13 +64,15 @@ class FocalCheck:
         return self.rot_deg > SIGMA_ROT_WARN_DEG or self.trans_m > SIGMA_TRANS_WARN_M
 
     def describe(self) -> str:
-        longer = "longer" if self.scale > 1 else "shorter"
+        def way(x: float) -> str:
+            return f"{abs(x) * 100:.1f} % {'longer' if x > 0 else 'shorter'}"
+
         return (f"the camera's intrinsics do not fit its images: image edges fit best with a focal length "
-                f"{abs(self.scale - 1) * 100:.1f} % {longer} than given (fx {self.fx:.1f} -> about "
-                f"{self.fx * self.scale:.1f} px; the frames prefer {self.tried_best:+.1%} to it by "
-                f"{self.lead_sigmas:.1f} standard errors over {self.frames} frames), and at that focal length the "
-                f"answer moves {self.rot_deg:.2f} deg, {self.trans_m:.3f} m: calibrate the camera's intrinsics again "
-                "(or pass the right ones with --intrinsics) and run again")
+                f"{way(self.scale - 1)} than given (fx {self.fx:.1f} px given, about {self.fx * self.scale:.1f} px "
+                f"fits; over {self.frames} frames they fit {way(self.tried_best)} better than as given by "
+                f"{self.lead_sigmas:.1f} standard errors, and there the answer moves "
+                f"{self.rot_deg:.2f} deg, {self.trans_m:.3f} m): calibrate the camera's intrinsics again (or pass the "
+                "right ones with --intrinsics) and run again")
 
     @property
     def tried_best(self) -> float:
