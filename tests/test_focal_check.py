@@ -76,3 +76,28 @@ def test_scaled_focal_keeps_the_principal_point(drive) -> None:
     camera = drive[0].camera
     K = scaled_focal(camera, 1.03).K
     assert np.allclose(K[:2, :2], camera.K[:2, :2] * 1.03) and np.allclose(K[:, 2], camera.K[:, 2])
+
+
+def test_run_with_intrinsics_two_percent_long_fails_naming_them(tmp_path) -> None:
+    """`calib run --intrinsics` with the sample log's camera 2 % long: 19 cm off, which was a PASS stating 3 cm;
+    the run FAILs (exit 2), its reason names the focal length, report.md plots it."""
+    import subprocess
+    import sys
+
+    camera = yaml.safe_load((ROOT / "sample_logs" / "synthetic_drive.gt.yaml").read_text())["camera"]
+    K = np.array(camera["K"], float)
+    K[0, 0] *= 1.02
+    K[1, 1] *= 1.02
+    intrinsics = tmp_path / "cam.yaml"
+    intrinsics.write_text(yaml.safe_dump({
+        "image_width": camera["width"], "image_height": camera["height"], "distortion_model": "plumb_bob",
+        "camera_matrix": {"rows": 3, "cols": 3, "data": K.ravel().tolist()},
+        "distortion_coefficients": {"rows": 1, "cols": 5, "data": [0.0] * 5}}))
+    out = tmp_path / "out"
+    res = subprocess.run([sys.executable, "-m", "calib.cli", "run", str(ROOT / "sample_logs" / "synthetic_drive.mcap"),
+                          "--intrinsics", str(intrinsics), "--no-rerun", "--out", str(out)], capture_output=True, text=True)
+    assert res.returncode == 2, res.stderr[-2000:]
+    calibration = yaml.safe_load((out / "calibration.yaml").read_text())
+    assert calibration["quality"]["verdict"] == "FAIL"
+    assert any("do not fit its images" in r and "--intrinsics" in r for r in calibration["quality"]["reasons"])
+    assert (out / "plots" / "focal.png").stat().st_size > 0 and "plots/focal.png" in (out / "report.md").read_text()

@@ -37,6 +37,11 @@ def true_camera(gt_path: Path):
     return make_camera(cam["K"], cam["D"], cam["width"], cam["height"], cam["distortion_model"], str(gt_path))
 
 
+def _named(row: dict) -> bool:
+    """The verdict names the intrinsics (focal_check.judge_focal's reason)."""
+    return any("do not fit its images" in reason for reason in row["reasons"])
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--logs", nargs="*", help="LOG:GT pairs (default: FOCAL_SWEEP and the sample log)")
@@ -59,7 +64,7 @@ def main() -> None:
     overrides = {k: yaml.safe_load(v) for k, v in (kv.split("=", 1) for kv in args.set)}
     config = RunConfig.from_dict({"max_frames": args.max_frames, **overrides})
     head = ("| log | prior | focal given | final (deg / cm) | verdict (stated 1-sigma deg / cm) | focal found | "
-            "lead (s.e.) | intrinsics named |")
+            "lead (s.e.) | intrinsics named in the verdict |")
     print(head + "\n" + "|---" * 8 + "|", flush=True)
     rows = []
     for log, gt_path in logs:
@@ -76,19 +81,19 @@ def main() -> None:
                 f = r["focal"]
                 found = "-" if f is None else f"{f.scale:.4f}"
                 lead = "-" if f is None else f"{f.lead_sigmas:.1f}"
-                named = "-" if f is None else ("yes" if f.off else "no")
+                named = "-" if f is None else ("no" if not f.off else "yes" if _named(r) else "a note (FAIL already)")
                 print(f"| {log.stem} | {label} | {scale:g} | {r['final_rot']:.3f} / {100 * r['final_tr']:.1f} | "
                       f"{r['verdict']} ({r['sigma_rot']:.2f} / {100 * r['sigma_tr']:.1f}) | {found} | {lead} | {named} |",
                       flush=True)
     print()
-    print("| focal given | runs | within target | PASS / WARN / FAIL | PASS beyond target | intrinsics named |")
+    print("| focal given | runs | within target | PASS / WARN / FAIL | PASS beyond target | intrinsics named in the verdict |")
     print("|---|---|---|---|---|---|")
     for scale in sorted({r["given"] for r in rows}):
         got = [r for r in rows if r["given"] == scale]
         within = [r["final_rot"] <= TARGET[0] and r["final_tr"] <= TARGET[1] for r in got]
         tally = " / ".join(str(sum(r["verdict"] == v for r in got)) for v in ("PASS", "WARN", "FAIL"))
         wrong = sum(r["verdict"] == "PASS" and not w for r, w in zip(got, within))
-        named = sum(r["focal"] is not None and r["focal"].off for r in got)
+        named = sum(_named(r) for r in got)
         checked = sum(r["focal"] is not None for r in got)
         print(f"| {scale:g} | {len(got)} | {sum(within)} | {tally} | {wrong} | {named} of {checked} checked |")
 

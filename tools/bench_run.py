@@ -199,6 +199,7 @@ def bench_one(log: Path, topic: str | None, T_gt: np.ndarray, prior, label: str,
         "motion": run.motion,  # the rotation the rig's turns gave (hand_eye.MotionRotation), or None
         "motion_rot": rotation_error_deg(run.motion.R, T_gt[:3, :3]) if run.motion is not None else float("nan"),
         "focal": run.focal,  # focal_check.FocalCheck, or None
+        "reasons": list(run.verdict.reasons),
     }
     return row
 
