@@ -7,14 +7,16 @@ camera 19 cm off along the direction of travel, and the run said PASS, stating 3
 30). The two are not the same, though: a focal length scales every depth alike, a move along the axis near
 things more than far ones, so over frames with depth in them the edges fit best at the right focal length.
 
-So the edge refinement is solved again from the answer with the focal length FOCAL_STEP shorter, unchanged and
-FOCAL_STEP longer (the same points and maps; calib.refine.Refinement.with_camera), and a parabola through the
-three scores gives the focal length the frames fit best. Where that lies FOCAL_OFF or more from the given one
+So the edge refinement is solved again from the answer with the focal length FOCAL_STEP shorter and longer (the
+same points and maps; calib.refine.Refinement.with_camera; the answer stands for the given one), a step further
+where the frames fit an end best, and a parabola through the best and its neighbours gives the focal length the
+frames fit best. Where that lies FOCAL_OFF or more from the given one
 and the frames prefer the better of the tried ones to the given by FOCAL_LEAD_SIGMAS standard errors of their
 paired per-frame differences, the intrinsics do not fit the images: the verdict names it (WARN at best), and
 FAILs where the answer at that focal length lies beyond the advised spread from the answer (the extrinsic is
-then only right for intrinsics the camera does not have). Only the focal length is tried: a principal point or
-a distortion that is off is not looked for.
+then only right for intrinsics the camera does not have); an answer that FAILs already gets a note instead (a
+wrong answer fits another focal length better too). Only the focal length is tried: a principal point that is
+off is nearly a turn of the camera, which the extrinsic takes up, and a distortion that is off is not looked for.
 """
 
 from __future__ import annotations
@@ -30,9 +32,10 @@ from calib.refine_scene import camera_key
 from calib.types import CameraModel
 
 FOCAL_STEP = 0.015  # the focal lengths tried: 1.5 % shorter and longer (a 2 % error moves a forward camera ~20 cm)
-FOCAL_OFF = 0.01  # the best focal length this far from the given one counts (a good calibration is within 0.3 %)
+FOCAL_OFF = 0.01  # the best focal length this far from the given one counts (with the true intrinsics the
+# bench's drives found 0.9995-1.0008 where their answers held; tools/bench_focal.py)
 FOCAL_LEAD_SIGMAS = 3.0  # ... where the frames prefer the better tried focal length by this many standard errors
-MAX_STEPS = 3  # tried at most 4.5 % either way: beyond it the answer moves past the refinement's bounds
+MAX_STEPS = 3  # steps beyond the first either way where the frames fit the end best: at most 4.5 % off
 MIN_FRAMES = 6
 
 
