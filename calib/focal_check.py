@@ -32,8 +32,8 @@ from calib.refine_scene import camera_key
 from calib.types import CameraModel
 
 FOCAL_STEP = 0.015  # the focal lengths tried: 1.5 % shorter and longer (a 2 % error moves a forward camera ~20 cm)
-FOCAL_OFF = 0.01  # the best focal length this far from the given one counts (with the true intrinsics the
-# bench's drives found 0.9995-1.0008 where their answers held; tools/bench_focal.py)
+FOCAL_OFF = 0.01  # the best focal length this far from the given one counts (with the true intrinsics the 26
+# seed-sweep answers within target found 0.9983-1.0063, none preferred to the given; tools/bench_focal.py)
 FOCAL_LEAD_SIGMAS = 3.0  # ... where the frames prefer the better tried focal length by this many standard errors
 MAX_STEPS = 3  # steps beyond the first either way where the frames fit the end best: at most 4.5 % off
 MIN_FRAMES = 6
