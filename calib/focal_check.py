@@ -90,15 +90,15 @@ def scaled_focal(camera: CameraModel, scale: float) -> CameraModel:
     return replace(camera, K=K)
 
 
-def focal_check(scene, refine, T_answer: np.ndarray, config, workers: int = 0) -> FocalCheck | None:
+def focal_check(scene, refine, T_answer: np.ndarray, config) -> FocalCheck | None:
     """The check around ``T_answer`` (``scene``: prepare_frames' Scene; ``refine``: the accepted RefineResult on
-    image edges it came from), or None where it does not apply (no edge refinement kept, fewer than MIN_FRAMES
-    frames, several camera models). The answer stands for the given focal length (it is the optimum there);
+    image edges it came from; solved on ``config.workers``), or None where it does not apply (``config.refine`` or
+    ``config.focal_check`` off, no edge refinement kept, fewer than MIN_FRAMES frames, several camera models). The answer stands for the given focal length (it is the optimum there);
     where the frames fit a tried end best, the next step beyond it is solved too, up to MAX_STEPS steps."""
     from calib.refine import Refinement, solve_all
 
-    if (refine is None or not refine.accepted or refine.objective != "edges" or len(scene) < MIN_FRAMES
-            or len({camera_key(f.camera) for f in scene}) > 1):
+    if (not (config.refine and config.focal_check) or refine is None or not refine.accepted
+            or refine.objective != "edges" or len(scene) < MIN_FRAMES or len({camera_key(f.camera) for f in scene}) > 1):
         return None
     run = Refinement(scene, T_answer, max_rot_deg=config.refine_max_rot_deg, max_trans_m=config.refine_max_trans_m,
                      seed=config.seed)
@@ -106,7 +106,7 @@ def focal_check(scene, refine, T_answer: np.ndarray, config, workers: int = 0) -
 
     def solve(scales: list[float], starts: list[np.ndarray]) -> None:
         groups = [run.with_camera(lambda c, s=s: scaled_focal(c, s)) for s in scales]
-        found = solve_all([(g, T0, *run.bounds) for g, T0 in zip(groups, starts)], workers)
+        found = solve_all([(g, T0, *run.bounds) for g, T0 in zip(groups, starts)], config.workers)
         for s, g, T0, d in zip(scales, groups, starts, found):
             T = perturb(T0, d)
             fits[s] = (T, run.frame_scores(T, g))
@@ -132,14 +132,14 @@ def focal_check(scene, refine, T_answer: np.ndarray, config, workers: int = 0) -
                       m, float(scene[0].camera.K[0, 0]))
 
 
-def judge_focal(verdict: Verdict, check: FocalCheck | None, notes: list[str]) -> None:
+def judge_focal(verdict: Verdict, check: FocalCheck | None, notes: list[str]) -> FocalCheck | None:
     """The verdict with the check's reason where the intrinsics do not fit (WARN at best; FAIL where the answer
-    moves beyond the advised spread with the focal length); a note otherwise. An answer that FAILs already is
-    not judged on it: a wrong answer fits another focal length better too (on a drive 3.8 deg off with the
-    true intrinsics, one 3 % shorter by 3 standard errors), so the note says to look at the intrinsics only
-    once the answer holds."""
+    moves beyond the advised spread with the focal length), a note otherwise; returns ``check`` as it is. An
+    answer that FAILs already is not judged on it: a wrong answer fits another focal length better too (seed
+    sweep, true intrinsics: five answers 38-87 cm off by 3-20 standard errors), so the note says to look at the
+    intrinsics only once the answer holds."""
     if check is None:
-        return
+        return None
     if not check.off:
         notes.append(f"focal check: image edges fit the given focal length (fx {check.fx:.1f} px) as well as "
                      f"{FOCAL_STEP:.1%} shorter or longer (best near {check.scale - 1:+.1%}, "
@@ -151,6 +151,7 @@ def judge_focal(verdict: Verdict, check: FocalCheck | None, notes: list[str]) ->
     else:
         verdict.reasons.append(check.describe())
         verdict.verdict = "FAIL" if check.moves_answer else "WARN"
+    return check
 
 
 __all__ = ["FOCAL_LEAD_SIGMAS", "FOCAL_OFF", "FOCAL_STEP", "FocalCheck", "focal_check", "judge_focal", "scaled_focal"]

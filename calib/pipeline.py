@@ -437,8 +437,7 @@ def _refine_and_judge(plan, got: _Collected, fusion: FusionResult | None, no_pos
     if start != "fused":  # WARN at best so far: lifted where evidence independent of image edges agrees
         confirm_second_start(verdict, refine, check, heading_err, prior_T, T_final, fusion is not None, got.notes)
     advise_longer_drive(verdict, len(got.frames), config.max_frames)
-    focal = focal_check(scene, refine, T_final, config, config.workers) if config.refine and config.focal_check else None
-    judge_focal(verdict, focal, got.notes)  # last: no check after it lifts what it says
+    focal = judge_focal(verdict, focal_check(scene, refine, T_final, config), got.notes)  # last: nothing lifts it
     note_rig_rotation(motion, T_final, got.notes)
     latency = None
     if config.refine and config.latency_check:

@@ -37,7 +37,7 @@ def test_true_intrinsics_are_not_named(drive) -> None:
     rig, frames, T_gt = drive
     scene = _scene(frames, rig.camera)
     T = refine_extrinsic(scene, T_gt, workers=1).T_cam_lidar
-    check = focal_check(scene, ACCEPTED, T, RunConfig(), workers=1)
+    check = focal_check(scene, ACCEPTED, T, RunConfig(workers=1))
     assert check is not None and not check.off, (check.scale, check.lead_sigmas)
     assert abs(check.scale - 1) < FOCAL_OFF / 2
     verdict, notes = Verdict("PASS", []), []
@@ -50,7 +50,7 @@ def test_focal_length_off_by_two_percent_is_named_and_fails(drive) -> None:
     given = scaled_focal(rig.camera, 1.02)  # a stale calibration: 2 % long
     scene = _scene(frames, given)
     T = refine_extrinsic(scene, T_gt, workers=1).T_cam_lidar  # the answer under it
-    check = focal_check(scene, ACCEPTED, T, RunConfig(), workers=1)
+    check = focal_check(scene, ACCEPTED, T, RunConfig(workers=1))
     assert check.off and check.lead_sigmas > 3
     assert abs(check.scale * 1.02 - 1) < 0.006, check.scale  # the true focal length, to 0.6 %
     assert np.isclose(check.fx, given.K[0, 0])
@@ -66,10 +66,11 @@ def test_focal_length_off_by_two_percent_is_named_and_fails(drive) -> None:
 def test_check_needs_an_edge_refinement_and_frames(drive) -> None:
     rig, frames, T = drive
     scene = _scene(frames[:4], rig.camera)
-    assert focal_check(scene, ACCEPTED, T, RunConfig(), workers=1) is None  # fewer than MIN_FRAMES
-    assert focal_check(_scene(frames, rig.camera), None, T, RunConfig(), workers=1) is None
+    assert focal_check(scene, ACCEPTED, T, RunConfig(workers=1)) is None  # fewer than MIN_FRAMES
+    assert focal_check(_scene(frames, rig.camera), None, T, RunConfig(workers=1)) is None
     assert focal_check(_scene(frames, rig.camera), SimpleNamespace(accepted=False, objective="edges"), T,
-                       RunConfig(), workers=1) is None
+                       RunConfig(workers=1)) is None
+    assert focal_check(_scene(frames, rig.camera), ACCEPTED, T, RunConfig(workers=1, focal_check=False)) is None
 
 
 def test_scaled_focal_keeps_the_principal_point(drive) -> None:
