@@ -35,7 +35,7 @@ FOCAL_STEP = 0.015  # the focal lengths tried: 1.5 % shorter and longer (a 2 % e
 FOCAL_OFF = 0.01  # the best focal length this far from the given one counts (with the true intrinsics the 26
 # seed-sweep answers within target found 0.9983-1.0063, none preferred to the given; tools/bench_focal.py)
 FOCAL_LEAD_SIGMAS = 3.0  # ... where the frames prefer the better tried focal length by this many standard errors
-MAX_STEPS = 3  # steps beyond the first either way where the frames fit the end best: at most 4.5 % off
+MAX_STEPS = 3  # FOCAL_STEP steps from the given focal length at most, on the side the frames fit best (4.5 %)
 MIN_FRAMES = 6
 
 
@@ -93,8 +93,9 @@ def scaled_focal(camera: CameraModel, scale: float) -> CameraModel:
 def focal_check(scene, refine, T_answer: np.ndarray, config) -> FocalCheck | None:
     """The check around ``T_answer`` (``scene``: prepare_frames' Scene; ``refine``: the accepted RefineResult on
     image edges it came from; solved on ``config.workers``), or None where it does not apply (``config.refine`` or
-    ``config.focal_check`` off, no edge refinement kept, fewer than MIN_FRAMES frames, several camera models). The answer stands for the given focal length (it is the optimum there);
-    where the frames fit a tried end best, the next step beyond it is solved too, up to MAX_STEPS steps."""
+    ``config.focal_check`` off, no edge refinement kept, fewer than MIN_FRAMES frames, several camera models).
+    The answer stands for the given focal length (it is the optimum there); where the frames fit a tried end
+    best, the next step beyond it is solved too, up to MAX_STEPS steps from the given one."""
     from calib.refine import Refinement, solve_all
 
     if (not (config.refine and config.focal_check) or refine is None or not refine.accepted

@@ -337,11 +337,7 @@ class Refinement:
     def frame_scores(self, T: np.ndarray, groups: list[_Group] | None = None) -> np.ndarray:
         """(n,) each frame's mean fine-scale edge cost at ``T`` over this refinement's points (``groups``: with
         another camera, with_camera), nan where none is in view: paired per frame (basin_check.paired_lead)."""
-        out = np.full(self.n, np.nan)
-        s, n, ids = _edge_sums(T, [g for g in (self.groups if groups is None else groups) if len(g.edge_xyz)],
-                               len(SCALES) - 1)
-        out[ids[n > 0]] = s[n > 0] / n[n > 0]
-        return out
+        return _frame_means(T, self.groups if groups is None else groups, self.n, len(SCALES) - 1)
 
     def optimum_jobs(self) -> list[tuple]:
         """The all-frames solve and its restarts."""
@@ -482,9 +478,16 @@ def frame_edge_scores(frames: list, T_cam_lidar: np.ndarray, seed: int = 0, scal
     rng = np.random.default_rng(seed)
     per_edge = min(MAX_EDGE_POINTS, MAX_EDGE_TOTAL // len(frames))
     scene = prepare_frames(frames)
-    groups = [g for g in _groups([frame_points(f, T, rng, False, per_edge, 0) for f in scene], scene) if len(g.edge_xyz)]
-    out = np.full(len(scene), np.nan)
+    groups = _groups([frame_points(f, T, rng, False, per_edge, 0) for f in scene], scene)
+    return _frame_means(T, groups, len(scene), scale % len(SCALES))
+
+
+def _frame_means(T: np.ndarray, groups: list[_Group], n_frames: int, scale: int) -> np.ndarray:
+    """(n_frames,) each frame's mean edge cost at ``T`` on ``scale`` over the groups' points (global frame
+    indices), nan where none of its points is in view."""
+    out = np.full(n_frames, np.nan)
+    groups = [g for g in groups if len(g.edge_xyz)]
     if groups:
-        s, n, ids = _edge_sums(T, groups, scale % len(SCALES))
+        s, n, ids = _edge_sums(T, groups, scale)
         out[ids[n > 0]] = s[n > 0] / n[n > 0]
     return out

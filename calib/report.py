@@ -136,7 +136,7 @@ def _profile_plot(profile: np.ndarray, cost: np.ndarray, applied: float, estimat
     return _fig_png(fig)
 
 
-def _timing_plots(out, run) -> list[str]:
+def _check_plots(out, run) -> list[str]:
     """plots/latency.png and plots/readout.png where the latency check drew them, plots/focal.png where the focal
     check named the intrinsics; their report.md lines."""
     found = getattr(run, "latency", None)
@@ -179,7 +179,7 @@ def write_report(out_dir, run, calibration, log_name: str, extra_notes: list[str
         label = "refined" + ("" if run.refine_start == "fused" else f" from the {START_NAMES[run.refine_start]}")
         stages[label if run.refine.accepted else f"{label} (not kept)"] = run.refine.T_cam_lidar
     atomic_write_bytes(out / "plots" / "stages.png", _stage_plot(stages, run.T_final))
-    timing_plots = _timing_plots(out, run)
+    check_plots = _check_plots(out, run)
     overlays = []
     for k, fr in enumerate(run.review_frames):
         img = overlay_image(fr.image.pixels, fr.camera, fr.cloud.xyz, run.T_final)
@@ -246,7 +246,7 @@ def write_report(out_dir, run, calibration, log_name: str, extra_notes: list[str
         f"(network+PnP {run.timings.get('network_s', 0):.1f} s, fuse {run.timings.get('fuse_s', 0):.1f} s, "
         f"refine {run.timings.get('refine_s', 0):.1f} s, judge with the bias check "
         f"{run.timings.get('judge_s', 0):.1f} s)",
-        *[line for plot in timing_plots for line in ("", plot)],
+        *[line for plot in check_plots for line in ("", plot)],
         "",
         "## Stages",
         "",

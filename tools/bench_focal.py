@@ -22,19 +22,13 @@ import yaml
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from bench_run import CACHE, TARGET, _sim_log, bench_one, ground_truth, priors, seed_sweep_logs  # noqa: E402
 
+from calib.export.canonical import read_calibration  # noqa: E402
 from calib.focal_check import scaled_focal  # noqa: E402
-from calib.io.camera_info import make_camera  # noqa: E402
 from calib.run_config import RunConfig  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
 FOCAL_SWEEP = [(13, "hdl64", "kitti_like"), (21, "vlp32c", "kitti_like"), (37, "vlp32c", "kitti_like"),
                (43, "hdl64", "kitti_like"), (61, "hdl64", "side"), (67, "vlp32c", "rear")]
-
-
-def true_camera(gt_path: Path):
-    """The camera model a synthetic drive's ground truth holds (calibration.yaml's camera block)."""
-    cam = yaml.safe_load(gt_path.read_text())["camera"]
-    return make_camera(cam["K"], cam["D"], cam["width"], cam["height"], cam["distortion_model"], str(gt_path))
 
 
 def _named(row: dict) -> bool:
@@ -69,7 +63,7 @@ def main() -> None:
     rows = []
     for log, gt_path in logs:
         (topic, T_gt), = ground_truth(gt_path).items()
-        camera = true_camera(gt_path)
+        camera = read_calibration(gt_path).camera  # the ground truth is a canonical calibration.yaml
         for scale in (float(s) for s in args.scales.split(",")):
             for label, prior in priors(T_gt, args.priors):
                 try:
