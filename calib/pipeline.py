@@ -16,7 +16,7 @@ import numpy as np
 
 from calib.basin_check import apply_basin, basin_check, measured_from
 from calib.errors import PipelineError
-from calib.focal_check import focal_check, judge_focal
+from calib.intrinsics_check import intrinsics_checks, judge_intrinsics
 from calib.frame_workers import frame_rng
 from calib.fuse import MIN_FRAME_INLIERS, FrameEstimate, FusionResult, fuse_estimates
 from calib.geometry.ego_motion import deskew_notes
@@ -100,7 +100,8 @@ class CameraRun:
     readout_ms: float = 0.0  # the rolling shutter's readout its scans were moved with (calib.rolling_shutter)
     readout_first: LatencyResult | None = None  # a readout found on a first pass, stages 4-5 then run again over it
     motion: object = None  # hand_eye.MotionRotation: the rotation the rig's turns give, or None (travel_check)
-    focal: object = None  # focal_check.FocalCheck of the answer, or None where it did not run
+    focal: object = None  # intrinsics_check.IntrinsicsCheck of the answer's focal length, or None where it did not run
+    distortion: object = None  # ... of its radial distortion
 
 
 # ------------------------------------------------------------------------------------------ stage 2
@@ -437,7 +438,8 @@ def _refine_and_judge(plan, got: _Collected, fusion: FusionResult | None, no_pos
     if start != "fused":  # WARN at best so far: lifted where evidence independent of image edges agrees
         confirm_second_start(verdict, refine, check, heading_err, prior_T, T_final, fusion is not None, got.notes)
     advise_longer_drive(verdict, len(got.frames), config.max_frames)
-    focal = judge_focal(verdict, focal_check(scene, refine, T_final, config), got.notes)  # last: nothing lifts it
+    focal, distortion = intrinsics_checks(scene, refine, T_final, config)
+    judge_intrinsics(verdict, (focal, distortion), got.notes)  # last: nothing lifts it
     note_rig_rotation(motion, T_final, got.notes)
     latency = None
     if config.refine and config.latency_check:
@@ -473,6 +475,7 @@ def _refine_and_judge(plan, got: _Collected, fusion: FusionResult | None, no_pos
         latency=latency,
         motion=motion,
         focal=focal,
+        distortion=distortion,
         camera_latency_ms=config.camera_latency_ms,
         readout_ms=config.readout_ms,
         timings={"network_s": t_net - t0, "fuse_s": t_fuse - t_net, "refine_s": t_refine - t_fuse,

@@ -37,6 +37,7 @@ from calib.refine_kernel import (
     nid_histogram,
     nid_of_histogram,
     perturbed_edge_means,
+    project_transformed,
 )
 from calib.refine_points import MAX_EDGE_POINTS, MAX_NID_POINTS, FramePoints, frame_points, visible_mask
 from calib.refine_scene import (
@@ -122,6 +123,19 @@ class _Group:
     def camera_code(self) -> tuple[int, np.ndarray]:
         """The camera for refine_kernel (once per group, not per objective evaluation)."""
         return camera_code(self.camera)
+
+    def edge_subset(self, mask: np.ndarray) -> _Group:
+        """The same maps with only the edge points in ``mask`` (P,)."""
+        return replace(self, edge_xyz=self.edge_xyz[mask], edge_fid=self.edge_fid[mask], edge_ch=self.edge_ch[mask],
+                       edge_gsize=self.edge_gsize[mask])
+
+    def edge_in_view(self, T: np.ndarray) -> np.ndarray:
+        """(P,) which edge points project into the image at ``T`` (in front of the camera)."""
+        c = self.camera
+        uv, depth = project_transformed(T, self.edge_xyz, c.K, *self.camera_code)
+        with np.errstate(invalid="ignore"):
+            return ((depth > 1e-9) & (uv[:, 0] >= 0) & (uv[:, 1] >= 0) & (uv[:, 0] <= c.width - 1)
+                    & (uv[:, 1] <= c.height - 1))
 
     def subset(self, keep: set[int]) -> _Group:
         """The same maps with only the points of the frames in ``keep`` (global indices): no copy of maps."""
@@ -331,13 +345,18 @@ class Refinement:
 
     def with_camera(self, change) -> list[_Group]:
         """The groups with each camera model put through ``change`` (CameraModel -> CameraModel: another focal
-        length, calib.focal_check), the same points and maps (nothing copied)."""
+        length or distortion, calib.intrinsics_check), the same points and maps (nothing copied)."""
         return [replace(g, camera=change(g.camera)) for g in self.groups]
 
-    def frame_scores(self, T: np.ndarray, groups: list[_Group] | None = None) -> np.ndarray:
+    def frame_scores(self, T: np.ndarray, groups: list[_Group] | None = None,
+                     keep: list[np.ndarray] | None = None) -> np.ndarray:
         """(n,) each frame's mean fine-scale edge cost at ``T`` over this refinement's points (``groups``: with
-        another camera, with_camera), nan where none is in view: paired per frame (basin_check.paired_lead)."""
-        return _frame_means(T, self.groups if groups is None else groups, self.n, len(SCALES) - 1)
+        another camera, with_camera; ``keep``: per group, only the edge points it marks), nan where none is in
+        view: paired per frame (basin_check.paired_lead)."""
+        groups = self.groups if groups is None else groups
+        if keep is not None:
+            groups = [g.edge_subset(k) for g, k in zip(groups, keep)]
+        return _frame_means(T, groups, self.n, len(SCALES) - 1)
 
     def optimum_jobs(self) -> list[tuple]:
         """The all-frames solve and its restarts."""

@@ -115,7 +115,7 @@ def _stage_plot(stages: dict[str, np.ndarray], T_final: np.ndarray) -> bytes:
 def _profile_plot(profile: np.ndarray, cost: np.ndarray, applied: float, estimate: float, what: str, none: str,
                   title: str, unit: str = "ms") -> bytes:
     """The frames' mean edge cost against a timing of the camera (calib.latency_check's profiles: its latency,
-    its rolling shutter's readout) or its focal length (calib.focal_check): the minimum is what the frames point
+    its rolling shutter's readout) or its intrinsics (calib.intrinsics_check): the minimum is what the frames point
     at; a flat curve, frames that cannot tell."""
     import matplotlib
 
@@ -137,17 +137,18 @@ def _profile_plot(profile: np.ndarray, cost: np.ndarray, applied: float, estimat
 
 
 def _check_plots(out, run) -> list[str]:
-    """plots/latency.png and plots/readout.png where the latency check drew them, plots/focal.png where the focal
-    check named the intrinsics; their report.md lines."""
+    """plots/latency.png and plots/readout.png where the latency check drew them, plots/focal.png and
+    plots/distortion.png where the intrinsics check named them; their report.md lines."""
     found = getattr(run, "latency", None)
     lines = []
-    focal = getattr(run, "focal", None)
-    if focal is not None and focal.off:
-        atomic_write_bytes(out / "plots" / "focal.png", _profile_plot(
-            (np.array(focal.tried) - 1) * 100, np.array(focal.scores), 0.0, (focal.scale - 1) * 100,
-            "focal length, over the one given (%)", "the intrinsics given",
-            "image edges against the camera's focal length (the extrinsic solved again at each)", unit="%"))
-        lines.append("![focal length](plots/focal.png)")
+    for check, what in ((getattr(run, "focal", None), "focal length"),
+                        (getattr(run, "distortion", None), "radial distortion")):
+        if check is not None and check.off:
+            atomic_write_bytes(out / "plots" / f"{check.axis}.png", _profile_plot(
+                np.array(check.tried) * 100, np.array(check.scores), 0.0, check.offset * 100,
+                f"{what}: the image's edge moved out by (% of its radius)", "the intrinsics given",
+                f"image edges against the camera's {what} (the extrinsic solved again at each)", unit="%"))
+            lines.append(f"![{what}](plots/{check.axis}.png)")
     if found is not None and found.profile_ms is not None:
         atomic_write_bytes(out / "plots" / "latency.png", _profile_plot(
             found.profile_ms, found.profile_cost, run.camera_latency_ms, run.camera_latency_ms + found.latency_ms,

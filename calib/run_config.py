@@ -71,7 +71,9 @@ class RunConfig:
     basin_move: bool = True  # ... and an optimum among them the frames clearly prefer becomes the answer (108 bench
     # runs: 72 within 0.2 deg / 3 cm against 69 without, 3 PASS beyond it against 4; docs/results.md, session 16)
     focal_check: bool = True  # stage 5: image edges solved again at a focal length 1.5 % shorter and longer; intrinsics
-    # the frames clearly do not fit are named (intrinsics 2 % long: a PASS 19 cm off; calib/focal_check.py)
+    # the frames clearly do not fit are named (intrinsics 2 % long: a PASS 19 cm off; calib/intrinsics_check.py)
+    distortion_check: bool = True  # ... and at a radial distortion k1 moving the image's edge 1.5 % in and out (raw
+    # images given D all zero, rectified ones the raw camera's D)
     camera_latency_ms: float = 0.0  # the camera's stamps minus its exposures, on the LiDAR's clock
     # (--camera-latency-ms): images are paired with scans, and scans deskewed, at stamp - latency
     latency_check: bool = True  # stage 5: the latency solved with the extrinsic where the frames move differently;

@@ -78,6 +78,14 @@ def in_image(uv: np.ndarray, camera: CameraModel, margin: float = 0.0) -> np.nda
         )
 
 
+def monotonic_to(camera: CameraModel, r_max: float) -> bool:
+    """Whether the distortion maps the normalized radius monotonically up to ``r_max`` (undistortion is then
+    unique and nothing folds back into the image from within it)."""
+    r = np.linspace(1e-3, r_max, 200)
+    rd = np.linalg.norm(distort_normalized(np.stack([r, np.zeros_like(r)], 1), camera), axis=1)
+    return bool(np.all(np.diff(rd) > 0))
+
+
 def folds_back(camera: CameraModel) -> bool:
     """Whether the lens can fold points from outside the field of view back into the image (a radial
     polynomial model): project_lidar then guards against it."""

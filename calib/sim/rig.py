@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from calib.errors import InputError
-from calib.geometry.camera import distort_normalized
+from calib.geometry.camera import distort_normalized, monotonic_to
 from calib.geometry.se3 import T_OPTICAL_FROM_BODY, R_from_rpy, invert, make_T
 from calib.sim.lidar import LIDAR_MODELS
 from calib.types import CameraModel
@@ -131,13 +131,6 @@ def get_rig(name: str) -> Rig:
     return RIG_PRESETS[name]()
 
 
-def _monotonic(camera: CameraModel, r_max: float) -> bool:
-    """Distortion must map radius monotonically up to r_max (undistortion is then unique)."""
-    r = np.linspace(1e-3, r_max, 200)
-    rd = np.linalg.norm(distort_normalized(np.stack([r, np.zeros_like(r)], 1), camera), axis=1)
-    return bool(np.all(np.diff(rd) > 0))
-
-
 def random_camera(rng: np.random.Generator, width: int, height: int, hfov_deg: tuple[float, float] = (40.0, 120.0),
                   distortion: tuple[str, ...] = ("none", "plumb_bob", "equidistant")) -> CameraModel:
     """Intrinsics with a horizontal FOV in ``hfov_deg`` and a random distortion model and coefficients."""
@@ -158,7 +151,7 @@ def random_camera(rng: np.random.Generator, width: int, height: int, hfov_deg: t
     for _ in range(6):
         probe = CameraModel(np.eye(3), D, width, height, model)
         r_corner = x_edge * np.hypot(1.0, height / width) * 1.15
-        if model == "equidistant" or _monotonic(probe, r_corner):
+        if model == "equidistant" or monotonic_to(probe, r_corner):
             break
         D = D * 0.5
     xd = distort_normalized(np.array([[x_edge, 0.0]]), probe)[0, 0]

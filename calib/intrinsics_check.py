@@ -1,0 +1,294 @@
+"""Stage 5's intrinsics check: do the camera's focal length and radial distortion fit the answer's image edges?
+
+The extrinsic is solved under the intrinsics the log (or --intrinsics) gives, and a user's are often a stale or
+hurried calibration, or the wrong ones for the images (raw images with the distortion left out, D all zero;
+rectified ones given the raw camera's D). The answer then makes up for them as far as it can:
+- Focal length. A forward camera's answer slides along its optical axis: moving the camera back shrinks the
+  image of near things as a shorter focal length would. On the 16-frame sample log, intrinsics 2 % long put the
+  camera 19 cm off along the direction of travel, and the run said PASS, stating 3 cm (docs/results.md, session
+  30). The two are not the same, though: a focal length scales every depth alike, a move along the axis near
+  things more than far ones, so over frames with depth in them the edges fit best at the right focal length.
+- Radial distortion. Half the wide lens' k1 left out put its camera 44-52 cm off, stating 4.5-14 cm; the KITTI
+  raw camera's D given to rectified images 12-54 cm off (docs/results.md, session 31). A radial error grows with
+  the radius, which neither a turn nor a move of the camera does.
+
+So each is an axis, its offsets measured as the change of the image's radius at the far horizontal edge (the
+focal length scales it by 1 + offset; k1 changes by offset / r_e^2, r_e the edge's undistorted radius (its angle,
+for a fisheye), so the edge moves by about the same share; the centre of the image does not). Along each, the
+edge refinement is solved again from the answer at STEP shorter and longer (the same points and maps;
+calib.refine.Refinement.with_camera; the answer stands for the given intrinsics), further out where the frames
+fit an end best (the axis' ``beyond`` steps), and a parabola through the best and its neighbours gives the offset
+the frames fit best. Where that is OFF or more and the frames prefer the better of the tried ones to the given by
+LEAD_SIGMAS standard errors of their paired per-frame differences, the intrinsics do not fit the images: the
+verdict names it (WARN at best), and FAILs where the answer at that offset lies beyond the advised spread from the
+answer (the extrinsic is then only right for intrinsics the camera does not have); an answer that FAILs already
+gets a note instead (a wrong answer fits other intrinsics better too). A principal point that is off is not
+tried: it is nearly a turn of the camera, which the extrinsic takes up.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from calib.basin_check import paired_lead
+from calib.geometry.camera import distort_normalized, monotonic_to, undistort_pixels
+from calib.geometry.se3 import deviation, perturb
+from calib.quality import SIGMA_ROT_WARN_DEG, SIGMA_TRANS_WARN_M, Verdict
+from calib.refine_scene import camera_key
+from calib.types import CameraModel
+
+STEP = 0.015  # the offsets tried first: the edge's radius 1.5 % shorter and longer (a focal length 2 % long moves
+# a forward camera ~20 cm)
+OFF = 0.01  # the best offset this far from the given intrinsics counts (true intrinsics: the 26 seed-sweep answers
+# within target found focal lengths 0.9983-1.0063, none preferred to the given; tools/bench_intrinsics.py)
+LEAD_SIGMAS = 3.0  # ... where the frames prefer the better tried offset by this many standard errors
+MIN_FRAMES = 6
+FOLD_MARGIN = 1.2  # a tried distortion must map radius monotonically this far past the image's corners (as
+# calib.geometry.camera.project_lidar's guard): beyond a fold the kernel would project points back in
+
+
+@dataclass(frozen=True)
+class Axis:
+    """One intrinsic tried: ``beyond`` the further offsets (in STEPs, rising) tried past an end the frames fit
+    best, ``change(camera, offset)`` the camera at that offset (None where it cannot be tried)."""
+
+    name: str
+    beyond: tuple[int, ...]
+    change: Callable[[CameraModel, float], CameraModel | None]
+
+
+@dataclass
+class IntrinsicsCheck:
+    """One axis' outcome. ``offset``: the offset the frames fit best (the parabola's vertex, or the best tried
+    where that is the last tried on its side); ``tried`` the offsets and ``scores`` their mean edge costs;
+    ``lead_sigmas``: how far the frames prefer the best tried offset to the given one (paired, in standard errors;
+    0 where that is the given one); ``T_best`` the answer at the best tried offset, ``rot_deg`` / ``trans_m`` its
+    distance from the answer; ``given`` the given value (fx in px; k1) and ``per_offset`` its change per unit
+    offset, so ``found`` is the value the frames fit best."""
+
+    axis: str
+    offset: float
+    tried: tuple[float, ...]
+    scores: tuple[float, ...]
+    lead_sigmas: float
+    T_best: np.ndarray
+    rot_deg: float
+    trans_m: float
+    frames: int
+    given: float
+    per_offset: float
+
+    @property
+    def off(self) -> bool:
+        """The intrinsics do not fit: the best offset OFF or more away, clearly preferred."""
+        return abs(self.offset) >= OFF and self.lead_sigmas >= LEAD_SIGMAS
+
+    @property
+    def moves_answer(self) -> bool:
+        return self.rot_deg > SIGMA_ROT_WARN_DEG or self.trans_m > SIGMA_TRANS_WARN_M
+
+    @property
+    def found(self) -> float:
+        return self.given + self.offset * self.per_offset
+
+    @property
+    def scale(self) -> float:
+        """The focal length the frames fit best, over the given one (the focal axis)."""
+        return 1.0 + self.offset
+
+    @property
+    def tried_best(self) -> float:
+        return self.tried[int(np.argmin(self.scores))]
+
+    def describe(self) -> str:
+        def way(x: float, longer: str = "longer", shorter: str = "shorter") -> str:
+            return f"{abs(x) * 100:.1f} % {longer if x > 0 else shorter}"
+
+        evidence = (f"over {self.frames} frames they fit {{}} better than as given by {self.lead_sigmas:.1f} standard "
+                    f"errors, and there the answer moves {self.rot_deg:.2f} deg, {self.trans_m:.3f} m")
+        if self.axis == "focal":
+            what = (f"fit best with a focal length {way(self.offset)} than given (fx {self.given:.1f} px given, "
+                    f"about {self.found:.1f} px fits; " + evidence.format(way(self.tried_best)) + ")")
+        else:  # k1 alone is moved, near the answer: the lens' own may lie further out (half the wide lens' k1
+            # given: found a third of the way)
+            what = (f"fit a radial distortion k1 of {self.found:+.3f} better than the {self.given:+.3f} given (the "
+                    f"image's edge {way(self.offset, 'further out', 'further in')}, or more; "
+                    + evidence.format("the edge " + way(self.tried_best, "out", "in")) + "); raw images given no distortion "
+                    "(D all zero), or rectified ones given the raw camera's D, look like this")
+        return (f"the camera's intrinsics do not fit its images: image edges {what}: calibrate the camera's "
+                "intrinsics again (or pass the right ones with --intrinsics) and run again")
+
+    def describe_fit(self) -> str:
+        """The note where the given intrinsics fit (not ``off``)."""
+        if self.axis == "focal":
+            what = f"focal length (fx {self.given:.1f} px) as well as {STEP:.1%} shorter or longer"
+        else:
+            what = f"radial distortion (k1 {self.given:+.3f}) as well as a k1 moving the image's edge {STEP:.1%} in or out"
+        return (f"{self.axis} check: image edges fit the given {what} (best near {self.offset:+.1%}, "
+                f"{self.lead_sigmas:.1f} standard errors)")
+
+
+def scaled_focal(camera: CameraModel, scale: float) -> CameraModel:
+    """The camera with its focal lengths (and skew) times ``scale``, the principal point where it was."""
+    K = np.array(camera.K, np.float64)
+    K[0, :2] *= scale
+    K[1, 1] *= scale
+    return replace(camera, K=K)
+
+
+def _edge_radius_sq(camera: CameraModel) -> float:
+    """r_e^2: the undistorted radius squared at the middle row's horizontal edge farther from the principal point
+    (the angle from the axis squared, for a fisheye): the variable k1 multiplies there."""
+    cx, cy = camera.K[0, 2], camera.K[1, 2]
+    edge = 0.0 if cx > (camera.width - 1) / 2 else camera.width - 1.0
+    r = float(np.linalg.norm(undistort_pixels(np.array([[edge, cy]]), camera)))
+    return float(np.arctan(r) ** 2) if camera.distortion_model == "equidistant" else r * r
+
+
+def _corner_radius(camera: CameraModel) -> float:
+    corners = np.array([[0, 0], [camera.width, 0], [0, camera.height], [camera.width, camera.height]], float)
+    return float(np.nanmax(np.linalg.norm(undistort_pixels(corners, camera), axis=1)))
+
+
+def _monotonic_range(camera: CameraModel) -> float:
+    """How far out (normalized radius) the lens maps radius monotonically, up to FOLD_MARGIN past the corners."""
+    cap = min(FOLD_MARGIN * _corner_radius(camera), 20.0)
+    r = np.linspace(1e-3, cap, 400)
+    rd = np.linalg.norm(distort_normalized(np.stack([r, np.zeros_like(r)], 1), camera), axis=1)
+    falls = np.flatnonzero(np.diff(rd) <= 0)
+    return float(r[falls[0]] if falls.size else cap)
+
+
+def changed_k1(camera: CameraModel, offset: float) -> CameraModel | None:
+    """The camera with k1 changed so its image's edge moves out by about ``offset`` of its radius (a camera given
+    no distortion becomes plumb_bob), or None where that lens folds over sooner than the given one does (or than
+    FOLD_MARGIN past the corners)."""
+    D = np.zeros(max(5, camera.D.size)) if camera.distortion_model == "none" else np.array(camera.D, np.float64)
+    if D.size == 0:
+        D = np.zeros(5)
+    D[0] += offset / _edge_radius_sq(camera)
+    changed = replace(camera, D=D, distortion_model="plumb_bob" if camera.distortion_model == "none"
+                      else camera.distortion_model)
+    return changed if monotonic_to(changed, _monotonic_range(camera)) else None
+
+
+FOCAL = Axis("focal", (2, 3), lambda camera, offset: scaled_focal(camera, 1.0 + offset))  # 4.5 % at most
+DISTORTION = Axis("distortion", (2, 4, 8, 16, 32), changed_k1)  # up to 48 %: raw images given D = 0
+
+
+def _vertex(x: list[float], y: list[float]) -> float | None:
+    """The parabola's vertex through three points, or None where it opens downward."""
+    (x0, x1, x2), (y0, y1, y2) = x, y
+    a, b = (x1 - x0) * (y1 - y2), (x1 - x2) * (y1 - y0)
+    den = a - b
+    curve = (y0 - y1) / (x0 - x1) - (y1 - y2) / (x1 - x2)  # below 0: the slope rises, it opens upward
+    if not curve < 0 or den == 0:
+        return None
+    return x1 - 0.5 * ((x1 - x0) * a - (x1 - x2) * b) / den
+
+
+def check_axis(axis: Axis, run, T_answer: np.ndarray, workers: int) -> IntrinsicsCheck:
+    """One axis around ``T_answer`` (``run``: a calib.refine.Refinement there): the answer stands for offset 0; where the frames fit a tried end best, the next of the axis'
+    ``beyond`` steps on that side is solved too, from the pose at that end."""
+    from calib.refine import solve_all
+
+    camera = run.groups[0].camera
+    fits = {0.0: (T_answer, run.groups)}  # offset -> (pose, the refinement's groups with that camera)
+
+    def solve(offsets: list[float], starts: list[np.ndarray]) -> None:
+        groups = [run.with_camera(lambda c, x=x: axis.change(c, x)) for x in offsets]
+        found = solve_all([(g, T0, *run.bounds) for g, T0 in zip(groups, starts)], workers)
+        for x, g, T0, d in zip(offsets, groups, starts, found):
+            fits[x] = (perturb(T0, d), g)
+
+    def frame_scores() -> dict[float, np.ndarray]:
+        """Per tried offset, each frame's mean edge cost over the points in view at every one tried: a point
+        off the image costs the most, so one a lens or focal length pushes out would count against it."""
+        views = [[g.edge_in_view(T) for g in groups] for T, groups in fits.values()]
+        keep = [np.logical_and.reduce(masks) for masks in zip(*views)]
+        return {x: run.frame_scores(T, groups, keep) for x, (T, groups) in fits.items()}
+
+    solve([x for x in (-STEP, STEP) if axis.change(camera, x) is not None], [T_answer, T_answer])
+    while True:
+        tried = sorted(fits)
+        scores = frame_scores()
+        mean = [float(np.nanmean(scores[x])) for x in tried]
+        best = int(np.argmin(mean))
+        if 0 < best < len(tried) - 1:
+            break
+        end = tried[best]
+        side = -1.0 if best == 0 else 1.0
+        further = [round(side * k * STEP, 6) for k in axis.beyond if k * STEP > abs(end) + 1e-9]
+        if not further or axis.change(camera, further[0]) is None:
+            break
+        solve([further[0]], [fits[end][0]])
+    x_best = tried[best]
+    lead, m = paired_lead(scores[x_best], scores[0.0]) if x_best != 0.0 else (0.0, int(np.isfinite(scores[0.0]).sum()))
+    offset = x_best
+    if 0 < best < len(tried) - 1:
+        vertex = _vertex(tried[best - 1:best + 2], mean[best - 1:best + 2])
+        offset = x_best if vertex is None else vertex
+    rot, trans = deviation(T_answer, fits[x_best][0])
+    if axis.name == "focal":
+        given, per_offset = float(camera.K[0, 0]), float(camera.K[0, 0])
+    else:
+        given = float(camera.D[0]) if camera.distortion_model != "none" and camera.D.size else 0.0
+        per_offset = 1.0 / _edge_radius_sq(camera)
+    return IntrinsicsCheck(axis.name, float(offset), tuple(tried), tuple(mean), float(lead), fits[x_best][0],
+                           float(rot), float(trans), m, given, per_offset)
+
+
+def intrinsics_checks(scene, refine, T_answer: np.ndarray, config) -> tuple[IntrinsicsCheck | None, ...]:
+    """(focal, distortion) around ``T_answer`` (``scene``: prepare_frames' Scene; ``refine``: the accepted
+    RefineResult on image edges it came from; solved on ``config.workers``), each None where it does not apply
+    (``config.refine`` or its own switch off, no edge refinement kept, fewer than MIN_FRAMES frames, several
+    camera models)."""
+    from calib.refine import Refinement
+
+    axes = [(FOCAL, config.focal_check), (DISTORTION, config.distortion_check)]
+    if (not config.refine or not any(on for _, on in axes) or refine is None or not refine.accepted
+            or refine.objective != "edges" or len(scene) < MIN_FRAMES or len({camera_key(f.camera) for f in scene}) > 1):
+        return None, None
+    run = Refinement(scene, T_answer, max_rot_deg=config.refine_max_rot_deg, max_trans_m=config.refine_max_trans_m,
+                     seed=config.seed)
+    return tuple(check_axis(axis, run, T_answer, config.workers) if on else None for axis, on in axes)
+
+
+def judge_intrinsics(verdict: Verdict, checks: tuple[IntrinsicsCheck | None, ...], notes: list[str]) -> None:
+    """The verdict with each check's reason where the intrinsics do not fit (WARN at best; FAIL where the answer
+    moves beyond the advised spread with them), a note otherwise. An answer that FAILs already is not judged on
+    them: a wrong answer fits other intrinsics better too (seed sweep, true intrinsics: five answers 38-87 cm off
+    fit another focal length by 3-20 standard errors), so the note says to look at the intrinsics only once the
+    answer holds."""
+    failed = verdict.verdict == "FAIL"
+    off = [check for check in checks if check is not None and check.off]
+    named = min(off, key=lambda check: min(check.scores)) if off else None  # where both are off, the one the frames
+    # fit better: a focal length 2 % long fits a k1 moving the edge 7 % out too, but less well (the other way, a
+    # raw camera's D on rectified images, a focal length 2 % long)
+    for check in checks:
+        if check is None:
+            continue
+        if not check.off:
+            notes.append(check.describe_fit())
+        elif check is not named and not failed:
+            notes.append(f"{check.axis} check: image edges fit the image's edge {check.offset:+.1%} from the given "
+                         f"intrinsics better too ({check.lead_sigmas:.1f} standard errors), but less well than the "
+                         f"{named.axis} check's change, which takes up the same misfit")
+        elif failed:
+            notes.append(f"{check.axis} check: image edges fit the image's edge {check.offset:+.1%} from the given "
+                         f"intrinsics better ({check.lead_sigmas:.1f} standard errors), but the answer FAILs for other "
+                         "reasons and a wrong answer fits other intrinsics better too: check the intrinsics only once "
+                         "it holds")
+        else:
+            verdict.reasons.append(check.describe())
+            if check.moves_answer:
+                verdict.verdict = "FAIL"
+            elif verdict.verdict != "FAIL":
+                verdict.verdict = "WARN"
+
+
+__all__ = ["DISTORTION", "FOCAL", "LEAD_SIGMAS", "OFF", "STEP", "Axis", "IntrinsicsCheck", "changed_k1",
+           "check_axis", "intrinsics_checks", "judge_intrinsics", "scaled_focal"]

@@ -1,0 +1,129 @@
+"""Intrinsics that do not fit the images (calib/intrinsics_check.py): each synthetic drive run with the camera's
+true intrinsics and with wrong ones (as a user's stale or poor camera calibration, or the wrong one for the images,
+passed like --intrinsics), from each prior; per run the final error, the verdict and what each check found.
+
+    .venv/bin/python tools/bench_intrinsics.py --given true,focal:1.02,focal:0.98 --priors none,1:0.05
+    .venv/bin/python tools/bench_intrinsics.py --given true --seed-sweep --priors none    # false alarms
+    .venv/bin/python tools/bench_intrinsics.py --given k1:0,k1x:0.5 --logs LOG:GT ...     # raw images, no D
+    .venv/bin/python tools/bench_intrinsics.py --given focal:1.02 --set focal_check=false # without the check
+
+--given: ``true``; ``focal:S`` the focal lengths times S; ``k1:V`` the lens' distortion replaced by plumb_bob
+k1 = V alone (``k1:0``: raw images given no distortion); ``k1x:S`` every distortion coefficient times S;
+``kitti_raw`` KITTI's raw camera 2 D (rectified images given the raw camera's distortion).
+Default logs: INTRINSICS_SWEEP (16-frame drives of bench_run's SEED_SWEEP: forward, side and rear cameras) and the
+sample log. The table's "found" is the image's edge moved out (% of its radius) the frames fit best.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from bench_run import CACHE, TARGET, _sim_log, bench_one, ground_truth, priors, seed_sweep_logs  # noqa: E402
+
+from calib.export.canonical import read_calibration  # noqa: E402
+from calib.intrinsics_check import scaled_focal  # noqa: E402
+from calib.run_config import RunConfig  # noqa: E402
+from calib.types import CameraModel  # noqa: E402
+
+ROOT = Path(__file__).resolve().parent.parent
+INTRINSICS_SWEEP = [(13, "hdl64", "kitti_like"), (21, "vlp32c", "kitti_like"), (37, "vlp32c", "kitti_like"),
+                    (43, "hdl64", "kitti_like"), (61, "hdl64", "side"), (67, "vlp32c", "rear")]
+KITTI_RAW_D = np.array([-0.3691481, 0.1968681, 0.001353473, 0.0005677587, -0.06770705])  # KITTI raw camera 2
+# (calib_cam_to_cam.txt, 2011_09_26): the D a rectified image is wrongly given when the raw camera's info is kept
+
+
+def given_camera(camera: CameraModel, spec: str) -> CameraModel:
+    """The intrinsics a run is given, from --given's ``spec`` and the true ``camera``."""
+    kind, _, value = spec.partition(":")
+    if kind == "true":
+        return camera
+    if kind == "focal":
+        return scaled_focal(camera, float(value))
+    if kind == "k1":
+        return replace(camera, D=np.r_[float(value), np.zeros(4)], distortion_model="plumb_bob")
+    if kind == "k1x":
+        return replace(camera, D=camera.D * float(value))
+    if kind == "kitti_raw":
+        return replace(camera, D=KITTI_RAW_D.copy(), distortion_model="plumb_bob")
+    raise SystemExit(f"--given {spec!r}: use true, focal:S, k1:V, k1x:S or kitti_raw")
+
+
+def _named(row: dict) -> str:
+    """Which intrinsics the verdict names (intrinsics_check.judge_intrinsics' reasons)."""
+    named = [r for r in row["reasons"] if "do not fit its images" in r]
+    return " + ".join("focal" if "focal length" in r else "distortion" for r in named) or "no"
+
+
+def _found(check) -> str:
+    if check is None:
+        return "-"
+    return f"{check.offset * 100:+.1f} % ({check.lead_sigmas:.1f})"
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--logs", nargs="*", help="LOG:GT pairs (default: INTRINSICS_SWEEP and the sample log)")
+    ap.add_argument("--seed-sweep", action="store_true", help="bench_run's SEED_SWEEP drives instead")
+    ap.add_argument("--given", default="true,focal:1.02,focal:0.98", help="comma list of the intrinsics given")
+    ap.add_argument("--priors", default="none,1:0.05")
+    ap.add_argument("--max-frames", type=int, default=50)
+    ap.add_argument("--set", nargs="*", default=[], metavar="FIELD=VALUE", help="RunConfig overrides")
+    args = ap.parse_args()
+    from calib.model.api import load_estimator
+
+    estimator = load_estimator(None)
+    if args.logs:
+        logs = [tuple(Path(x) for x in s.split(":")) for s in args.logs]
+    elif args.seed_sweep:
+        logs = seed_sweep_logs()
+    else:
+        logs = [_sim_log(CACHE, seed, lidar, 16, rig, "", write_tf=True) for seed, lidar, rig in INTRINSICS_SWEEP]
+        logs.append((ROOT / "sample_logs/synthetic_drive.mcap", ROOT / "sample_logs/synthetic_drive.gt.yaml"))
+    overrides = {k: yaml.safe_load(v) for k, v in (kv.split("=", 1) for kv in args.set)}
+    config = RunConfig.from_dict({"max_frames": args.max_frames, **overrides})
+    print("| log | prior | intrinsics given | final (deg / cm) | verdict (stated 1-sigma deg / cm) | focal found "
+          "(lead s.e.) | distortion found (lead s.e.) | named in the verdict |")
+    print("|---" * 8 + "|", flush=True)
+    rows = []
+    for log, gt_path in logs:
+        (topic, T_gt), = ground_truth(gt_path).items()
+        camera = read_calibration(gt_path).camera  # the ground truth is a canonical calibration.yaml
+        for spec in args.given.split(","):
+            for label, prior in priors(T_gt, args.priors):
+                try:
+                    r = bench_one(log, topic, T_gt, prior, label, estimator, config, given_camera(camera, spec))
+                except Exception as err:  # a benchmark reports failures as rows
+                    print(f"| {log.stem} | {label} | {spec} | {type(err).__name__}: {err} | | | | |", flush=True)
+                    continue
+                rows.append(r := {**r, "given": spec})
+                named = _named(r)
+                if named == "no" and r["verdict"] == "FAIL" and any(c is not None and c.off
+                                                                    for c in (r["focal"], r["distortion"])):
+                    named = "a note (FAIL already)"
+                print(f"| {log.stem} | {label} | {spec} | {r['final_rot']:.3f} / {100 * r['final_tr']:.1f} | "
+                      f"{r['verdict']} ({r['sigma_rot']:.2f} / {100 * r['sigma_tr']:.1f}) | {_found(r['focal'])} | "
+                      f"{_found(r['distortion'])} | {named} |", flush=True)
+    print()
+    print("| intrinsics given | runs | within target | PASS / WARN / FAIL | PASS beyond target | named: focal / "
+          "distortion / both |")
+    print("|---|---|---|---|---|---|")
+    for spec in dict.fromkeys(r["given"] for r in rows):
+        got = [r for r in rows if r["given"] == spec]
+        within = [r["final_rot"] <= TARGET[0] and r["final_tr"] <= TARGET[1] for r in got]
+        tally = " / ".join(str(sum(r["verdict"] == v for r in got)) for v in ("PASS", "WARN", "FAIL"))
+        wrong = sum(r["verdict"] == "PASS" and not w for r, w in zip(got, within))
+        names = [_named(r) for r in got]
+        checked = sum(r["focal"] is not None or r["distortion"] is not None for r in got)
+        print(f"| {spec} | {len(got)} | {sum(within)} | {tally} | {wrong} | {names.count('focal')} / "
+              f"{names.count('distortion')} / {sum('+' in n for n in names)} of {checked} checked |")
+
+
+if __name__ == "__main__":
+    main()
