@@ -34,7 +34,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from calib.basin_check import paired_lead
-from calib.geometry.camera import distort_normalized, monotonic_to, undistort_pixels
+from calib.geometry.camera import fold_radius, monotonic_to, undistort_pixels
 from calib.geometry.se3 import deviation, perturb
 from calib.quality import SIGMA_ROT_WARN_DEG, SIGMA_TRANS_WARN_M, Verdict
 from calib.refine_scene import camera_key
@@ -155,11 +155,7 @@ def _corner_radius(camera: CameraModel) -> float:
 
 def _monotonic_range(camera: CameraModel) -> float:
     """How far out (normalized radius) the lens maps radius monotonically, up to FOLD_MARGIN past the corners."""
-    cap = min(FOLD_MARGIN * _corner_radius(camera), 20.0)
-    r = np.linspace(1e-3, cap, 400)
-    rd = np.linalg.norm(distort_normalized(np.stack([r, np.zeros_like(r)], 1), camera), axis=1)
-    falls = np.flatnonzero(np.diff(rd) <= 0)
-    return float(r[falls[0]] if falls.size else cap)
+    return fold_radius(camera, min(FOLD_MARGIN * _corner_radius(camera), 20.0), samples=400)
 
 
 def changed_k1(camera: CameraModel, offset: float) -> CameraModel | None:
@@ -257,9 +253,10 @@ def intrinsics_checks(scene, refine, T_answer: np.ndarray, config) -> tuple[Intr
     return tuple(check_axis(axis, run, T_answer, config.workers) if on else None for axis, on in axes)
 
 
-def judge_intrinsics(verdict: Verdict, checks: tuple[IntrinsicsCheck | None, ...], notes: list[str]) -> None:
+def judge_intrinsics(verdict: Verdict, checks: tuple[IntrinsicsCheck | None, ...],
+                     notes: list[str]) -> tuple[IntrinsicsCheck | None, ...]:
     """The verdict with each check's reason where the intrinsics do not fit (WARN at best; FAIL where the answer
-    moves beyond the advised spread with them), a note otherwise. An answer that FAILs already is not judged on
+    moves beyond the advised spread with them; nothing after it lifts it), a note otherwise; returns ``checks``. An answer that FAILs already is not judged on
     them: a wrong answer fits other intrinsics better too (seed sweep, true intrinsics: five answers 38-87 cm off
     fit another focal length by 3-20 standard errors), so the note says to look at the intrinsics only once the
     answer holds."""
@@ -288,6 +285,7 @@ def judge_intrinsics(verdict: Verdict, checks: tuple[IntrinsicsCheck | None, ...
                 verdict.verdict = "FAIL"
             elif verdict.verdict != "FAIL":
                 verdict.verdict = "WARN"
+    return checks
 
 
 __all__ = ["DISTORTION", "FOCAL", "LEAD_SIGMAS", "OFF", "STEP", "Axis", "IntrinsicsCheck", "changed_k1",

@@ -16,7 +16,6 @@ import numpy as np
 
 from calib.basin_check import apply_basin, basin_check, measured_from
 from calib.errors import PipelineError
-from calib.intrinsics_check import intrinsics_checks, judge_intrinsics
 from calib.frame_workers import frame_rng
 from calib.fuse import MIN_FRAME_INLIERS, FrameEstimate, FusionResult, fuse_estimates
 from calib.geometry.ego_motion import deskew_notes
@@ -24,6 +23,7 @@ from calib.geometry.motion_heading import heading_pair, usable_pairs
 from calib.geometry.pnp import solve_pnp_ransac
 from calib.geometry.se3 import T_CAM_LIDAR_FORWARD, invert, transform_points
 from calib.intensity_check import bias_stage
+from calib.intrinsics_check import intrinsics_checks, judge_intrinsics
 from calib.latency_check import LatencyResult, judge_latency, judge_readout, latency_check
 from calib.motion_pairs import heading_frames, turn_pairs
 from calib.quality import (
@@ -438,8 +438,7 @@ def _refine_and_judge(plan, got: _Collected, fusion: FusionResult | None, no_pos
     if start != "fused":  # WARN at best so far: lifted where evidence independent of image edges agrees
         confirm_second_start(verdict, refine, check, heading_err, prior_T, T_final, fusion is not None, got.notes)
     advise_longer_drive(verdict, len(got.frames), config.max_frames)
-    focal, distortion = intrinsics_checks(scene, refine, T_final, config)
-    judge_intrinsics(verdict, (focal, distortion), got.notes)  # last: nothing lifts it
+    focal, distortion = judge_intrinsics(verdict, intrinsics_checks(scene, refine, T_final, config), got.notes)  # last
     note_rig_rotation(motion, T_final, got.notes)
     latency = None
     if config.refine and config.latency_check:

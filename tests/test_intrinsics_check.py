@@ -153,3 +153,18 @@ def test_run_with_intrinsics_two_percent_long_fails_naming_them(tmp_path) -> Non
     assert calibration["quality"]["verdict"] == "FAIL"
     assert any("do not fit its images" in r and "focal length" in r for r in calibration["quality"]["reasons"])
     assert (out / "plots" / "focal.png").stat().st_size > 0 and "plots/focal.png" in (out / "report.md").read_text()
+
+
+def test_report_plots_each_check_that_names_the_intrinsics(tmp_path) -> None:
+    from calib.intrinsics_check import IntrinsicsCheck
+    from calib.report import _check_plots
+
+    def check(axis, lead):
+        return IntrinsicsCheck(axis, 0.04, (-0.015, 0.0, 0.015, 0.03, 0.06), (0.41, 0.40, 0.39, 0.385, 0.388), lead,
+                               np.eye(4), 0.2, 0.08, 16, 0.0, 1.3)
+
+    (tmp_path / "plots").mkdir()
+    run = SimpleNamespace(focal=check("focal", 1.0), distortion=check("distortion", 6.0), latency=None)
+    lines = _check_plots(tmp_path, run)
+    assert lines == ["![radial distortion](plots/distortion.png)"]  # the focal length is not off: lead 1
+    assert (tmp_path / "plots" / "distortion.png").stat().st_size > 0 and not (tmp_path / "plots" / "focal.png").exists()

@@ -78,12 +78,19 @@ def in_image(uv: np.ndarray, camera: CameraModel, margin: float = 0.0) -> np.nda
         )
 
 
+def fold_radius(camera: CameraModel, r_max: float, samples: int = 200) -> float:
+    """The normalized radius where the distortion first stops mapping radius monotonically, ``r_max`` where it does
+    not up to there (sampled at ``samples`` radii)."""
+    r = np.linspace(1e-3, r_max, samples)
+    rd = np.linalg.norm(distort_normalized(np.stack([r, np.zeros_like(r)], 1), camera), axis=1)
+    falls = np.flatnonzero(~(np.diff(rd) > 0))
+    return float(r[falls[0]]) if falls.size else float(r_max)
+
+
 def monotonic_to(camera: CameraModel, r_max: float) -> bool:
     """Whether the distortion maps the normalized radius monotonically up to ``r_max`` (undistortion is then
     unique and nothing folds back into the image from within it)."""
-    r = np.linspace(1e-3, r_max, 200)
-    rd = np.linalg.norm(distort_normalized(np.stack([r, np.zeros_like(r)], 1), camera), axis=1)
-    return bool(np.all(np.diff(rd) > 0))
+    return fold_radius(camera, r_max) == float(r_max)
 
 
 def folds_back(camera: CameraModel) -> bool:
