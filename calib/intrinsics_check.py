@@ -8,9 +8,10 @@ rectified ones given the raw camera's D). The answer then makes up for them as f
   camera 19 cm off along the direction of travel, and the run said PASS, stating 3 cm (docs/results.md, session
   30). The two are not the same, though: a focal length scales every depth alike, a move along the axis near
   things more than far ones, so over frames with depth in them the edges fit best at the right focal length.
-- Radial distortion. Half the wide lens' k1 left out put its camera 44-52 cm off, stating 4.5-14 cm; the KITTI
-  raw camera's D given to rectified images 12-54 cm off (docs/results.md, session 31). A radial error grows with
-  the radius, which neither a turn nor a move of the camera does.
+- Radial distortion. The wide lens' raw images given no distortion put its camera 71 cm off, a WARN stating
+  8.3 cm, and half its distortion 44-52 cm off stating 4.5-14 cm; rectified images given KITTI's raw camera's D,
+  15 cm off stating 8.9 cm (docs/results.md, session 31). A radial error grows with the radius, which neither a
+  turn nor a move of the camera does.
 
 So each is an axis, its offsets measured as the change of the image's radius at the far horizontal edge (the
 focal length scales it by 1 + offset; k1 changes by offset / r_e^2, r_e the edge's undistorted radius (its angle,
@@ -43,7 +44,8 @@ from calib.types import CameraModel
 STEP = 0.015  # the offsets tried first: the edge's radius 1.5 % shorter and longer (a focal length 2 % long moves
 # a forward camera ~20 cm)
 OFF = 0.01  # the best offset this far from the given intrinsics counts (true intrinsics: the 26 seed-sweep answers
-# within target found focal lengths 0.9983-1.0063, none preferred to the given; tools/bench_intrinsics.py)
+# within target found the focal length -0.2 to +0.6 % and k1 -0.4 to +0.3 %, the given always the best tried;
+# tools/bench_intrinsics.py, session 31)
 LEAD_SIGMAS = 3.0  # ... where the frames prefer the better tried offset by this many standard errors
 MIN_FRAMES = 6
 FOLD_MARGIN = 1.2  # a tried distortion must map radius monotonically this far past the image's corners (as
@@ -116,8 +118,9 @@ class IntrinsicsCheck:
             # given: found a third of the way)
             what = (f"fit a radial distortion k1 of {self.found:+.3f} better than the {self.given:+.3f} given (the "
                     f"image's edge {way(self.offset, 'further out', 'further in')}, or more; "
-                    + evidence.format("the edge " + way(self.tried_best, "out", "in")) + "); raw images given no distortion "
-                    "(D all zero), or rectified ones given the raw camera's D, look like this")
+                    + evidence.format("the edge " + way(self.tried_best, "out", "in"))
+                    + "); raw images given no distortion (D all zero), or rectified ones given the raw camera's D, "
+                    "look like this")
         return (f"the camera's intrinsics do not fit its images: image edges {what}: calibrate the camera's "
                 "intrinsics again (or pass the right ones with --intrinsics) and run again")
 
@@ -126,7 +129,8 @@ class IntrinsicsCheck:
         if self.axis == "focal":
             what = f"focal length (fx {self.given:.1f} px) as well as {STEP:.1%} shorter or longer"
         else:
-            what = f"radial distortion (k1 {self.given:+.3f}) as well as a k1 moving the image's edge {STEP:.1%} in or out"
+            what = (f"radial distortion (k1 {self.given:+.3f}) as well as a k1 moving the image's edge {STEP:.1%} "
+                    "in or out")
         return (f"{self.axis} check: image edges fit the given {what} (best near {self.offset:+.1%}, "
                 f"{self.lead_sigmas:.1f} standard errors)")
 
@@ -162,12 +166,10 @@ def changed_k1(camera: CameraModel, offset: float) -> CameraModel | None:
     """The camera with k1 changed so its image's edge moves out by about ``offset`` of its radius (a camera given
     no distortion becomes plumb_bob), or None where that lens folds over sooner than the given one does (or than
     FOLD_MARGIN past the corners)."""
-    D = np.zeros(max(5, camera.D.size)) if camera.distortion_model == "none" else np.array(camera.D, np.float64)
-    if D.size == 0:
-        D = np.zeros(5)
+    none = camera.distortion_model == "none"
+    D = np.zeros(5) if none else np.r_[np.asarray(camera.D, np.float64), np.zeros(max(0, 1 - camera.D.size))]
     D[0] += offset / _edge_radius_sq(camera)
-    changed = replace(camera, D=D, distortion_model="plumb_bob" if camera.distortion_model == "none"
-                      else camera.distortion_model)
+    changed = replace(camera, D=D, distortion_model="plumb_bob" if none else camera.distortion_model)
     return changed if monotonic_to(changed, _monotonic_range(camera)) else None
 
 
@@ -187,8 +189,9 @@ def _vertex(x: list[float], y: list[float]) -> float | None:
 
 
 def check_axis(axis: Axis, run, T_answer: np.ndarray, workers: int) -> IntrinsicsCheck:
-    """One axis around ``T_answer`` (``run``: a calib.refine.Refinement there): the answer stands for offset 0; where the frames fit a tried end best, the next of the axis'
-    ``beyond`` steps on that side is solved too, from the pose at that end."""
+    """One axis around ``T_answer`` (``run``: a calib.refine.Refinement there): the answer stands for offset 0;
+    where the frames fit a tried end best, the next of the axis' ``beyond`` steps on that side is solved too, from
+    the pose at that end."""
     from calib.refine import solve_all
 
     camera = run.groups[0].camera
@@ -246,7 +249,8 @@ def intrinsics_checks(scene, refine, T_answer: np.ndarray, config) -> tuple[Intr
 
     axes = [(FOCAL, config.focal_check), (DISTORTION, config.distortion_check)]
     if (not config.refine or not any(on for _, on in axes) or refine is None or not refine.accepted
-            or refine.objective != "edges" or len(scene) < MIN_FRAMES or len({camera_key(f.camera) for f in scene}) > 1):
+            or refine.objective != "edges" or len(scene) < MIN_FRAMES
+            or len({camera_key(f.camera) for f in scene}) > 1):
         return None, None
     run = Refinement(scene, T_answer, max_rot_deg=config.refine_max_rot_deg, max_trans_m=config.refine_max_trans_m,
                      seed=config.seed)
@@ -256,10 +260,11 @@ def intrinsics_checks(scene, refine, T_answer: np.ndarray, config) -> tuple[Intr
 def judge_intrinsics(verdict: Verdict, checks: tuple[IntrinsicsCheck | None, ...],
                      notes: list[str]) -> tuple[IntrinsicsCheck | None, ...]:
     """The verdict with each check's reason where the intrinsics do not fit (WARN at best; FAIL where the answer
-    moves beyond the advised spread with them; nothing after it lifts it), a note otherwise; returns ``checks``. An answer that FAILs already is not judged on
+    moves beyond the advised spread with them; nothing after it lifts it), a note otherwise; returns ``checks``.
+    Where both are off, the one the frames fit better is named. An answer that FAILs already is not judged on
     them: a wrong answer fits other intrinsics better too (seed sweep, true intrinsics: five answers 38-87 cm off
-    fit another focal length by 3-20 standard errors), so the note says to look at the intrinsics only once the
-    answer holds."""
+    fit other intrinsics by 6-27 standard errors), so the note says to look at the intrinsics only once the answer
+    holds."""
     failed = verdict.verdict == "FAIL"
     off = [check for check in checks if check is not None and check.off]
     named = min(off, key=lambda check: min(check.scores)) if off else None  # where both are off, the one the frames

@@ -167,4 +167,5 @@ def test_report_plots_each_check_that_names_the_intrinsics(tmp_path) -> None:
     run = SimpleNamespace(focal=check("focal", 1.0), distortion=check("distortion", 6.0), latency=None)
     lines = _check_plots(tmp_path, run)
     assert lines == ["![radial distortion](plots/distortion.png)"]  # the focal length is not off: lead 1
-    assert (tmp_path / "plots" / "distortion.png").stat().st_size > 0 and not (tmp_path / "plots" / "focal.png").exists()
+    assert (tmp_path / "plots" / "distortion.png").stat().st_size > 0
+    assert not (tmp_path / "plots" / "focal.png").exists()
