@@ -188,17 +188,18 @@ def _vertex(x: list[float], y: list[float]) -> float | None:
     return x1 - 0.5 * ((x1 - x0) * a - (x1 - x2) * b) / den
 
 
-def check_axis(axis: Axis, run, T_answer: np.ndarray, workers: int) -> IntrinsicsCheck:
-    """One axis around ``T_answer`` (``run``: a calib.refine.Refinement there): the answer stands for offset 0;
+def check_axis(axis: Axis, run, T_answer: np.ndarray, workers: int, stands: bool = True) -> IntrinsicsCheck:
+    """One axis around ``T_answer`` (``run``: a calib.refine.Refinement there): the answer stands for offset 0
+    where it is the edge optimum under the given intrinsics (``stands``), else offset 0 is solved from it too;
     where the frames fit a tried end best, the next of the axis' ``beyond`` steps on that side is solved too, from
     the pose at that end."""
     from calib.refine import solve_all
 
     camera = run.groups[0].camera
-    fits = {0.0: (T_answer, run.groups)}  # offset -> (pose, the refinement's groups with that camera)
+    fits = {}  # offset -> (pose, the refinement's groups with that camera)
 
     def solve(offsets: list[float], starts: list[np.ndarray]) -> None:
-        groups = [run.with_camera(lambda c, x=x: axis.change(c, x)) for x in offsets]
+        groups = [run.groups if x == 0.0 else run.with_camera(lambda c, x=x: axis.change(c, x)) for x in offsets]
         found = solve_all([(g, T0, *run.bounds) for g, T0 in zip(groups, starts)], workers)
         for x, g, T0, d in zip(offsets, groups, starts, found):
             fits[x] = (perturb(T0, d), g)
@@ -210,7 +211,10 @@ def check_axis(axis: Axis, run, T_answer: np.ndarray, workers: int) -> Intrinsic
         keep = [np.logical_and.reduce(masks) for masks in zip(*views)]
         return {x: run.frame_scores(T, groups, keep) for x, (T, groups) in fits.items()}
 
-    solve([x for x in (-STEP, STEP) if axis.change(camera, x) is not None], [T_answer, T_answer])
+    if stands:
+        fits[0.0] = (T_answer, run.groups)
+    first = [x for x in (-STEP, STEP) if axis.change(camera, x) is not None] + ([] if stands else [0.0])
+    solve(first, [T_answer] * len(first))
     while True:
         tried = sorted(fits)
         scores = frame_scores()
@@ -241,20 +245,21 @@ def check_axis(axis: Axis, run, T_answer: np.ndarray, workers: int) -> Intrinsic
 
 
 def intrinsics_checks(scene, refine, T_answer: np.ndarray, config) -> tuple[IntrinsicsCheck | None, ...]:
-    """(focal, distortion) around ``T_answer`` (``scene``: prepare_frames' Scene; ``refine``: the accepted
-    RefineResult on image edges it came from; solved on ``config.workers``), each None where it does not apply
-    (``config.refine`` or its own switch off, no edge refinement kept, fewer than MIN_FRAMES frames, several
-    camera models)."""
+    """(focal, distortion) around ``T_answer`` (``scene``: prepare_frames' Scene; ``refine``: the RefineResult of
+    stage 4, or None; solved on ``config.workers``), each None where it does not apply (``config.refine`` or its
+    own switch off, fewer than MIN_FRAMES frames, several camera models). Where the answer is not an edge
+    refinement kept (held-out frames did not agree, NID had a part, or none ran), the given intrinsics are solved
+    on image edges from it too, as the tried ones are."""
     from calib.refine import Refinement
 
     axes = [(FOCAL, config.focal_check), (DISTORTION, config.distortion_check)]
-    if (not config.refine or not any(on for _, on in axes) or refine is None or not refine.accepted
-            or refine.objective != "edges" or len(scene) < MIN_FRAMES
+    if (not config.refine or not any(on for _, on in axes) or len(scene) < MIN_FRAMES
             or len({camera_key(f.camera) for f in scene}) > 1):
         return None, None
+    stands = refine is not None and refine.accepted and refine.objective == "edges"
     run = Refinement(scene, T_answer, max_rot_deg=config.refine_max_rot_deg, max_trans_m=config.refine_max_trans_m,
                      seed=config.seed)
-    return tuple(check_axis(axis, run, T_answer, config.workers) if on else None for axis, on in axes)
+    return tuple(check_axis(axis, run, T_answer, config.workers, stands) if on else None for axis, on in axes)
 
 
 def judge_intrinsics(verdict: Verdict, checks: tuple[IntrinsicsCheck | None, ...],

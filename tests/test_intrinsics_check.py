@@ -109,18 +109,32 @@ def test_changed_k1_moves_the_edge_and_refuses_a_fold(drive) -> None:
     assert changed_k1(camera, -0.48) is None  # k1 -0.65: folds inside the image
 
 
-def test_checks_need_an_edge_refinement_and_frames(drive) -> None:
+def test_checks_need_frames_and_their_switches(drive) -> None:
     frames, camera, T = drive
     scene = prepare_frames([(f.image.pixels, camera, f.cloud.xyz, f.cloud.intensity, f.cloud.ring) for f in frames])
     few = prepare_frames([(f.image.pixels, camera, f.cloud.xyz, f.cloud.intensity, f.cloud.ring) for f in frames[:4]])
     config = RunConfig(workers=1)
     assert intrinsics_checks(few, ACCEPTED, T, config) == (None, None)  # fewer than MIN_FRAMES
-    assert intrinsics_checks(scene, None, T, config) == (None, None)
-    assert intrinsics_checks(scene, SimpleNamespace(accepted=False, objective="edges"), T, config) == (None, None)
+    assert intrinsics_checks(scene, ACCEPTED, T, RunConfig(workers=1, refine=False)) == (None, None)
     assert intrinsics_checks(scene, ACCEPTED, T, RunConfig(workers=1, focal_check=False,
                                                             distortion_check=False)) == (None, None)
     focal, distortion = intrinsics_checks(scene, ACCEPTED, T, RunConfig(workers=1, focal_check=False))
     assert focal is None and distortion is not None
+
+
+def test_an_answer_no_edge_refinement_gave_is_solved_at_the_given_intrinsics_too(drive) -> None:
+    """No refinement kept (or NID's part in it): the given focal length is solved on edges from the answer as the
+    tried ones are, so an answer off the edge optimum does not count against the given intrinsics. Here the
+    truth, a degree and 5 cm off: 2 % long is still found, the true focal length still not named."""
+    frames, camera, T_gt = drive
+    from calib.geometry.se3 import perturb
+
+    T_off = perturb(T_gt, np.r_[np.radians([0.6, -0.5, 0.6]), 0.03, -0.03, 0.03])
+    for given, named in ((camera, False), (scaled_focal(camera, 1.02), True)):
+        scene = prepare_frames([(f.image.pixels, given, f.cloud.xyz, f.cloud.intensity, f.cloud.ring) for f in frames])
+        rejected = SimpleNamespace(accepted=False, objective="edges")
+        focal, _ = intrinsics_checks(scene, rejected, T_off, RunConfig(workers=1, distortion_check=False))
+        assert 0.0 in focal.tried and focal.off == named, (focal.offset, focal.lead_sigmas)
 
 
 def test_scaled_focal_keeps_the_principal_point(drive) -> None:
