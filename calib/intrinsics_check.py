@@ -105,6 +105,11 @@ class IntrinsicsCheck:
     def tried_best(self) -> float:
         return self.tried[int(np.argmin(self.scores))]
 
+    @property
+    def gain(self) -> float:
+        """How much lower the best tried mean edge cost is than the given intrinsics' (over this axis' points)."""
+        return self.scores[self.tried.index(0.0)] - min(self.scores)
+
     def describe(self) -> str:
         def way(x: float, longer: str = "longer", shorter: str = "shorter") -> str:
             return f"{abs(x) * 100:.1f} % {longer if x > 0 else shorter}"
@@ -272,9 +277,9 @@ def judge_intrinsics(verdict: Verdict, checks: tuple[IntrinsicsCheck | None, ...
     holds."""
     failed = verdict.verdict == "FAIL"
     off = [check for check in checks if check is not None and check.off]
-    named = min(off, key=lambda check: min(check.scores)) if off else None  # where both are off, the one the frames
-    # fit better: a focal length 2 % long fits a k1 moving the edge 7 % out too, but less well (the other way, a
-    # raw camera's D on rectified images, a focal length 2 % long)
+    named = max(off, key=lambda check: check.gain) if off else None  # where both are off, the one whose change
+    # the frames fit better (each against the given intrinsics over its own points: an axis that pushes points
+    # off the image scores fewer): a focal length 2 % long fits a k1 moving the edge 7 % out too, but less well
     for check in checks:
         if check is None:
             continue
