@@ -35,7 +35,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from calib.basin_check import paired_lead
-from calib.geometry.camera import fold_radius, monotonic_to, undistort_pixels
+from calib.geometry.camera import corner_radius, fold_radius, monotonic_to, undistort_pixels
 from calib.geometry.se3 import deviation, perturb
 from calib.quality import SIGMA_ROT_WARN_DEG, SIGMA_TRANS_WARN_M, Verdict
 from calib.refine_scene import camera_key
@@ -157,14 +157,9 @@ def _edge_radius_sq(camera: CameraModel) -> float:
     return float(np.arctan(r) ** 2) if camera.distortion_model == "equidistant" else r * r
 
 
-def _corner_radius(camera: CameraModel) -> float:
-    corners = np.array([[0, 0], [camera.width, 0], [0, camera.height], [camera.width, camera.height]], float)
-    return float(np.nanmax(np.linalg.norm(undistort_pixels(corners, camera), axis=1)))
-
-
 def _monotonic_range(camera: CameraModel) -> float:
     """How far out (normalized radius) the lens maps radius monotonically, up to FOLD_MARGIN past the corners."""
-    return fold_radius(camera, min(FOLD_MARGIN * _corner_radius(camera), 20.0), samples=400)
+    return fold_radius(camera, min(FOLD_MARGIN * corner_radius(camera), 20.0), samples=400)
 
 
 def changed_k1(camera: CameraModel, offset: float) -> CameraModel | None:
@@ -201,23 +196,25 @@ def check_axis(axis: Axis, run, T_answer: np.ndarray, workers: int, stands: bool
     from calib.refine import solve_all
 
     camera = run.groups[0].camera
-    fits = {}  # offset -> (pose, the refinement's groups with that camera)
+    fits = {}  # offset -> (pose, the refinement's groups with that camera, per group its edge points in view)
+
+    def fit(T: np.ndarray, groups: list) -> tuple:
+        return T, groups, [g.edge_in_view(T) for g in groups]
 
     def solve(offsets: list[float], starts: list[np.ndarray]) -> None:
         groups = [run.groups if x == 0.0 else run.with_camera(lambda c, x=x: axis.change(c, x)) for x in offsets]
         found = solve_all([(g, T0, *run.bounds) for g, T0 in zip(groups, starts)], workers)
         for x, g, T0, d in zip(offsets, groups, starts, found):
-            fits[x] = (perturb(T0, d), g)
+            fits[x] = fit(perturb(T0, d), g)
 
     def frame_scores() -> dict[float, np.ndarray]:
         """Per tried offset, each frame's mean edge cost over the points in view at every one tried: a point
         off the image costs the most, so one a lens or focal length pushes out would count against it."""
-        views = [[g.edge_in_view(T) for g in groups] for T, groups in fits.values()]
-        keep = [np.logical_and.reduce(masks) for masks in zip(*views)]
-        return {x: run.frame_scores(T, groups, keep) for x, (T, groups) in fits.items()}
+        keep = [np.logical_and.reduce(masks) for masks in zip(*(views for _, _, views in fits.values()))]
+        return {x: run.frame_scores(T, groups, keep) for x, (T, groups, _) in fits.items()}
 
     if stands:
-        fits[0.0] = (T_answer, run.groups)
+        fits[0.0] = fit(T_answer, run.groups)
     first = [x for x in (-STEP, STEP) if axis.change(camera, x) is not None] + ([] if stands else [0.0])
     solve(first, [T_answer] * len(first))
     while True:
@@ -285,15 +282,13 @@ def judge_intrinsics(verdict: Verdict, checks: tuple[IntrinsicsCheck | None, ...
             continue
         if not check.off:
             notes.append(check.describe_fit())
-        elif check is not named and not failed:
-            notes.append(f"{check.axis} check: image edges fit the image's edge {check.offset:+.1%} from the given "
-                         f"intrinsics better too ({check.lead_sigmas:.1f} standard errors), but less well than the "
-                         f"{named.axis} check's change, which takes up the same misfit")
-        elif failed:
-            notes.append(f"{check.axis} check: image edges fit the image's edge {check.offset:+.1%} from the given "
-                         f"intrinsics better ({check.lead_sigmas:.1f} standard errors), but the answer FAILs for other "
-                         "reasons and a wrong answer fits other intrinsics better too: check the intrinsics only once "
-                         "it holds")
+        elif check is not named or failed:
+            found = (f"{check.axis} check: image edges fit the image's edge {check.offset:+.1%} from the given "
+                     "intrinsics better")
+            notes.append(f"{found} ({check.lead_sigmas:.1f} standard errors), but the answer FAILs for other reasons "
+                         "and a wrong answer fits other intrinsics better too: check the intrinsics only once it holds"
+                         if failed else f"{found} too ({check.lead_sigmas:.1f} standard errors), but less well than "
+                         f"the {named.axis} check's change, which takes up the same misfit")
         else:
             verdict.reasons.append(check.describe())
             if check.moves_answer:

@@ -130,7 +130,8 @@ class _Group:
                        edge_gsize=self.edge_gsize[mask])
 
     def edge_in_view(self, T: np.ndarray) -> np.ndarray:
-        """(P,) which edge points project into the image at ``T`` (in front of the camera)."""
+        """(P,) which edge points project into the image at ``T`` (in front of the camera): the bounds
+        refine_kernel.edge_cost_sums scores a point within, not geometry.camera.in_image's."""
         c = self.camera
         uv, depth = project_transformed(T, self.edge_xyz, c.K, *self.camera_code)
         with np.errstate(invalid="ignore"):

@@ -112,12 +112,17 @@ def project_lidar(
     mask = in_image(uv, camera) & (depth > min_depth)
     if folds_back(camera):
         # Reject points beyond the field of view of the undistorted image corners (fold-back guard).
-        corners = np.array([[0, 0], [camera.width, 0], [0, camera.height], [camera.width, camera.height]], float)
-        r_max = np.linalg.norm(undistort_pixels(corners, camera), axis=1).max() * 1.2
+        r_max = corner_radius(camera) * 1.2
         with np.errstate(invalid="ignore", divide="ignore"):
             r = np.linalg.norm(xyz_cam[:, :2] / xyz_cam[:, 2:3], axis=1)
         mask &= r < r_max
     return uv, depth, mask
+
+
+def corner_radius(camera: CameraModel) -> float:
+    """The largest normalized undistorted radius of the image's four corners."""
+    corners = np.array([[0, 0], [camera.width, 0], [0, camera.height], [camera.width, camera.height]], float)
+    return float(np.nanmax(np.linalg.norm(undistort_pixels(corners, camera), axis=1)))
 
 
 def undistort_pixels(uv: np.ndarray, camera: CameraModel) -> np.ndarray:
