@@ -23,8 +23,14 @@ the frames fit best. Where that is OFF or more and the frames prefer the better 
 LEAD_SIGMAS standard errors of their paired per-frame differences, the intrinsics do not fit the images: the
 verdict names it (WARN at best), and FAILs where the answer at that offset lies beyond the advised spread from the
 answer (the extrinsic is then only right for intrinsics the camera does not have); an answer that FAILs already
-gets a note instead (a wrong answer fits other intrinsics better too). A principal point that is off is not
-tried: it is nearly a turn of the camera, which the extrinsic takes up.
+gets a note instead (a wrong answer fits other intrinsics better too).
+- Principal point (session 32). A principal point dx pixels off is nearly a turn of the camera by dx / f, which
+  the extrinsic takes up: on the sample log, cx 10 px off gave a PASS 0.90 deg off stating 0.11 deg, and K's
+  principal point taken as the image's centre (a nominal K: 11 and 14 px from KITTI's) a WARN 1.45 deg off
+  stating 0.18 deg. A turn moves a point at x / z from the axis by f (1 + (x / z)^2) times its angle, the shift
+  by a constant, so what the turn leaves is dx (x / z)^2 across the image: weaker than a focal length's misfit,
+  and weaker still along a narrow view (cy on KITTI's 29 deg tall images). Its offsets are the shift over the
+  focal length (the angle the turn takes up), the axes ``cx`` and ``cy``.
 """
 
 from __future__ import annotations
@@ -55,11 +61,14 @@ FOLD_MARGIN = 1.2  # a tried distortion must map radius monotonically this far p
 @dataclass(frozen=True)
 class Axis:
     """One intrinsic tried: ``beyond`` the further offsets (in STEPs, rising) tried past an end the frames fit
-    best, ``change(camera, offset)`` the camera at that offset (None where it cannot be tried)."""
+    best, ``change(camera, offset)`` the camera at that offset (None where it cannot be tried), ``value(camera)``
+    the given value and its change per unit offset; ``switch`` the RunConfig field that turns it on."""
 
     name: str
     beyond: tuple[int, ...]
     change: Callable[[CameraModel, float], CameraModel | None]
+    value: Callable[[CameraModel], tuple[float, float]]
+    switch: str
 
 
 @dataclass
@@ -110,6 +119,19 @@ class IntrinsicsCheck:
         """How much lower the best tried mean edge cost is than the given intrinsics' (over this axis' points)."""
         return self.scores[self.tried.index(0.0)] - min(self.scores)
 
+    def profile_axis(self) -> tuple[str, str, str, float]:
+        """For report.md's plot: what is varied, the x axis' label, its unit, and x per unit offset."""
+        if self.axis in ("focal", "distortion"):
+            what = "focal length" if self.axis == "focal" else "radial distortion"
+            return what, f"{what}: the image's edge moved out by (% of its radius)", "%", 100.0
+        return f"principal point ({self.axis})", f"principal point: {self.axis} moved by (px)", "px", self.per_offset
+
+    def shift(self) -> str:
+        """The change the frames fit best, in words."""
+        if self.axis in ("focal", "distortion"):
+            return f"the image's edge {self.offset:+.1%}"
+        return f"the principal point's {self.axis} {self.offset * self.per_offset:+.1f} px"
+
     def describe(self) -> str:
         def way(x: float, longer: str = "longer", shorter: str = "shorter") -> str:
             return f"{abs(x) * 100:.1f} % {longer if x > 0 else shorter}"
@@ -119,13 +141,22 @@ class IntrinsicsCheck:
         if self.axis == "focal":
             what = (f"fit best with a focal length {way(self.offset)} than given (fx {self.given:.1f} px given, "
                     f"about {self.found:.1f} px fits; " + evidence.format(way(self.tried_best)) + ")")
-        else:  # k1 alone is moved, near the answer: the lens' own may lie further out (half the wide lens' k1
-            # given: found a third of the way)
+        elif self.axis == "distortion":  # k1 alone is moved, near the answer: the lens' own may lie further out
+            # (half the wide lens' k1 given: found a third of the way)
             what = (f"fit a radial distortion k1 of {self.found:+.3f} better than the {self.given:+.3f} given (the "
                     f"image's edge {way(self.offset, 'further out', 'further in')}, or more; "
                     + evidence.format("the edge " + way(self.tried_best, "out", "in"))
                     + "); raw images given no distortion (D all zero), or rectified ones given the raw camera's D, "
                     "look like this")
+        else:
+            px = self.offset * self.per_offset
+            where = ("right", "left") if self.axis == "cx" else ("down", "up")
+            what = (f"fit best with the principal point {abs(px):.1f} px further {where[px < 0]} than given "
+                    f"({self.axis} {self.given:.1f} px given, about {self.found:.1f} px fits; "
+                    + evidence.format(f"{abs(self.tried_best * self.per_offset):.1f} px "
+                                      f"{where[self.tried_best < 0]}")
+                    + "); a principal point taken as the image's centre, or images cropped or resized without "
+                    "their K, look like this")
         return (f"the camera's intrinsics do not fit its images: image edges {what}: calibrate the camera's "
                 "intrinsics again (or pass the right ones with --intrinsics) and run again")
 
@@ -133,11 +164,18 @@ class IntrinsicsCheck:
         """The note where the given intrinsics fit (not ``off``)."""
         if self.axis == "focal":
             what = f"focal length (fx {self.given:.1f} px) as well as {STEP:.1%} shorter or longer"
-        else:
+            best = f"{self.offset:+.1%}"
+        elif self.axis == "distortion":
             what = (f"radial distortion (k1 {self.given:+.3f}) as well as a k1 moving the image's edge {STEP:.1%} "
                     "in or out")
-        return (f"{self.axis} check: image edges fit the given {what} (best near {self.offset:+.1%}, "
-                f"{self.lead_sigmas:.1f} standard errors)")
+            best = f"{self.offset:+.1%}"
+        else:
+            what = (f"principal point ({self.axis} {self.given:.1f} px) as well as {STEP * self.per_offset:.1f} px "
+                    f"either side")
+            best = (f"{self.offset * self.per_offset:+.1f} px; each px it is off turns the answer "
+                    f"{np.degrees(1.0 / self.per_offset):.3f} deg, unseen where the frames cannot tell")
+        return f"{self.axis} check: image edges fit the given {what} (best near {best}, {self.lead_sigmas:.1f} " \
+               "standard errors)"
 
 
 def scaled_focal(camera: CameraModel, scale: float) -> CameraModel:
@@ -173,8 +211,27 @@ def changed_k1(camera: CameraModel, offset: float) -> CameraModel | None:
     return changed if monotonic_to(changed, _monotonic_range(camera)) else None
 
 
-FOCAL = Axis("focal", (2, 3), lambda camera, offset: scaled_focal(camera, 1.0 + offset))  # 4.5 % at most
-DISTORTION = Axis("distortion", (2, 4, 8, 16, 32), changed_k1)  # up to 48 %: raw images given D = 0
+def shifted_principal_point(camera: CameraModel, row: int, offset: float) -> CameraModel:
+    """The camera with its principal point moved by ``offset`` focal lengths, along x (``row`` 0: cx) or y (1)."""
+    K = np.array(camera.K, np.float64)
+    K[row, 2] += offset * K[row, row]
+    return replace(camera, K=K)
+
+
+def _k1_value(camera: CameraModel) -> tuple[float, float]:
+    given = float(camera.D[0]) if camera.distortion_model != "none" and camera.D.size else 0.0
+    return given, 1.0 / _edge_radius_sq(camera)
+
+
+FOCAL = Axis("focal", (2, 3), lambda camera, offset: scaled_focal(camera, 1.0 + offset),  # 4.5 % at most
+             lambda camera: (float(camera.K[0, 0]),) * 2, "focal_check")
+DISTORTION = Axis("distortion", (2, 4, 8, 16, 32), changed_k1, _k1_value,  # up to 48 %: raw images given D = 0
+                  "distortion_check")
+PRINCIPAL_X, PRINCIPAL_Y = (  # up to 6 % of the focal length (43 px on KITTI)
+    Axis(name, (2, 3, 4), lambda camera, offset, row=row: shifted_principal_point(camera, row, offset),
+         lambda camera, row=row: (float(camera.K[row, 2]), float(camera.K[row, row])), "principal_point_check")
+    for row, name in ((0, "cx"), (1, "cy")))
+AXES = (FOCAL, DISTORTION, PRINCIPAL_X, PRINCIPAL_Y)
 
 
 def _vertex(x: list[float], y: list[float]) -> float | None:
@@ -237,54 +294,45 @@ def check_axis(axis: Axis, run, T_answer: np.ndarray, workers: int, stands: bool
         vertex = _vertex(tried[best - 1:best + 2], mean[best - 1:best + 2])
         offset = x_best if vertex is None else vertex
     rot, trans = deviation(T_answer, fits[x_best][0])
-    if axis.name == "focal":
-        given, per_offset = float(camera.K[0, 0]), float(camera.K[0, 0])
-    else:
-        given = float(camera.D[0]) if camera.distortion_model != "none" and camera.D.size else 0.0
-        per_offset = 1.0 / _edge_radius_sq(camera)
+    given, per_offset = axis.value(camera)
     return IntrinsicsCheck(axis.name, float(offset), tuple(tried), tuple(mean), float(lead), fits[x_best][0],
                            float(rot), float(trans), m, given, per_offset)
 
 
-def intrinsics_checks(scene, refine, T_answer: np.ndarray, config) -> tuple[IntrinsicsCheck | None, ...]:
-    """(focal, distortion) around ``T_answer`` (``scene``: prepare_frames' Scene; ``refine``: the RefineResult of
-    stage 4, or None; solved on ``config.workers``), each None where it does not apply (``config.refine`` or its
-    own switch off, fewer than MIN_FRAMES frames, several camera models). Where the answer is not an edge
-    refinement kept (held-out frames did not agree, NID had a part, or none ran), the given intrinsics are solved
-    on image edges from it too, as the tried ones are."""
+def intrinsics_checks(scene, refine, T_answer: np.ndarray, config) -> dict[str, IntrinsicsCheck]:
+    """Each axis of AXES whose switch is on, around ``T_answer`` (``scene``: prepare_frames' Scene; ``refine``:
+    the RefineResult of stage 4, or None; solved on ``config.workers``), by name; none where the check does not
+    apply (``config.refine`` off, fewer than MIN_FRAMES frames, several camera models). Where the answer is not an
+    edge refinement kept (held-out frames did not agree, NID had a part, or none ran), the given intrinsics are
+    solved on image edges from it too, as the tried ones are."""
     from calib.refine import Refinement
 
-    axes = [(FOCAL, config.focal_check), (DISTORTION, config.distortion_check)]
-    if (not config.refine or not any(on for _, on in axes) or len(scene) < MIN_FRAMES
-            or len({camera_key(f.camera) for f in scene}) > 1):
-        return None, None
+    axes = [axis for axis in AXES if getattr(config, axis.switch)]
+    if not config.refine or not axes or len(scene) < MIN_FRAMES or len({camera_key(f.camera) for f in scene}) > 1:
+        return {}
     stands = refine is not None and refine.accepted and refine.objective == "edges"
     run = Refinement(scene, T_answer, max_rot_deg=config.refine_max_rot_deg, max_trans_m=config.refine_max_trans_m,
                      seed=config.seed)
-    return tuple(check_axis(axis, run, T_answer, config.workers, stands) if on else None for axis, on in axes)
+    return {axis.name: check_axis(axis, run, T_answer, config.workers, stands) for axis in axes}
 
 
-def judge_intrinsics(verdict: Verdict, checks: tuple[IntrinsicsCheck | None, ...],
-                     notes: list[str]) -> tuple[IntrinsicsCheck | None, ...]:
+def judge_intrinsics(verdict: Verdict, checks: dict[str, IntrinsicsCheck], notes: list[str]) -> dict[str, IntrinsicsCheck]:
     """The verdict with each check's reason where the intrinsics do not fit (WARN at best; FAIL where the answer
     moves beyond the advised spread with them; nothing after it lifts it), a note otherwise; returns ``checks``.
-    Where both are off, the one the frames fit better is named. An answer that FAILs already is not judged on
-    them: a wrong answer fits other intrinsics better too (seed sweep, true intrinsics: five answers 38-87 cm off
-    fit other intrinsics by 6-27 standard errors), so the note says to look at the intrinsics only once the answer
-    holds."""
+    Where several axes are off, the one the frames fit best is named and the others are notes: one misfit is
+    taken up in part by each axis searched alone (a principal point 10 px off fits a k1 and a cy off too). An answer that FAILs already is not judged on them: a wrong answer fits other intrinsics better too
+    (seed sweep, true intrinsics: five answers 38-87 cm off fit other intrinsics by 6-27 standard errors), so the
+    note says to look at the intrinsics only once the answer holds."""
     failed = verdict.verdict == "FAIL"
-    off = [check for check in checks if check is not None and check.off]
-    named = max(off, key=lambda check: check.gain) if off else None  # where both are off, the one whose change
-    # the frames fit better (each against the given intrinsics over its own points: an axis that pushes points
-    # off the image scores fewer): a focal length 2 % long fits a k1 moving the edge 7 % out too, but less well
-    for check in checks:
-        if check is None:
-            continue
+    off = [check for check in checks.values() if check.off]
+    named = max(off, key=lambda check: check.gain) if off else None  # the one whose change the frames fit best
+    # (each against the given intrinsics over its own points: an axis that pushes points off the image scores
+    # fewer): a focal length 2 % long fits a k1 moving the edge 7 % out too, but less well
+    for check in checks.values():
         if not check.off:
             notes.append(check.describe_fit())
         elif check is not named or failed:
-            found = (f"{check.axis} check: image edges fit the image's edge {check.offset:+.1%} from the given "
-                     "intrinsics better")
+            found = f"{check.axis} check: image edges fit {check.shift()} from the given intrinsics better"
             notes.append(f"{found} ({check.lead_sigmas:.1f} standard errors), but the answer FAILs for other reasons "
                          "and a wrong answer fits other intrinsics better too: check the intrinsics only once it holds"
                          if failed else f"{found} too ({check.lead_sigmas:.1f} standard errors), but less well than "
@@ -298,5 +346,6 @@ def judge_intrinsics(verdict: Verdict, checks: tuple[IntrinsicsCheck | None, ...
     return checks
 
 
-__all__ = ["DISTORTION", "FOCAL", "LEAD_SIGMAS", "OFF", "STEP", "Axis", "IntrinsicsCheck", "changed_k1",
-           "check_axis", "intrinsics_checks", "judge_intrinsics", "scaled_focal"]
+__all__ = ["AXES", "DISTORTION", "FOCAL", "LEAD_SIGMAS", "OFF", "PRINCIPAL_X", "PRINCIPAL_Y", "STEP", "Axis",
+           "IntrinsicsCheck", "changed_k1", "check_axis", "intrinsics_checks", "judge_intrinsics", "scaled_focal",
+           "shifted_principal_point"]

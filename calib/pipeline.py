@@ -100,8 +100,8 @@ class CameraRun:
     readout_ms: float = 0.0  # the rolling shutter's readout its scans were moved with (calib.rolling_shutter)
     readout_first: LatencyResult | None = None  # a readout found on a first pass, stages 4-5 then run again over it
     motion: object = None  # hand_eye.MotionRotation: the rotation the rig's turns give, or None (travel_check)
-    focal: object = None  # intrinsics_check.IntrinsicsCheck of the answer's focal length, or None where it did not run
-    distortion: object = None  # ... of its radial distortion
+    intrinsics: dict = field(default_factory=dict)  # intrinsics_check.IntrinsicsCheck per axis checked at the
+    # answer (focal, distortion, cx, cy; none where the check did not run)
 
 
 # ------------------------------------------------------------------------------------------ stage 2
@@ -438,7 +438,7 @@ def _refine_and_judge(plan, got: _Collected, fusion: FusionResult | None, no_pos
     if start != "fused":  # WARN at best so far: lifted where evidence independent of image edges agrees
         confirm_second_start(verdict, refine, check, heading_err, prior_T, T_final, fusion is not None, got.notes)
     advise_longer_drive(verdict, len(got.frames), config.max_frames)
-    focal, distortion = judge_intrinsics(verdict, intrinsics_checks(scene, refine, T_final, config), got.notes)  # last
+    intrinsics = judge_intrinsics(verdict, intrinsics_checks(scene, refine, T_final, config), got.notes)  # last
     note_rig_rotation(motion, T_final, got.notes)
     latency = None
     if config.refine and config.latency_check:
@@ -473,8 +473,7 @@ def _refine_and_judge(plan, got: _Collected, fusion: FusionResult | None, no_pos
         heading_err_deg=heading_err,
         latency=latency,
         motion=motion,
-        focal=focal,
-        distortion=distortion,
+        intrinsics=intrinsics,
         camera_latency_ms=config.camera_latency_ms,
         readout_ms=config.readout_ms,
         timings={"network_s": t_net - t0, "fuse_s": t_fuse - t_net, "refine_s": t_refine - t_fuse,

@@ -137,17 +137,17 @@ def _profile_plot(profile: np.ndarray, cost: np.ndarray, applied: float, estimat
 
 
 def _check_plots(out, run) -> list[str]:
-    """plots/latency.png and plots/readout.png where the latency check drew them, plots/focal.png and
-    plots/distortion.png where the intrinsics check named them; their report.md lines."""
+    """plots/latency.png and plots/readout.png where the latency check drew them, plots/<axis>.png (focal,
+    distortion, cx, cy) where the intrinsics check found the intrinsics off; their report.md lines."""
     found = getattr(run, "latency", None)
     lines = []
-    for check, what in ((getattr(run, "focal", None), "focal length"),
-                        (getattr(run, "distortion", None), "radial distortion")):
-        if check is not None and check.off:
+    for check in getattr(run, "intrinsics", {}).values():
+        if check.off:
+            what, label, unit, scale = check.profile_axis()
             atomic_write_bytes(out / "plots" / f"{check.axis}.png", _profile_plot(
-                np.array(check.tried) * 100, np.array(check.scores), 0.0, check.offset * 100,
-                f"{what}: the image's edge moved out by (% of its radius)", "the intrinsics given",
-                f"image edges against the camera's {what} (the extrinsic solved again at each)", unit="%"))
+                np.array(check.tried) * scale, np.array(check.scores), 0.0, check.offset * scale, label,
+                "the intrinsics given", f"image edges against the camera's {what} (the extrinsic solved again at each)",
+                unit=unit))
             lines.append(f"![{what}](plots/{check.axis}.png)")
     if found is not None and found.profile_ms is not None:
         atomic_write_bytes(out / "plots" / "latency.png", _profile_plot(

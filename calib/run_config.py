@@ -74,6 +74,8 @@ class RunConfig:
     # the frames clearly do not fit are named (intrinsics 2 % long: a PASS 19 cm off; calib/intrinsics_check.py)
     distortion_check: bool = True  # ... and at a radial distortion k1 moving the image's edge 1.5 % in and out (raw
     # images given D all zero, rectified ones the raw camera's D)
+    principal_point_check: bool = True  # ... and at the principal point moved 1.5 % of the focal length either way
+    # along x and y (cx 10 px off: a PASS 0.9 deg off, the turn taking it up; docs/results.md, session 32)
     camera_latency_ms: float = 0.0  # the camera's stamps minus its exposures, on the LiDAR's clock
     # (--camera-latency-ms): images are paired with scans, and scans deskewed, at stamp - latency
     latency_check: bool = True  # stage 5: the latency solved with the extrinsic where the frames move differently;

@@ -13,12 +13,14 @@ import numpy as np
 import pytest
 import yaml
 
+from calib.geometry.se3 import deviation
 from calib.intrinsics_check import (
     OFF,
     changed_k1,
     intrinsics_checks,
     judge_intrinsics,
     scaled_focal,
+    shifted_principal_point,
 )
 from calib.quality import Verdict
 from calib.refine import refine_extrinsic
@@ -45,7 +47,7 @@ def drive():
 
 
 def _checks(frames, camera, T_start, config=None):
-    """Both checks around the answer refined from ``T_start`` under ``camera``."""
+    """The checks (by axis) around the answer refined from ``T_start`` under ``camera``, taken as standing."""
     scene = prepare_frames([(f.image.pixels, camera, f.cloud.xyz, f.cloud.intensity, f.cloud.ring) for f in frames])
     T = refine_extrinsic(scene, T_start, workers=1).T_cam_lidar
     return intrinsics_checks(scene, ACCEPTED, T, config or RunConfig(workers=1))
@@ -53,26 +55,31 @@ def _checks(frames, camera, T_start, config=None):
 
 def test_true_intrinsics_are_not_named(drive) -> None:
     frames, camera, T_gt = drive
-    focal, distortion = _checks(frames, camera, T_gt)
+    checks = _checks(frames, camera, T_gt, RunConfig(workers=1))
+    focal, distortion, cx, cy = (checks[axis] for axis in ("focal", "distortion", "cx", "cy"))
     assert not focal.off and abs(focal.scale - 1) < OFF / 2, (focal.offset, focal.lead_sigmas)
     assert not distortion.off and abs(distortion.offset) < 2 * OFF, (distortion.offset, distortion.lead_sigmas)
+    assert not cx.off and not cy.off, (cx.offset, cx.lead_sigmas, cy.offset, cy.lead_sigmas)
     verdict, notes = Verdict("PASS", []), []
-    judge_intrinsics(verdict, (focal, distortion), notes)
+    judge_intrinsics(verdict, checks, notes)
     assert verdict.verdict == "PASS" and not verdict.reasons
     assert notes[0].startswith("focal check: image edges fit the given focal length")
     assert notes[1].startswith("distortion check: image edges fit the given radial distortion")
+    assert notes[2].startswith(f"cx check: image edges fit the given principal point (cx {camera.K[0, 2]:.1f} px)")
+    assert notes[3].startswith("cy check: image edges fit the given principal point")
 
 
 def test_focal_length_off_by_two_percent_is_named_not_the_distortion(drive) -> None:
     """2 % long: the distortion check finds a k1 that fits better too, but less well than the focal length."""
     frames, camera, T_gt = drive
     given = scaled_focal(camera, 1.02)  # a stale calibration: 2 % long
-    focal, distortion = _checks(frames, given, T_gt)
+    checks = _checks(frames, given, T_gt)
+    focal = checks["focal"]
     assert focal.off and focal.lead_sigmas > 3
     assert abs(focal.scale * 1.02 - 1) < 0.006, focal.scale  # the true focal length, to 0.6 %
     assert np.isclose(focal.given, given.K[0, 0])
     verdict, notes = Verdict("PASS", []), []
-    judge_intrinsics(verdict, (focal, distortion), notes)
+    judge_intrinsics(verdict, checks, notes)
     assert verdict.verdict == ("FAIL" if focal.moves_answer else "WARN")
     assert len(verdict.reasons) == 1
     assert "focal length" in verdict.reasons[0] and "--intrinsics" in verdict.reasons[0]
@@ -85,15 +92,41 @@ def test_a_distortion_that_does_not_fit_is_named(drive, D) -> None:
     nearer none."""
     frames, camera, T_gt = drive
     given = replace(camera, D=D)
-    focal, distortion = _checks(frames, given, T_gt)
+    checks = _checks(frames, given, T_gt)
+    distortion = checks["distortion"]
     assert distortion.off and distortion.offset > 0 and distortion.lead_sigmas > 3, (distortion.offset,
                                                                                     distortion.lead_sigmas)
     assert given.D[0] < distortion.found < 0.05
     verdict, notes = Verdict("PASS", []), []
-    judge_intrinsics(verdict, (focal, distortion), notes)
+    judge_intrinsics(verdict, checks, notes)
     assert verdict.verdict in ("WARN", "FAIL")
     assert len(verdict.reasons) == 1 and "radial distortion k1" in verdict.reasons[0], verdict.reasons
     assert "--intrinsics" in verdict.reasons[0]
+
+
+def test_a_principal_point_that_does_not_fit_is_named(drive) -> None:
+    """cx 30 px short of the truth: the answer turns 2.4 deg to take it up, which a reprojection under the same K
+    does not show. The frames fit the true cx better, and the verdict names the principal point (not the focal
+    length or the distortion, which fit better too, but less well) and FAILs: the answer moves with it."""
+    frames, camera, T_gt = drive
+    given = shifted_principal_point(camera, 0, -30.0 / camera.K[0, 0])
+    checks = _checks(frames, given, T_gt)
+    cx = checks["cx"]
+    assert cx.off and cx.lead_sigmas > 3 and cx.moves_answer, (cx.offset, cx.lead_sigmas)
+    assert abs(cx.found - camera.K[0, 2]) < 6.0, cx.found  # the true cx, to 6 px
+    assert deviation(cx.T_best, T_gt)[0] < 0.5 and cx.rot_deg > 1.5  # there the answer turns back near the truth
+    verdict, notes = Verdict("PASS", []), []
+    judge_intrinsics(verdict, checks, notes)
+    assert verdict.verdict == "FAIL" and len(verdict.reasons) == 1, verdict.reasons
+    assert "principal point" in verdict.reasons[0] and "(cx " in verdict.reasons[0], verdict.reasons
+    assert "further right" in verdict.reasons[0] and "--intrinsics" in verdict.reasons[0]
+
+
+def test_shifted_principal_point_moves_it_by_focal_lengths(drive) -> None:
+    camera = drive[1]
+    K = shifted_principal_point(camera, 1, 0.02).K
+    assert np.isclose(K[1, 2], camera.K[1, 2] + 0.02 * camera.K[1, 1])
+    assert np.array_equal(np.delete(K.ravel(), 5), np.delete(camera.K.ravel(), 5))
 
 
 def test_changed_k1_moves_the_edge_and_refuses_a_fold(drive) -> None:
@@ -114,12 +147,14 @@ def test_checks_need_frames_and_their_switches(drive) -> None:
     scene = prepare_frames([(f.image.pixels, camera, f.cloud.xyz, f.cloud.intensity, f.cloud.ring) for f in frames])
     few = prepare_frames([(f.image.pixels, camera, f.cloud.xyz, f.cloud.intensity, f.cloud.ring) for f in frames[:4]])
     config = RunConfig(workers=1)
-    assert intrinsics_checks(few, ACCEPTED, T, config) == (None, None)  # fewer than MIN_FRAMES
-    assert intrinsics_checks(scene, ACCEPTED, T, RunConfig(workers=1, refine=False)) == (None, None)
-    assert intrinsics_checks(scene, ACCEPTED, T, RunConfig(workers=1, focal_check=False,
-                                                            distortion_check=False)) == (None, None)
-    focal, distortion = intrinsics_checks(scene, ACCEPTED, T, RunConfig(workers=1, focal_check=False))
-    assert focal is None and distortion is not None
+    assert intrinsics_checks(few, ACCEPTED, T, config) == {}  # fewer than MIN_FRAMES
+    assert intrinsics_checks(scene, ACCEPTED, T, RunConfig(workers=1, refine=False)) == {}
+    off = {"focal_check": False, "distortion_check": False, "principal_point_check": False}
+    assert intrinsics_checks(scene, ACCEPTED, T, RunConfig(workers=1, **off)) == {}
+    checks = intrinsics_checks(scene, ACCEPTED, T, RunConfig(workers=1, **{**off, "distortion_check": True}))
+    assert list(checks) == ["distortion"]
+    checks = intrinsics_checks(scene, ACCEPTED, T, RunConfig(workers=1, **{**off, "principal_point_check": True}))
+    assert list(checks) == ["cx", "cy"]
 
 
 def test_an_answer_no_edge_refinement_gave_is_solved_at_the_given_intrinsics_too(drive) -> None:
@@ -133,7 +168,8 @@ def test_an_answer_no_edge_refinement_gave_is_solved_at_the_given_intrinsics_too
     for given, named in ((camera, False), (scaled_focal(camera, 1.02), True)):
         scene = prepare_frames([(f.image.pixels, given, f.cloud.xyz, f.cloud.intensity, f.cloud.ring) for f in frames])
         rejected = SimpleNamespace(accepted=False, objective="edges")
-        focal, _ = intrinsics_checks(scene, rejected, T_off, RunConfig(workers=1, distortion_check=False))
+        focal = intrinsics_checks(scene, rejected, T_off, RunConfig(workers=1, distortion_check=False,
+                                                                    principal_point_check=False))["focal"]
         assert 0.0 in focal.tried and focal.off == named, (focal.offset, focal.lead_sigmas)
 
 
@@ -178,7 +214,8 @@ def test_report_plots_each_check_that_names_the_intrinsics(tmp_path) -> None:
                                np.eye(4), 0.2, 0.08, 16, 0.0, 1.3)
 
     (tmp_path / "plots").mkdir()
-    run = SimpleNamespace(focal=check("focal", 1.0), distortion=check("distortion", 6.0), latency=None)
+    run = SimpleNamespace(intrinsics={"focal": check("focal", 1.0), "distortion": check("distortion", 6.0)},
+                          latency=None)
     lines = _check_plots(tmp_path, run)
     assert lines == ["![radial distortion](plots/distortion.png)"]  # the focal length is not off: lead 1
     assert (tmp_path / "plots" / "distortion.png").stat().st_size > 0

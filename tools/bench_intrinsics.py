@@ -9,9 +9,11 @@ passed like --intrinsics), from each prior; per run the final error, the verdict
 
 --given: ``true``; ``focal:S`` the focal lengths times S; ``k1:V`` the lens' distortion replaced by plumb_bob
 k1 = V alone (``k1:0``: raw images given no distortion); ``k1x:S`` every distortion coefficient times S;
-``kitti_raw`` KITTI's raw camera 2 D (rectified images given the raw camera's distortion).
+``kitti_raw`` KITTI's raw camera 2 D (rectified images given the raw camera's distortion); ``cx:PX`` / ``cy:PX``
+the principal point moved PX pixels; ``centre`` the principal point at the image's centre (a nominal K).
 Default logs: INTRINSICS_SWEEP (16-frame drives of bench_run's SEED_SWEEP: forward, side and rear cameras) and the
-sample log. The table's "found" is the image's edge moved out (% of its radius) the frames fit best.
+sample log. The table's "found" is the change the frames fit best: the image's edge moved out (% of its radius;
+focal, distortion) or the principal point moved (px; cx, cy), with its lead over the given in standard errors.
 """
 
 from __future__ import annotations
@@ -28,7 +30,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from bench_run import CACHE, TARGET, _sim_log, bench_one, ground_truth, priors, seed_sweep_logs  # noqa: E402
 
 from calib.export.canonical import read_calibration  # noqa: E402
-from calib.intrinsics_check import scaled_focal  # noqa: E402
+from calib.intrinsics_check import AXES, scaled_focal, shifted_principal_point  # noqa: E402
 from calib.run_config import RunConfig  # noqa: E402
 from calib.types import CameraModel  # noqa: E402
 
@@ -52,19 +54,33 @@ def given_camera(camera: CameraModel, spec: str) -> CameraModel:
         return replace(camera, D=camera.D * float(value))
     if kind == "kitti_raw":
         return replace(camera, D=KITTI_RAW_D.copy(), distortion_model="plumb_bob")
-    raise SystemExit(f"--given {spec!r}: use true, focal:S, k1:V, k1x:S or kitti_raw")
+    if kind in ("cx", "cy"):
+        row = int(kind == "cy")
+        return shifted_principal_point(camera, row, float(value) / camera.K[row, row])
+    if kind == "centre":
+        K = camera.K.copy()
+        K[0, 2], K[1, 2] = (camera.width - 1) / 2, (camera.height - 1) / 2
+        return replace(camera, K=K)
+    raise SystemExit(f"--given {spec!r}: use true, focal:S, k1:V, k1x:S, kitti_raw, cx:PX, cy:PX or centre")
 
 
 def _named(row: dict) -> str:
     """Which intrinsics the verdict names (intrinsics_check.judge_intrinsics' reasons)."""
     named = [r for r in row["reasons"] if "do not fit its images" in r]
-    return " + ".join("focal" if "focal length" in r else "distortion" for r in named) or "no"
+    def axis(reason: str) -> str:
+        if "focal length" in reason:
+            return "focal"
+        return "distortion" if "radial distortion" in reason else "cx" if "(cx " in reason else "cy"
+
+    return " + ".join(axis(r) for r in named) or "no"
 
 
 def _found(check) -> str:
     if check is None:
         return "-"
-    return f"{check.offset * 100:+.1f} % ({check.lead_sigmas:.1f})"
+    if check.axis in ("focal", "distortion"):
+        return f"{check.offset * 100:+.1f} % ({check.lead_sigmas:.1f})"
+    return f"{check.offset * check.per_offset:+.1f} px ({check.lead_sigmas:.1f})"
 
 
 def main() -> None:
@@ -88,9 +104,9 @@ def main() -> None:
         logs.append((ROOT / "sample_logs/synthetic_drive.mcap", ROOT / "sample_logs/synthetic_drive.gt.yaml"))
     overrides = {k: yaml.safe_load(v) for k, v in (kv.split("=", 1) for kv in args.set)}
     config = RunConfig.from_dict({"max_frames": args.max_frames, **overrides})
-    print("| log | prior | intrinsics given | final (deg / cm) | verdict (stated 1-sigma deg / cm) | focal found "
-          "(lead s.e.) | distortion found (lead s.e.) | named in the verdict |")
-    print("|---" * 8 + "|", flush=True)
+    print("| log | prior | intrinsics given | final (deg / cm) | verdict (stated 1-sigma deg / cm) | "
+          + " | ".join(f"{axis.name} found (lead s.e.)" for axis in AXES) + " | named in the verdict |")
+    print("|---" * (6 + len(AXES)) + "|", flush=True)
     rows = []
     for log, gt_path in logs:
         (topic, T_gt), = ground_truth(gt_path).items()
@@ -100,19 +116,20 @@ def main() -> None:
                 try:
                     r = bench_one(log, topic, T_gt, prior, label, estimator, config, given_camera(camera, spec))
                 except Exception as err:  # a benchmark reports failures as rows
-                    print(f"| {log.stem} | {label} | {spec} | {type(err).__name__}: {err} | | | | |", flush=True)
+                    print(f"| {log.stem} | {label} | {spec} | {type(err).__name__}: {err} |" + " |" * (2 + len(AXES)),
+                          flush=True)
                     continue
                 rows.append(r := {**r, "given": spec})
                 named = _named(r)
-                if named == "no" and r["verdict"] == "FAIL" and any(c is not None and c.off
-                                                                    for c in (r["focal"], r["distortion"])):
+                if named == "no" and r["verdict"] == "FAIL" and any(c.off for c in r["intrinsics"].values()):
                     named = "a note (FAIL already)"
+                found = " | ".join(_found(r["intrinsics"].get(axis.name)) for axis in AXES)
                 print(f"| {log.stem} | {label} | {spec} | {r['final_rot']:.3f} / {100 * r['final_tr']:.1f} | "
-                      f"{r['verdict']} ({r['sigma_rot']:.2f} / {100 * r['sigma_tr']:.1f}) | {_found(r['focal'])} | "
-                      f"{_found(r['distortion'])} | {named} |", flush=True)
+                      f"{r['verdict']} ({r['sigma_rot']:.2f} / {100 * r['sigma_tr']:.1f}) | {found} | {named} |",
+                      flush=True)
     print()
     print("| intrinsics given | runs | within target | PASS / WARN / FAIL | PASS beyond target | named: focal / "
-          "distortion / both |")
+          "distortion / cx / cy / several |")
     print("|---|---|---|---|---|---|")
     for spec in dict.fromkeys(r["given"] for r in rows):
         got = [r for r in rows if r["given"] == spec]
@@ -120,9 +137,10 @@ def main() -> None:
         tally = " / ".join(str(sum(r["verdict"] == v for r in got)) for v in ("PASS", "WARN", "FAIL"))
         wrong = sum(r["verdict"] == "PASS" and not w for r, w in zip(got, within))
         names = [_named(r) for r in got]
-        checked = sum(r["focal"] is not None or r["distortion"] is not None for r in got)
-        print(f"| {spec} | {len(got)} | {sum(within)} | {tally} | {wrong} | {names.count('focal')} / "
-              f"{names.count('distortion')} / {sum('+' in n for n in names)} of {checked} checked |")
+        checked = sum(bool(r["intrinsics"]) for r in got)
+        counts = " / ".join(str(sum(axis.name in n.split(" + ") for n in names)) for axis in AXES)
+        print(f"| {spec} | {len(got)} | {sum(within)} | {tally} | {wrong} | {counts} / "
+              f"{sum('+' in n for n in names)} of {checked} checked |")
 
 
 if __name__ == "__main__":

@@ -198,8 +198,7 @@ def bench_one(log: Path, topic: str | None, T_gt: np.ndarray, prior, label: str,
         "prior_heading_tried": any(n.startswith("the direction of travel turns the --init prior") for n in run.notes),
         "motion": run.motion,  # the rotation the rig's turns gave (hand_eye.MotionRotation), or None
         "motion_rot": rotation_error_deg(run.motion.R, T_gt[:3, :3]) if run.motion is not None else float("nan"),
-        "focal": run.focal,  # intrinsics_check.IntrinsicsCheck, or None
-        "distortion": run.distortion,
+        "intrinsics": run.intrinsics,  # intrinsics_check.IntrinsicsCheck per axis checked
         "reasons": list(run.verdict.reasons),
     }
     return row
