@@ -75,6 +75,26 @@ def _named(row: dict) -> str:
     return " + ".join(axis(r) for r in named) or "no"
 
 
+def _judged_without(axes: set[str]) -> dict:
+    """Wrap the pipeline's judge_intrinsics so each run also records the verdict it would have had without the
+    ``axes``' checks (``record["without"]``): the checks judge the answer and move nothing (only the latency check
+    after them starts from the prior too where a verdict FAILs)."""
+    import copy
+
+    import calib.pipeline as pipeline
+
+    real, record = pipeline.judge_intrinsics, {}
+
+    def judged(verdict, checks, notes):
+        without = copy.deepcopy(verdict)
+        real(without, {name: c for name, c in checks.items() if name not in axes}, [])
+        record["without"] = without.verdict
+        return real(verdict, checks, notes)
+
+    pipeline.judge_intrinsics = judged
+    return record
+
+
 def _found(check) -> str:
     if check is None:
         return "-"
@@ -91,7 +111,10 @@ def main() -> None:
     ap.add_argument("--priors", default="none,1:0.05")
     ap.add_argument("--max-frames", type=int, default=50)
     ap.add_argument("--set", nargs="*", default=[], metavar="FIELD=VALUE", help="RunConfig overrides")
+    ap.add_argument("--without", default="cx,cy", help="axes whose checks each verdict is also judged without")
     args = ap.parse_args()
+    without_axes = set(filter(None, args.without.split(",")))
+    record = _judged_without(without_axes)
     from calib.model.api import load_estimator
 
     estimator = load_estimator(None)
@@ -105,8 +128,9 @@ def main() -> None:
     overrides = {k: yaml.safe_load(v) for k, v in (kv.split("=", 1) for kv in args.set)}
     config = RunConfig.from_dict({"max_frames": args.max_frames, **overrides})
     print("| log | prior | intrinsics given | final (deg / cm) | verdict (stated 1-sigma deg / cm) | "
-          + " | ".join(f"{axis.name} found (lead s.e.)" for axis in AXES) + " | named in the verdict |")
-    print("|---" * (6 + len(AXES)) + "|", flush=True)
+          + " | ".join(f"{axis.name} found (lead s.e.)" for axis in AXES) + " | named in the verdict | verdict "
+          f"without {' or '.join(sorted(without_axes)) or '-'} |")
+    print("|---" * (7 + len(AXES)) + "|", flush=True)
     rows = []
     for log, gt_path in logs:
         (topic, T_gt), = ground_truth(gt_path).items()
@@ -116,26 +140,29 @@ def main() -> None:
                 try:
                     r = bench_one(log, topic, T_gt, prior, label, estimator, config, given_camera(camera, spec))
                 except Exception as err:  # a benchmark reports failures as rows
-                    print(f"| {log.stem} | {label} | {spec} | {type(err).__name__}: {err} |" + " |" * (2 + len(AXES)),
+                    print(f"| {log.stem} | {label} | {spec} | {type(err).__name__}: {err} |" + " |" * (3 + len(AXES)),
                           flush=True)
                     continue
-                rows.append(r := {**r, "given": spec})
+                rows.append(r := {**r, "given": spec, "without": record.pop("without", r["verdict"])})
                 named = _named(r)
                 if named == "no" and r["verdict"] == "FAIL" and any(c.off for c in r["intrinsics"].values()):
                     named = "a note (FAIL already)"
                 found = " | ".join(_found(r["intrinsics"].get(axis.name)) for axis in AXES)
                 print(f"| {log.stem} | {label} | {spec} | {r['final_rot']:.3f} / {100 * r['final_tr']:.1f} | "
-                      f"{r['verdict']} ({r['sigma_rot']:.2f} / {100 * r['sigma_tr']:.1f}) | {found} | {named} |",
-                      flush=True)
+                      f"{r['verdict']} ({r['sigma_rot']:.2f} / {100 * r['sigma_tr']:.1f}) | {found} | {named} | "
+                      f"{r['without']} |", flush=True)
     print()
-    print("| intrinsics given | runs | within target | PASS / WARN / FAIL | PASS beyond target | named: focal / "
-          "distortion / cx / cy / several |")
+    print("| intrinsics given | runs | within target | PASS / WARN / FAIL (without) | PASS / WARN beyond target "
+          "(without) | named: focal / distortion / cx / cy / several |")
     print("|---|---|---|---|---|---|")
     for spec in dict.fromkeys(r["given"] for r in rows):
         got = [r for r in rows if r["given"] == spec]
         within = [r["final_rot"] <= TARGET[0] and r["final_tr"] <= TARGET[1] for r in got]
-        tally = " / ".join(str(sum(r["verdict"] == v for r in got)) for v in ("PASS", "WARN", "FAIL"))
-        wrong = sum(r["verdict"] == "PASS" and not w for r, w in zip(got, within))
+        tally = " / ".join(f"{sum(r['verdict'] == v for r in got)} ({sum(r['without'] == v for r in got)})"
+                           for v in ("PASS", "WARN", "FAIL"))
+        beyond = [[sum(r[key] == v and not w for r, w in zip(got, within)) for v in ("PASS", "WARN")]
+                  for key in ("verdict", "without")]
+        wrong = f"{beyond[0][0]} / {beyond[0][1]} ({beyond[1][0]} / {beyond[1][1]})"
         names = [_named(r) for r in got]
         checked = sum(bool(r["intrinsics"]) for r in got)
         counts = " / ".join(str(sum(axis.name in n.split(" + ") for n in names)) for axis in AXES)
