@@ -214,9 +214,10 @@ def test_report_plots_each_check_that_names_the_intrinsics(tmp_path) -> None:
                                np.eye(4), 0.2, 0.08, 16, 0.0, 1.3)
 
     (tmp_path / "plots").mkdir()
-    run = SimpleNamespace(intrinsics={"focal": check("focal", 1.0), "distortion": check("distortion", 6.0)},
-                          latency=None)
+    run = SimpleNamespace(intrinsics={"focal": check("focal", 1.0), "distortion": check("distortion", 6.0),
+                                      "cx": check("cx", 4.0)}, latency=None)
     lines = _check_plots(tmp_path, run)
-    assert lines == ["![radial distortion](plots/distortion.png)"]  # the focal length is not off: lead 1
-    assert (tmp_path / "plots" / "distortion.png").stat().st_size > 0
+    assert lines == ["![radial distortion](plots/distortion.png)",  # the focal length is not off: lead 1
+                     "![principal point (cx)](plots/cx.png)"]
+    assert (tmp_path / "plots" / "distortion.png").stat().st_size > 0 and (tmp_path / "plots" / "cx.png").exists()
     assert not (tmp_path / "plots" / "focal.png").exists()
