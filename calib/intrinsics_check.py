@@ -1,8 +1,10 @@
-"""Stage 5's intrinsics check: do the camera's focal length and radial distortion fit the answer's image edges?
+"""Stage 5's intrinsics check: do the camera's focal length, radial distortion and principal point fit the
+answer's image edges?
 
 The extrinsic is solved under the intrinsics the log (or --intrinsics) gives, and a user's are often a stale or
 hurried calibration, or the wrong ones for the images (raw images with the distortion left out, D all zero;
-rectified ones given the raw camera's D). The answer then makes up for them as far as it can:
+rectified ones given the raw camera's D; a nominal K with the principal point at the image's centre). The answer
+then makes up for them as far as it can:
 - Focal length. A forward camera's answer slides along its optical axis: moving the camera back shrinks the
   image of near things as a shorter focal length would. On the 16-frame sample log, intrinsics 2 % long put the
   camera 19 cm off along the direction of travel, and the run said PASS, stating 3 cm (docs/results.md, session
@@ -12,25 +14,25 @@ rectified ones given the raw camera's D). The answer then makes up for them as f
   8.3 cm, and half its distortion 44-52 cm off stating 4.5-14 cm; rectified images given KITTI's raw camera's D,
   15 cm off stating 8.9 cm (docs/results.md, session 31). A radial error grows with the radius, which neither a
   turn nor a move of the camera does.
-
-So each is an axis, its offsets measured as the change of the image's radius at the far horizontal edge (the
-focal length scales it by 1 + offset; k1 changes by offset / r_e^2, r_e the edge's undistorted radius (its angle,
-for a fisheye), so the edge moves by about the same share; the centre of the image does not). Along each, the
-edge refinement is solved again from the answer at STEP shorter and longer (the same points and maps;
-calib.refine.Refinement.with_camera; the answer stands for the given intrinsics), further out where the frames
-fit an end best (the axis' ``beyond`` steps), and a parabola through the best and its neighbours gives the offset
-the frames fit best. Where that is OFF or more and the frames prefer the better of the tried ones to the given by
-LEAD_SIGMAS standard errors of their paired per-frame differences, the intrinsics do not fit the images: the
-verdict names it (WARN at best), and FAILs where the answer at that offset lies beyond the advised spread from the
-answer (the extrinsic is then only right for intrinsics the camera does not have); an answer that FAILs already
-gets a note instead (a wrong answer fits other intrinsics better too).
 - Principal point (session 32). A principal point dx pixels off is nearly a turn of the camera by dx / f, which
-  the extrinsic takes up: on the sample log, cx 10 px off gave a PASS 0.90 deg off stating 0.11 deg, and K's
-  principal point taken as the image's centre (a nominal K: 11 and 14 px from KITTI's) a WARN 1.45 deg off
-  stating 0.18 deg. A turn moves a point at x / z from the axis by f (1 + (x / z)^2) times its angle, the shift
-  by a constant, so what the turn leaves is dx (x / z)^2 across the image: weaker than a focal length's misfit,
-  and weaker still along a narrow view (cy on KITTI's 29 deg tall images). Its offsets are the shift over the
-  focal length (the angle the turn takes up), the axes ``cx`` and ``cy``.
+  the extrinsic takes up: on the sample log, cx 10 px off gave a PASS 0.90 deg off stating 0.11 deg, and the
+  principal point taken as the image's centre (11 and 14 px from KITTI's) a WARN 1.45 deg off stating 0.18 deg
+  (docs/results.md, session 32). A turn moves a point at x / z from the axis by f (1 + (x / z)^2) times its
+  angle, a shifted principal point by a constant, so what the turn leaves is dx (x / z)^2: weaker than a focal
+  length's misfit, and weaker still across a narrow view (cy on KITTI's 29 deg tall images).
+
+So each is an axis. The focal length's and k1's offsets are the change of the image's radius at the far
+horizontal edge (the focal length scales it by 1 + offset; k1 changes by offset / r_e^2, r_e the edge's
+undistorted radius (its angle, for a fisheye), so the edge moves by about the same share; the centre of the image
+does not); cx's and cy's are the shift over the focal length (the angle of the turn that takes most of it up).
+Along each, the edge refinement is solved again from the answer at STEP shorter and longer (the same points and
+maps; calib.refine.Refinement.with_camera; the answer stands for the given intrinsics), further out where the
+frames fit an end best (the axis' ``beyond`` steps), and a parabola through the best and its neighbours gives the
+offset the frames fit best. Where that is OFF or more and the frames prefer the better of the tried ones to the
+given by LEAD_SIGMAS standard errors of their paired per-frame differences, the intrinsics do not fit the images:
+the verdict names the axis that fits best (WARN at best), and FAILs where the answer at that offset lies beyond
+the advised spread from the answer (the extrinsic is then only right for intrinsics the camera does not have); an
+answer that FAILs already gets a note instead (a wrong answer fits other intrinsics better too).
 """
 
 from __future__ import annotations
@@ -48,10 +50,11 @@ from calib.refine_scene import camera_key
 from calib.types import CameraModel
 
 STEP = 0.015  # the offsets tried first: the edge's radius 1.5 % shorter and longer (a focal length 2 % long moves
-# a forward camera ~20 cm)
-OFF = 0.01  # the best offset this far from the given intrinsics counts (true intrinsics: the 26 seed-sweep answers
-# within target found the focal length -0.2 to +0.6 % and k1 -0.4 to +0.3 %, the given always the best tried;
-# tools/bench_intrinsics.py, session 31)
+# a forward camera ~20 cm); the principal point 1.5 % of the focal length either way (10.8 px on KITTI)
+OFF = 0.01  # the best offset this far from the given intrinsics counts (true intrinsics: the 61 seed-sweep answers
+# within target, no prior and the 1 deg prior, found the focal length -0.2 to +0.6 % and k1 -0.4 to +0.3 %, the
+# given always the best tried; cx -2.6 to +4.9 px and cy -15 to +10 px, led by 2.6 s.e. at most but once, a side
+# camera's cy by 3.8 on a FAIL; tools/bench_intrinsics.py, sessions 31-32)
 LEAD_SIGMAS = 3.0  # ... where the frames prefer the better tried offset by this many standard errors
 MIN_FRAMES = 6
 FOLD_MARGIN = 1.2  # a tried distortion must map radius monotonically this far past the image's corners (as
