@@ -77,8 +77,11 @@ def _named(row: dict) -> str:
 
 def _judged_without(axes: set[str]) -> dict:
     """Wrap the pipeline's judge_intrinsics so each run also records the verdict it would have had without the
-    ``axes``' checks (``record["without"]``): the checks judge the answer and move nothing (only the latency check
-    after them starts from the prior too where a verdict FAILs)."""
+    ``axes``' checks (``record["without"]``), judged on the same answer. A run without them can differ after this
+    point: where its verdict does not FAIL, a rolling shutter's readout found is applied and stages 4-5 run again
+    over it, and the latency check starts from the prior only on a FAIL (the sample log given the principal point
+    at the image's centre, no prior: this column's PASS 1.446 deg / 6.5 cm off on the first pass, a run without the
+    check a WARN 1.454 deg / 6.2 cm off after the second)."""
     import copy
 
     import calib.pipeline as pipeline
