@@ -177,8 +177,8 @@ class IntrinsicsCheck:
                     f"either side")
             best = (f"{self.offset * self.per_offset:+.1f} px; each px it is off turns the answer "
                     f"{np.degrees(1.0 / self.per_offset):.3f} deg, unseen where the frames cannot tell")
-        return f"{self.axis} check: image edges fit the given {what} (best near {best}, {self.lead_sigmas:.1f} " \
-               "standard errors)"
+        return (f"{self.axis} check: image edges fit the given {what} (best near {best}, {self.lead_sigmas:.1f} "
+                "standard errors)")
 
 
 def scaled_focal(camera: CameraModel, scale: float) -> CameraModel:
@@ -319,13 +319,15 @@ def intrinsics_checks(scene, refine, T_answer: np.ndarray, config) -> dict[str, 
     return {axis.name: check_axis(axis, run, T_answer, config.workers, stands) for axis in axes}
 
 
-def judge_intrinsics(verdict: Verdict, checks: dict[str, IntrinsicsCheck], notes: list[str]) -> dict[str, IntrinsicsCheck]:
+def judge_intrinsics(verdict: Verdict, checks: dict[str, IntrinsicsCheck],
+                     notes: list[str]) -> dict[str, IntrinsicsCheck]:
     """The verdict with each check's reason where the intrinsics do not fit (WARN at best; FAIL where the answer
     moves beyond the advised spread with them; nothing after it lifts it), a note otherwise; returns ``checks``.
     Where several axes are off, the one the frames fit best is named and the others are notes: one misfit is
-    taken up in part by each axis searched alone (a principal point 10 px off fits a k1 and a cy off too). An answer that FAILs already is not judged on them: a wrong answer fits other intrinsics better too
-    (seed sweep, true intrinsics: five answers 38-87 cm off fit other intrinsics by 6-27 standard errors), so the
-    note says to look at the intrinsics only once the answer holds."""
+    taken up in part by each axis searched alone (a principal point 10 px off fits a k1 and a cy off too). An
+    answer that FAILs already is not judged on them: a wrong answer fits other intrinsics better too (seed sweep,
+    true intrinsics: five answers 38-87 cm off fit other intrinsics by 6-27 standard errors), so the note says to
+    look at the intrinsics only once the answer holds."""
     failed = verdict.verdict == "FAIL"
     off = [check for check in checks.values() if check.off]
     named = max(off, key=lambda check: check.gain) if off else None  # the one whose change the frames fit best

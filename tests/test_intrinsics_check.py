@@ -55,7 +55,7 @@ def _checks(frames, camera, T_start, config=None):
 
 def test_true_intrinsics_are_not_named(drive) -> None:
     frames, camera, T_gt = drive
-    checks = _checks(frames, camera, T_gt, RunConfig(workers=1))
+    checks = _checks(frames, camera, T_gt)
     focal, distortion, cx, cy = (checks[axis] for axis in ("focal", "distortion", "cx", "cy"))
     assert not focal.off and abs(focal.scale - 1) < OFF / 2, (focal.offset, focal.lead_sigmas)
     assert not distortion.off and abs(distortion.offset) < 2 * OFF, (distortion.offset, distortion.lead_sigmas)
