@@ -411,9 +411,11 @@ READOUT_REASON = "the camera has a rolling shutter"
 
 
 def judge_readout(verdict: Verdict, found: LatencyResult | None, applied_ms: float, first: LatencyResult | None,
-                  notes: list[str]) -> None:
+                  notes: list[str], applied_by: str = "") -> None:
     """The verdict and notes on a rolling shutter's readout, as judge_latency: ``applied_ms`` the readout this
-    run's scans were moved with (the user's --readout-ms, plus ``first``'s estimate where the run was repeated)."""
+    run's scans were moved with (the user's --readout-ms, plus ``first``'s estimate where the run was repeated);
+    ``applied_by`` the verdict a readout found was applied by (the answer's before the intrinsics check; the
+    verdict's own where empty)."""
     if first is not None:
         verdict.reasons.append(
             f"{READOUT_REASON}: its rows were read out over {first.describe_readout()} more than the "
@@ -440,7 +442,7 @@ def judge_readout(verdict: Verdict, found: LatencyResult | None, applied_ms: flo
             f"--readout-ms {applied_ms + found.readout_ms:.1f}` calibrates over the frames' instead")
         _at_best_warn(verdict)
         return
-    if found.readout_matters and not found.readout_to_apply(verdict.verdict):
+    if found.readout_matters and not found.readout_to_apply(applied_by or verdict.verdict):
         notes.append(f"a rolling shutter's readout of {found.describe_readout()} fits image edges best around the "
                      "answer, which FAILed: not applied (rows taken under a wrong answer mislead it); if the camera "
                      "has a rolling shutter, give its readout (`--readout-ms`, the datasheet's)")

@@ -102,6 +102,9 @@ class CameraRun:
     motion: object = None  # hand_eye.MotionRotation: the rotation the rig's turns give, or None (travel_check)
     intrinsics: dict = field(default_factory=dict)  # intrinsics_check.IntrinsicsCheck per axis checked at the
     # answer (focal, distortion, cx, cy; none where the check did not run)
+    verdict_before_intrinsics: str = ""  # what a readout found is applied by: not where the answer FAILed before
+    # the intrinsics check (a rolling shutter's row-wise shift fits a principal point off too, and the run over the
+    # readout checks the intrinsics again)
 
 
 # ------------------------------------------------------------------------------------------ stage 2
@@ -317,7 +320,7 @@ def run_camera(log_path: str, camera_topic: str | None, lidar_topic: str | None,
     args = (log_path, camera_topic, lidar_topic, intrinsics, prior_T, estimator)
     run = _run_camera_once(*args, config, progress, use_receive_time, tolerance_ns)
     first = run.latency if run.latency is not None and run.latency.matters else None
-    readout = first is not None and first.readout_to_apply(run.verdict.verdict, config.readout_ms)
+    readout = first is not None and first.readout_to_apply(run.verdict_before_intrinsics, config.readout_ms)
     first_readout = run.readout_first or (first if readout else None)
     if first is not None:  # images paired anew: every stage again (a readout alone reruns stages 4-5 only, below)
         config = replace(config, camera_latency_ms=config.camera_latency_ms + first.latency_ms,
@@ -329,7 +332,7 @@ def run_camera(log_path: str, camera_topic: str | None, lidar_topic: str | None,
         run = _run_camera_once(*args, config, lambda done, total, note: progress(done, total, f"again {why}: {note}"),
                                use_receive_time, tolerance_ns, rows_T, readout_again=False)
     judge_latency(run.verdict, run.latency, run.camera_latency_ms, first, run.notes)
-    judge_readout(run.verdict, run.latency, run.readout_ms, first_readout, run.notes)
+    judge_readout(run.verdict, run.latency, run.readout_ms, first_readout, run.notes, run.verdict_before_intrinsics)
     return run
 
 
@@ -378,7 +381,7 @@ def _run_camera_once(log_path: str, camera_topic: str | None, lidar_topic: str |
     unmoved, mark = scene_points(got.scene), len(got.notes)
     run = _refine_and_judge(plan, got, fusion, no_pose, prior_T, config, progress, shutter_T, times)
     found = run.latency
-    if (readout_again and found is not None and found.readout_to_apply(run.verdict.verdict, config.readout_ms)
+    if (readout_again and found is not None and found.readout_to_apply(run.verdict_before_intrinsics, config.readout_ms)
             and not found.matters):
         restore_points(got.scene, unmoved)  # the scene as stage 3 left it
         del got.notes[mark:]
@@ -438,6 +441,7 @@ def _refine_and_judge(plan, got: _Collected, fusion: FusionResult | None, no_pos
     if start != "fused":  # WARN at best so far: lifted where evidence independent of image edges agrees
         confirm_second_start(verdict, refine, check, heading_err, prior_T, T_final, fusion is not None, got.notes)
     advise_longer_drive(verdict, len(got.frames), config.max_frames)
+    before_intrinsics = verdict.verdict
     intrinsics = judge_intrinsics(verdict, intrinsics_checks(scene, refine, T_final, config), got.notes)  # last
     note_rig_rotation(motion, T_final, got.notes)
     latency = None
@@ -474,6 +478,7 @@ def _refine_and_judge(plan, got: _Collected, fusion: FusionResult | None, no_pos
         latency=latency,
         motion=motion,
         intrinsics=intrinsics,
+        verdict_before_intrinsics=before_intrinsics,
         camera_latency_ms=config.camera_latency_ms,
         readout_ms=config.readout_ms,
         timings={"network_s": t_net - t0, "fuse_s": t_fuse - t_net, "refine_s": t_refine - t_fuse,
