@@ -77,24 +77,33 @@ def _named(row: dict) -> str:
 
 def _judged_without(axes: set[str]) -> dict:
     """Wrap the pipeline's judge_intrinsics so each run also records the verdict it would have had without the
-    ``axes``' checks (``record["without"]``), judged on the same answer. A run without them can differ after this
-    point: where its verdict does not FAIL, a rolling shutter's readout found is applied and stages 4-5 run again
-    over it, and the latency check starts from the prior only on a FAIL (the sample log given the principal point
-    at the image's centre, no prior: this column's PASS 1.446 deg / 6.5 cm off on the first pass, a run without the
-    check a WARN 1.454 deg / 6.2 cm off after the second)."""
+    ``axes``' checks (``record["without"]``), judged on the same answer; the latency's and readout's judgements
+    after it are applied to that verdict too. The checks move no answer: a readout found is applied by the verdict
+    before them, and only the latency check's start from the prior (on a FAIL) follows the verdict with them."""
     import copy
 
     import calib.pipeline as pipeline
 
-    real, record = pipeline.judge_intrinsics, {}
+    record = {}
+    real_intrinsics, real_latency, real_readout = (pipeline.judge_intrinsics, pipeline.judge_latency,
+                                                   pipeline.judge_readout)
 
     def judged(verdict, checks, notes):
-        without = copy.deepcopy(verdict)
-        real(without, {name: c for name, c in checks.items() if name not in axes}, [])
-        record["without"] = without.verdict
-        return real(verdict, checks, notes)
+        record["verdict"] = copy.deepcopy(verdict)
+        real_intrinsics(record["verdict"], {name: c for name, c in checks.items() if name not in axes}, [])
+        record["without"] = record["verdict"].verdict
+        return real_intrinsics(verdict, checks, notes)
+
+    def also_without(real):
+        def judge(verdict, *args):
+            if "verdict" in record:
+                real(record["verdict"], *args[:3], [], *args[4:])
+                record["without"] = record["verdict"].verdict
+            return real(verdict, *args)
+        return judge
 
     pipeline.judge_intrinsics = judged
+    pipeline.judge_latency, pipeline.judge_readout = also_without(real_latency), also_without(real_readout)
     return record
 
 
@@ -140,13 +149,14 @@ def main() -> None:
         camera = read_calibration(gt_path).camera  # the ground truth is a canonical calibration.yaml
         for spec in args.given.split(","):
             for label, prior in priors(T_gt, args.priors):
+                record.clear()
                 try:
                     r = bench_one(log, topic, T_gt, prior, label, estimator, config, given_camera(camera, spec))
                 except Exception as err:  # a benchmark reports failures as rows
                     print(f"| {log.stem} | {label} | {spec} | {type(err).__name__}: {err} |" + " |" * (3 + len(AXES)),
                           flush=True)
                     continue
-                rows.append(r := {**r, "given": spec, "without": record.pop("without", r["verdict"])})
+                rows.append(r := {**r, "given": spec, "without": record.get("without", r["verdict"])})
                 named = _named(r)
                 if named == "no" and r["verdict"] == "FAIL" and any(c.off for c in r["intrinsics"].values()):
                     named = "a note (FAIL already)"
