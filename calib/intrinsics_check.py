@@ -248,24 +248,36 @@ def _vertex(x: list[float], y: list[float]) -> float | None:
     return x1 - 0.5 * ((x1 - x0) * a - (x1 - x2) * b) / den
 
 
-def check_axis(axis: Axis, run, T_answer: np.ndarray, workers: int, stands: bool = True) -> IntrinsicsCheck:
-    """One axis around ``T_answer`` (``run``: a calib.refine.Refinement there): the answer stands for offset 0
-    where it is the edge optimum under the given intrinsics (``stands``), else offset 0 is solved from it too;
-    where the frames fit a tried end best, the next of the axis' ``beyond`` steps on that side is solved too, from
-    the pose at that end."""
+def _fit(T: np.ndarray, groups: list) -> tuple:
+    """(pose, the refinement's groups under one camera, per group its edge points in view at the pose)."""
+    return T, groups, [g.edge_in_view(T) for g in groups]
+
+
+def given_fit(run, T_answer: np.ndarray, workers: int, stands: bool) -> tuple:
+    """The given intrinsics' fit, offset 0 of every axis: the answer where it is the edge optimum under them
+    (``stands``), else the edge refinement solved from it, as the tried offsets are."""
+    if stands:
+        return _fit(T_answer, run.groups)
+    from calib.refine import solve_all
+
+    (d,) = solve_all([(run.groups, T_answer, *run.bounds)], workers)
+    return _fit(perturb(T_answer, d), run.groups)
+
+
+def check_axis(axis: Axis, run, T_answer: np.ndarray, workers: int, given: tuple) -> IntrinsicsCheck:
+    """One axis around ``T_answer`` (``run``: a calib.refine.Refinement there; ``given``: given_fit's, offset 0):
+    solved at -STEP and +STEP from the answer, and where the frames fit a tried end best, at the next of the
+    axis' ``beyond`` steps on that side, from the pose at that end."""
     from calib.refine import solve_all
 
     camera = run.groups[0].camera
-    fits = {}  # offset -> (pose, the refinement's groups with that camera, per group its edge points in view)
-
-    def fit(T: np.ndarray, groups: list) -> tuple:
-        return T, groups, [g.edge_in_view(T) for g in groups]
+    fits = {0.0: given}  # offset -> _fit's (pose, groups, edge points in view)
 
     def solve(offsets: list[float], starts: list[np.ndarray]) -> None:
-        groups = [run.groups if x == 0.0 else run.with_camera(lambda c, x=x: axis.change(c, x)) for x in offsets]
+        groups = [run.with_camera(lambda c, x=x: axis.change(c, x)) for x in offsets]
         found = solve_all([(g, T0, *run.bounds) for g, T0 in zip(groups, starts)], workers)
         for x, g, T0, d in zip(offsets, groups, starts, found):
-            fits[x] = fit(perturb(T0, d), g)
+            fits[x] = _fit(perturb(T0, d), g)
 
     def frame_scores() -> dict[float, np.ndarray]:
         """Per tried offset, each frame's mean edge cost over the points in view at every one tried: a point
@@ -273,9 +285,7 @@ def check_axis(axis: Axis, run, T_answer: np.ndarray, workers: int, stands: bool
         keep = [np.logical_and.reduce(masks) for masks in zip(*(views for _, _, views in fits.values()))]
         return {x: run.frame_scores(T, groups, keep) for x, (T, groups, _) in fits.items()}
 
-    if stands:
-        fits[0.0] = fit(T_answer, run.groups)
-    first = [x for x in (-STEP, STEP) if axis.change(camera, x) is not None] + ([] if stands else [0.0])
+    first = [x for x in (-STEP, STEP) if axis.change(camera, x) is not None]
     solve(first, [T_answer] * len(first))
     while True:
         tried = sorted(fits)
@@ -316,7 +326,8 @@ def intrinsics_checks(scene, refine, T_answer: np.ndarray, config) -> dict[str, 
     stands = refine is not None and refine.accepted and refine.objective == "edges"
     run = Refinement(scene, T_answer, max_rot_deg=config.refine_max_rot_deg, max_trans_m=config.refine_max_trans_m,
                      seed=config.seed)
-    return {axis.name: check_axis(axis, run, T_answer, config.workers, stands) for axis in axes}
+    given = given_fit(run, T_answer, config.workers, stands)  # once for every axis
+    return {axis.name: check_axis(axis, run, T_answer, config.workers, given) for axis in axes}
 
 
 def judge_intrinsics(verdict: Verdict, checks: dict[str, IntrinsicsCheck],
@@ -352,5 +363,5 @@ def judge_intrinsics(verdict: Verdict, checks: dict[str, IntrinsicsCheck],
 
 
 __all__ = ["AXES", "DISTORTION", "FOCAL", "LEAD_SIGMAS", "OFF", "PRINCIPAL_X", "PRINCIPAL_Y", "STEP", "Axis",
-           "IntrinsicsCheck", "changed_k1", "check_axis", "intrinsics_checks", "judge_intrinsics", "scaled_focal",
-           "shifted_principal_point"]
+           "IntrinsicsCheck", "changed_k1", "check_axis", "given_fit", "intrinsics_checks", "judge_intrinsics",
+           "scaled_focal", "shifted_principal_point"]
