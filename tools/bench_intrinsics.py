@@ -110,9 +110,8 @@ def _judged_without(axes: set[str]) -> dict:
 def _found(check) -> str:
     if check is None:
         return "-"
-    if check.axis in ("focal", "distortion"):
-        return f"{check.offset * 100:+.1f} % ({check.lead_sigmas:.1f})"
-    return f"{check.offset * check.per_offset:+.1f} px ({check.lead_sigmas:.1f})"
+    _, _, unit, scale = check.profile_axis()  # % of the edge's radius, or px
+    return f"{check.offset * scale:+.1f} {unit} ({check.lead_sigmas:.1f})"
 
 
 def main() -> None:
